@@ -1,0 +1,270 @@
+"""SPH, CSPM and FPM particle approximations of a field and its gradient (Section 2).
+
+Every method is written as one local linear map per particle i,
+
+    F_i = C_i · B'_i + f_i · o_i,   B'_i = Σ_j (f_j − f_i) φ_ij ΔV_j,
+
+with F_i = [value, ∂f/∂x^1 .. ∂f/∂x^d] and basis φ_ij = [W_ij, ∇_i W_ij]. C_i and o_i depend
+only on positions and volumes, so they are built once and applied to any number of fields:
+
+- FPM (Eq. 10): C = A⁻¹, o = e_0, A_Mk = Σ_j φ_M [1, x_j − x_i]_k ΔV_j (self term included).
+- CSPM (Eqs. 12 and 15): value by Shepard normalisation, gradient by the corrected matrix
+  Σ_j (x_j − x_i)^α ∇^β W_ij ΔV_j; the particle's own f_i is used in Eq. 15 (Chen & Beraun).
+- SPH (Eqs. 13–14): C = I, o = Σ_j φ_ij ΔV_j (the plain summations).
+
+Singular or ill-conditioned local matrices (isolated particles, a line of neighbours, a
+one-sided free surface): the 1-norm condition number of the scaled matrix (gradient
+unknowns in units of h) is compared with ``max_condition``; above it FPM falls back to
+CSPM for that particle, and CSPM to a Shepard value with the SPH difference gradient
+Σ_j (f_j − f_i) ∇_i W_ij ΔV_j — always finite (an isolated particle keeps its own value and
+gets a zero gradient). ``status`` records which level each particle used.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit, prange
+
+from .kernels import SUPPORT, _dw_dr, _w, kernel_id
+from .neighbours import Box, Neighbours, check_points, find_neighbours
+
+METHODS = {"sph": 0, "cspm": 1, "fpm": 2}
+AS_REQUESTED, CSPM_FALLBACK, SHEPARD_FALLBACK = 0, 1, 2
+DEFAULT_MAX_CONDITION = 1e6
+_CHUNK = 256  # particles per parallel chunk: scratch arrays are allocated per chunk, not per particle
+
+
+def method_id(method: str) -> int:
+    try:
+        return METHODS[method]
+    except KeyError:
+        raise ValueError(f"unknown method {method!r}; choose one of {sorted(METHODS)}") from None
+
+
+@njit(cache=True, inline="always")
+def _invert(a, n, inv, work):
+    """Gauss–Jordan inverse of the leading n×n block of ``a`` into ``inv``; returns 1-norm condition (inf if singular)."""
+    norm = 0.0
+    for c in range(n):
+        s = 0.0
+        for r in range(n):
+            s += abs(a[r, c])
+            work[r, c] = a[r, c]
+            inv[r, c] = 1.0 if r == c else 0.0
+        norm = max(norm, s)
+    if norm == 0.0:
+        return np.inf
+    for c in range(n):
+        p = c
+        for r in range(c + 1, n):
+            if abs(work[r, c]) > abs(work[p, c]):
+                p = r
+        if abs(work[p, c]) <= 1e-14 * norm:
+            return np.inf
+        if p != c:
+            for k in range(n):
+                work[c, k], work[p, k] = work[p, k], work[c, k]
+                inv[c, k], inv[p, k] = inv[p, k], inv[c, k]
+        piv = 1.0 / work[c, c]
+        for k in range(n):
+            work[c, k] *= piv
+            inv[c, k] *= piv
+        for r in range(n):
+            if r != c and work[r, c] != 0.0:
+                fct = work[r, c]
+                for k in range(n):
+                    work[r, k] -= fct * work[c, k]
+                    inv[r, k] -= fct * inv[c, k]
+    inv_norm = 0.0
+    for c in range(n):
+        s = 0.0
+        for r in range(n):
+            s += abs(inv[r, c])
+        inv_norm = max(inv_norm, s)
+    return norm * inv_norm
+
+
+@njit(cache=True, inline="always")
+def _basis_and_moments(i, x, vol, h, length, start, index, kernel, phi, a):
+    """Fill phi[k] = [W, ∇_i W]·ΔV_j for i's neighbours and the moment matrix a (Eq. 9)."""
+    dim = x.shape[1]
+    m = dim + 1
+    for r in range(m):
+        for c in range(m):
+            a[r, c] = 0.0
+    a[0, 0] = _w(kernel, dim, 0.0, h[i]) * vol[i]
+    dx = np.empty(3)
+    for k in range(start[i], start[i + 1]):
+        j = index[k]
+        r2 = 0.0
+        for q in range(dim):
+            d = x[j, q] - x[i, q]
+            if length[q] > 0.0:
+                d -= length[q] * np.floor(d / length[q] + 0.5)
+            dx[q] = d
+            r2 += d * d
+        r = np.sqrt(r2)
+        wv = _w(kernel, dim, r, h[i]) * vol[j]
+        gv = -_dw_dr(kernel, dim, r, h[i]) * vol[j] / r if r > 0.0 else 0.0
+        phi[k, 0] = wv
+        for q in range(dim):
+            phi[k, 1 + q] = gv * dx[q]
+        for mm in range(m):
+            pm = phi[k, mm]
+            a[mm, 0] += pm
+            for q in range(dim):
+                a[mm, 1 + q] += pm * dx[q]
+
+
+@njit(cache=True, parallel=True)
+def _build_operators(x, vol, h, length, start, index, kernel, method, max_cond, sph_difference):
+    n, dim = x.shape
+    m = dim + 1
+    phi = np.empty((index.shape[0], m))
+    cmat = np.zeros((n, m, m))
+    offset = np.zeros((n, m))
+    cond = np.ones(n)
+    status = np.zeros(n, dtype=np.int8)
+    nchunks = (n + _CHUNK - 1) // _CHUNK
+    for ch in prange(nchunks):
+        a = np.empty((m, m))
+        s = np.empty((m, m))
+        inv = np.empty((m, m))
+        work = np.empty((m, m))
+        for i in range(ch * _CHUNK, min(n, (ch + 1) * _CHUNK)):
+            _basis_and_moments(i, x, vol, h, length, start, index, kernel, phi, a)
+            offset[i, 0] = 1.0
+            if method == 0:  # SPH, Eqs. 13-14
+                for r in range(m):
+                    cmat[i, r, r] = 1.0
+                    if not sph_difference:
+                        offset[i, r] = a[r, 0]
+                continue
+            if method == 2:  # FPM, Eq. 10, scaled so gradient unknowns are in units of h
+                hi = h[i]
+                for r in range(m):
+                    for c in range(m):
+                        sr = hi if r > 0 else 1.0
+                        sc = 1.0 / hi if c > 0 else 1.0
+                        s[r, c] = a[r, c] * sr * sc
+                cnd = _invert(s, m, inv, work)
+                if cnd <= max_cond:
+                    for r in range(m):
+                        for c in range(m):
+                            sr = 1.0 / hi if r > 0 else 1.0
+                            sc = hi if c > 0 else 1.0
+                            cmat[i, r, c] = sr * inv[r, c] * sc
+                    cond[i] = cnd
+                    continue
+            cmat[i, 0, 0] = 1.0 / a[0, 0]  # Shepard value, Eq. 12 (a[0,0] > 0: self term)
+            for r in range(dim):
+                for c in range(dim):
+                    s[r, c] = a[1 + r, 1 + c]
+            cnd = _invert(s, dim, inv, work)
+            if cnd <= max_cond:  # CSPM gradient, Eq. 15
+                for r in range(dim):
+                    for c in range(dim):
+                        cmat[i, 1 + r, 1 + c] = inv[r, c]
+                cond[i] = cnd
+                status[i] = CSPM_FALLBACK if method == 2 else AS_REQUESTED
+                continue
+            for r in range(dim):  # last resort: SPH difference gradient
+                cmat[i, 1 + r, 1 + r] = 1.0
+            status[i] = SHEPARD_FALLBACK
+    return phi, cmat, offset, cond, status
+
+
+@njit(cache=True, parallel=True)
+def _apply(f, start, index, phi, cmat, offset):
+    n, nf = f.shape
+    m = phi.shape[1]
+    out = np.empty((n, nf, m))
+    nchunks = (n + _CHUNK - 1) // _CHUNK
+    for ch in prange(nchunks):
+        b = np.empty((nf, m))
+        for i in range(ch * _CHUNK, min(n, (ch + 1) * _CHUNK)):
+            b[:, :] = 0.0
+            for k in range(start[i], start[i + 1]):
+                j = index[k]
+                for q in range(nf):
+                    df = f[j, q] - f[i, q]
+                    for mm in range(m):
+                        b[q, mm] += df * phi[k, mm]
+            for q in range(nf):
+                for r in range(m):
+                    acc = f[i, q] * offset[i, r]
+                    for c in range(m):
+                        acc += cmat[i, r, c] * b[q, c]
+                    out[i, q, r] = acc
+    return out
+
+
+@dataclass(frozen=True)
+class LocalOperators:
+    """The per-particle maps of one method on one particle set, reusable for any field."""
+
+    neighbours: Neighbours
+    phi: np.ndarray  # (P, d+1) basis·ΔV per neighbour pair
+    matrix: np.ndarray  # (N, d+1, d+1) C_i
+    offset: np.ndarray  # (N, d+1) o_i
+    condition: np.ndarray  # (N,) condition of the matrix inverted (1.0 where none)
+    status: np.ndarray  # (N,) 0 as requested, 1 CSPM fallback, 2 Shepard/SPH fallback
+
+    @property
+    def fallback_count(self) -> int:
+        return int(np.count_nonzero(self.status))
+
+    def apply(self, f) -> tuple[np.ndarray, np.ndarray]:
+        """Value and gradient of samples f: (N,) -> (N,), (N, d); (N, K) -> (N, K), (N, K, d)."""
+        f = np.asarray(f, dtype=np.float64)
+        n = self.matrix.shape[0]
+        if f.shape[:1] != (n,) or f.ndim not in (1, 2):
+            raise ValueError(f"field must have shape ({n},) or ({n}, K), got {f.shape}")
+        if not np.all(np.isfinite(f)):
+            raise ValueError("field contains NaN or inf")
+        out = _apply(np.ascontiguousarray(f.reshape(n, -1)), self.neighbours.start, self.neighbours.index,
+                     self.phi, self.matrix, self.offset)
+        if f.ndim == 1:
+            return out[:, 0, 0], out[:, 0, 1:]
+        return out[:, :, 0], out[:, :, 1:]
+
+
+def local_operators(x, volume, h, method: str = "fpm", kernel: str = "cubic_spline", periodic=None,
+                    max_condition: float = DEFAULT_MAX_CONDITION) -> LocalOperators:
+    """Build and factor the local matrices of ``method`` once (see the module docstring)."""
+    x = check_points(x)
+    n, dim = x.shape
+    volume = _per_particle(volume, n, "volume")
+    h = _per_particle(h, n, "h")
+    if not max_condition >= 1.0:
+        raise ValueError("max_condition must be >= 1")
+    neighbours = find_neighbours(x, SUPPORT * h, periodic)
+    box = Box.from_periodic(periodic, dim)
+    parts = _build_operators(box.wrap(x), volume, h, box.length, neighbours.start, neighbours.index,
+                             kernel_id(kernel), method_id(method), float(max_condition), False)
+    return LocalOperators(neighbours, *parts)
+
+
+def approximate(x, volume, f, h, method: str = "fpm", kernel: str = "cubic_spline", periodic=None):
+    """Value, gradient and local-matrix condition of samples f at every particle.
+
+    x: (N, d) positions (m); volume: (N,) lumped volumes m/ρ (m^d); f: (N,) or (N, K);
+    h: smoothing length (m), scalar or (N,); periodic: None or per axis None or (lo, hi).
+    Returns value like f, gradient (N, d) or (N, K, d) in f-units per m, condition (N,).
+    Use :func:`local_operators` to reuse the factorisation or see fallback counts.
+    """
+    ops = local_operators(x, volume, h, method, kernel, periodic)
+    value, gradient = ops.apply(f)
+    return value, gradient, ops.condition
+
+
+def _per_particle(a, n: int, name: str) -> np.ndarray:
+    a = np.asarray(a, dtype=np.float64)
+    if a.ndim > 1 or (a.ndim == 1 and a.shape[0] != n):
+        raise ValueError(f"{name} must be a scalar or have shape ({n},), got {a.shape}")
+    a = np.ascontiguousarray(np.broadcast_to(a, (n,)))
+    if not np.all(np.isfinite(a)) or not np.all(a > 0):
+        raise ValueError(f"{name} must be positive and finite")
+    return a

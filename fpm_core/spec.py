@@ -1,0 +1,191 @@
+"""Case specifications: a case is data (pydantic), validated before anything runs.
+
+Units are SI throughout (m, s, kg). Every setting that does not apply to a scene is
+rejected rather than silently ignored (``extra="forbid"`` plus cross-field checks).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from typing import Annotated, Literal
+
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    NonNegativeFloat,
+    PositiveFloat,
+    PositiveInt,
+    model_validator,
+)
+
+FiniteFloat = Annotated[float, Field(allow_inf_nan=False)]
+Vec2 = tuple[FiniteFloat, FiniteFloat]
+Interval = tuple[FiniteFloat, FiniteFloat]
+
+FIELD_NAMES = ("density", "pressure", "kind", "volume", "free_surface", "condition")
+"""Optional per-particle output fields; ``position`` and ``velocity`` are always written."""
+
+
+class _Model(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class FluidBlock(_Model):
+    """A rectangle of fluid particles on the centres of an ``counts[0] x counts[1]`` grid."""
+
+    kind: Literal["block"] = "block"
+    origin: Vec2
+    size: tuple[PositiveFloat, PositiveFloat]
+    counts: tuple[PositiveInt, PositiveInt]
+    velocity: Vec2 = (0.0, 0.0)
+
+    @property
+    def spacing(self) -> float:
+        return self.size[0] / self.counts[0]
+
+    @model_validator(mode="after")
+    def _square_cells(self) -> "FluidBlock":
+        dx, dy = self.size[0] / self.counts[0], self.size[1] / self.counts[1]
+        if not math.isclose(dx, dy, rel_tol=1e-9):
+            raise ValueError(f"particle spacing must be equal along x and y (got {dx:g} and {dy:g} m)")
+        return self
+
+
+class MeshFluid(_Model):
+    """Fluid particles at the cell centres of a 2D mesh file (Section 2.1); volume = cell area."""
+
+    kind: Literal["mesh"] = "mesh"
+    path: str = Field(min_length=1)
+    velocity: Vec2 = (0.0, 0.0)
+
+
+class WallSegment(_Model):
+    """A row of fixed virtual particles from ``start`` to ``end`` (Section 5.1).
+
+    ``include_ends``: particles at both end points (spacing = length/(count-1)); otherwise
+    at the centres of ``count`` equal sub-intervals (spacing = length/count), which lines a
+    wall up with a periodic fluid block. ``velocity`` is the prescribed wall velocity
+    (moving plate, cavity lid). ``volume`` defaults to spacing².
+    """
+
+    start: Vec2
+    end: Vec2
+    count: PositiveInt
+    include_ends: bool = False
+    velocity: Vec2 = (0.0, 0.0)
+    volume: PositiveFloat | None = None
+
+    @model_validator(mode="after")
+    def _non_degenerate(self) -> "WallSegment":
+        if self.start == self.end:
+            raise ValueError("wall segment has zero length")
+        if self.include_ends and self.count < 2:
+            raise ValueError("a wall with include_ends needs count >= 2")
+        return self
+
+
+class Geometry(_Model):
+    fluid: list[Annotated[FluidBlock | MeshFluid, Field(discriminator="kind")]] = Field(min_length=1)
+    walls: list[WallSegment] = []
+    periodic: tuple[Interval | None, Interval | None] = (None, None)
+    """Per axis: ``None`` or the periodic interval ``(lo, hi)`` (Section 5.1)."""
+
+    @model_validator(mode="after")
+    def _periodic_intervals(self) -> "Geometry":
+        for axis, box in enumerate(self.periodic):
+            if box is not None and not box[1] > box[0]:
+                raise ValueError(f"periodic interval on axis {axis} must have hi > lo, got {box}")
+        return self
+
+
+class Fluid(_Model):
+    rho0: PositiveFloat = Field(description="reference density, kg/m³")
+    nu: NonNegativeFloat = Field(0.0, description="kinematic viscosity, m²/s (0: inviscid, no viscous pass)")
+
+
+class SoundSpeedEstimate(_Model):
+    """Eq. 28 (Morris et al. 1997): c² = max(V²/δ, νV/(δL), FL/δ)."""
+
+    density_variation: PositiveFloat = Field(le=0.1, description="allowed |ρ/ρ0 − 1| (δ)")
+    velocity_scale: PositiveFloat
+    length_scale: PositiveFloat
+
+
+class _EOSBase(_Model):
+    sound_speed: PositiveFloat | SoundSpeedEstimate
+
+
+class LinearEOS(_EOSBase):
+    """Eq. 26: p = c² ρ."""
+
+    kind: Literal["linear"] = "linear"
+
+
+class TaitEOS(_EOSBase):
+    """Eq. 25: p = B((ρ/ρ0)^γ − 1), B = ρ0 c² / γ."""
+
+    kind: Literal["tait"] = "tait"
+    gamma: PositiveFloat = 7.0
+
+
+class RepulsiveForce(_Model):
+    """Lennard-Jones-type wall force of Section 5.1 (Liu & Liu 2003, Monaghan 1994).
+
+    f = D [(r0/r)^n1 − (r0/r)^n2] r_vec / r² for r < r0, per unit mass, along the line of
+    centres of a fluid particle and a wall particle.
+    """
+
+    strength: PositiveFloat = Field(description="D, m²/s²")
+    cutoff: PositiveFloat = Field(description="r0, m: at rest no fluid particle should be closer")
+    n1: PositiveInt = 12
+    n2: PositiveInt = 4
+
+    @model_validator(mode="after")
+    def _exponents(self) -> "RepulsiveForce":
+        if self.n1 <= self.n2:
+            raise ValueError("n1 must exceed n2 for a repulsive force")
+        return self
+
+
+class Discretisation(_Model):
+    method: Literal["fpm", "cspm", "sph"] = "fpm"
+    kernel: Literal["cubic_spline", "wendland_c2"] = "cubic_spline"
+    h_over_dx: PositiveFloat = Field(1.1, le=3.0)
+
+
+class TimeSpec(_Model):
+    t_end: PositiveFloat
+    dt: PositiveFloat | Literal["auto"] = "auto"
+
+
+class OutputSpec(_Model):
+    every: PositiveInt = Field(100, description="steps between frames (the initial state is frame 0)")
+    fields: list[Literal[FIELD_NAMES]] = ["density", "pressure", "kind"]  # type: ignore[valid-type]
+    vtu: bool = True
+
+
+class CaseSpec(_Model):
+    """A complete case: geometry, fluid, EOS, forces, discretisation, time and output."""
+
+    name: str = Field("case", min_length=1, max_length=100, pattern=r"^[A-Za-z0-9_.\-]+$")
+    geometry: Geometry
+    fluid: Fluid
+    eos: Annotated[LinearEOS | TaitEOS, Field(discriminator="kind")]
+    body_force: Vec2 = Field((0.0, 0.0), description="acceleration, m/s² (gravity included)")
+    wall_force: RepulsiveForce | None = None
+    discretisation: Discretisation = Discretisation()
+    time: TimeSpec
+    output: OutputSpec = OutputSpec()
+
+    @model_validator(mode="after")
+    def _applies(self) -> "CaseSpec":
+        if self.wall_force is not None and not self.geometry.walls:
+            raise ValueError("wall_force is set but the geometry has no walls")
+        if len(set(self.output.fields)) != len(self.output.fields):
+            raise ValueError("output.fields lists a field twice")
+        return self
+
+    def to_json(self) -> str:
+        return json.dumps(self.model_dump(mode="json"), indent=2)
