@@ -30,7 +30,7 @@ def neighbour_sets(x, radius, periodic=None) -> list[set[int]]:
 
 
 def approximate(x, volume, f, h, method="fpm", kernel="cubic_spline", periodic=None):
-    """Dense evaluation of Eqs. 10, 12–15 with np.linalg.solve per particle (no fallbacks)."""
+    """Dense evaluation of Eqs. 10, 12–15 with np.linalg.solve per particle (NaN where singular)."""
     x = np.asarray(x, dtype=np.float64)
     n, dim = x.shape
     f2 = np.asarray(f, dtype=np.float64).reshape(n, -1)
@@ -55,10 +55,17 @@ def approximate(x, volume, f, h, method="fpm", kernel="cubic_spline", periodic=N
             value[i] = (w @ fj) / w.sum()
             moments = g.T @ dx  # [β, α] = Σ ∇^β W (x_j − x_i)^α ΔV_j
             rhs = g.T @ (fj - f2[i])
-            grad[i] = np.linalg.solve(moments, rhs).T
+            grad[i] = _solve(moments, rhs).T
         else:
             a = basis.T @ np.column_stack([np.ones(len(rr)), dx])
-            sol = np.linalg.solve(a, basis.T @ fj)
+            sol = _solve(a, basis.T @ fj)
             value[i], grad[i] = sol[0], sol[1:].T
     shape = np.shape(f)
     return value.reshape(shape), grad.reshape(shape + (dim,))
+
+
+def _solve(a, b):
+    try:
+        return np.linalg.solve(a, b)
+    except np.linalg.LinAlgError:
+        return np.full(b.shape, np.nan)
