@@ -1,19 +1,31 @@
 """fpmflow's solver: the Finite Particle Method of Liu, Xie & Liu (2005) for weakly compressible flow."""
 
-from .kernels import kernel_derivative, kernel_value
-from .neighbours import Neighbours, find_neighbours
-from .operators import LocalOperators, approximate, local_operators
-from .spec import CaseSpec
-
 __version__ = "0.1.0"
 
+from .kernels import kernel_derivative, kernel_value  # noqa: E402
+from .neighbours import Neighbours, find_neighbours  # noqa: E402
+from .operators import LocalOperators, approximate, local_operators  # noqa: E402
+from .output import Result  # noqa: E402
+from .presets import preset, preset_names, preset_parameters  # noqa: E402
+from .solver import CaseSize, Progress, RunError, case_size, run  # noqa: E402
+from .spec import CaseSpec  # noqa: E402
+
 __all__ = [
+    "CaseSize",
     "CaseSpec",
     "LocalOperators",
     "Neighbours",
+    "Progress",
+    "Result",
+    "RunError",
     "approximate",
+    "case_size",
     "find_neighbours",
     "kernel_derivative",
     "kernel_value",
     "local_operators",
+    "preset",
+    "preset_names",
+    "preset_parameters",
+    "run",
 ]

@@ -268,3 +268,31 @@ def _per_particle(a, n: int, name: str) -> np.ndarray:
     if not np.all(np.isfinite(a)) or not np.all(a > 0):
         raise ValueError(f"{name} must be positive and finite")
     return a
+
+
+PROBE_VOLUME_FRACTION = 1e-12
+"""Probe points join the particle set with this fraction of the mean volume: their own
+approximation is unaffected (FPM's value does not depend on the probe's sample), and their
+effect on the particles' local matrices is far below round-off of any measured quantity."""
+
+
+def probe(x, volume, f, h, points, method: str = "fpm", kernel: str = "cubic_spline", periodic=None):
+    """Value and gradient of particle samples f at arbitrary points (e.g. centreline profiles).
+
+    points: (M, d) in m. Returns value (M,) or (M, K) and gradient (M, d) or (M, K, d).
+    """
+    x = check_points(x)
+    points = check_points(points)
+    n = x.shape[0]
+    if points.shape[1] != x.shape[1]:
+        raise ValueError(f"points must have {x.shape[1]} columns, got {points.shape[1]}")
+    volume = _per_particle(volume, n, "volume")
+    h = _per_particle(h, n, "h")
+    f = np.asarray(f, dtype=np.float64)
+    probe_vol = np.full(len(points), PROBE_VOLUME_FRACTION * volume.mean())
+    probe_h = np.full(len(points), h.mean())
+    zeros = np.zeros((len(points),) + f.shape[1:])
+    ops = local_operators(np.vstack([x, points]), np.concatenate([volume, probe_vol]),
+                          np.concatenate([h, probe_h]), method, kernel, periodic)
+    value, gradient = ops.apply(np.concatenate([f, zeros]))
+    return value[n:], gradient[n:]

@@ -1,0 +1,146 @@
+"""The equations of Sections 3–5, one small function each (Numba, element-wise over particles).
+
+Units: SI. ``grad_v[i, β, α]`` = ∂v^β/∂x^α at particle i (field index first, then direction).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit, prange
+
+
+@njit(cache=True)
+def pressure_linear(rho, c):
+    """Eq. 26: p = c² ρ (Pa)."""
+    return c * c * rho
+
+
+@njit(cache=True)
+def pressure_tait(rho, rho0, c, gamma):
+    """Eq. 25: p = B((ρ/ρ0)^γ − 1) with B = ρ0 c²/γ (Pa)."""
+    b = rho0 * c * c / gamma
+    out = np.empty_like(rho)
+    for i in range(rho.shape[0]):
+        out[i] = b * ((rho[i] / rho0) ** gamma - 1.0)
+    return out
+
+
+def sound_speed_estimate(density_variation, velocity_scale, length_scale, nu, force):
+    """Eq. 28 (Morris et al. 1997): c = sqrt(max(V²/δ, νV/(δL), FL/δ)) in m/s."""
+    d, v, length = density_variation, velocity_scale, length_scale
+    return math.sqrt(max(v * v / d, nu * v / (d * length), force * length / d))
+
+
+@njit(cache=True, parallel=True)
+def continuity(rho, grad_v, fluid_count, out):
+    """Eq. 20a: Dρ/Dt = −ρ ∂v^β/∂x^β, for the fluid particles (the first ``fluid_count``)."""
+    dim = grad_v.shape[1]
+    for i in prange(fluid_count):
+        div = 0.0
+        for a in range(dim):
+            div += grad_v[i, a, a]
+        out[i] = -rho[i] * div
+
+
+@njit(cache=True, parallel=True)
+def strain_rate(grad_v, out):
+    """Eqs. 19/21: ε^{αβ} = ∂v^β/∂x^α + ∂v^α/∂x^β − (2/3)(∇·v)δ^{αβ}, stored as the upper triangle.
+
+    ``out[i]`` holds (ε^xx, ε^xy, ε^yy) in 2D, (ε^xx, ε^xy, ε^xz, ε^yy, ε^yz, ε^zz) in 3D.
+    """
+    n, dim = grad_v.shape[0], grad_v.shape[1]
+    for i in prange(n):
+        div = 0.0
+        for a in range(dim):
+            div += grad_v[i, a, a]
+        k = 0
+        for a in range(dim):
+            for b in range(a, dim):
+                e = grad_v[i, b, a] + grad_v[i, a, b]
+                if a == b:
+                    e -= 2.0 / 3.0 * div
+                out[i, k] = e
+                k += 1
+
+
+@njit(cache=True, inline="always")
+def _tri(a, b, dim):
+    """Index of ε^{ab} in the upper-triangle storage of :func:`strain_rate`."""
+    lo, hi = min(a, b), max(a, b)
+    return lo * dim - lo * (lo - 1) // 2 + (hi - lo)
+
+
+@njit(cache=True, parallel=True)
+def momentum(rho, grad_p, grad_eps, mu, body_force, fluid_count, out):
+    """Eq. 20b: Dv^α/Dt = −(1/ρ) ∂p/∂x^α + (μ/ρ) ∂ε^{αβ}/∂x^β + F^α (body force per unit mass).
+
+    ``grad_eps`` has zero rows when the scene is inviscid (no viscous pass was made).
+    """
+    dim = grad_p.shape[1]
+    viscous = mu > 0.0 and grad_eps.shape[0] > 0
+    for i in prange(fluid_count):
+        inv_rho = 1.0 / rho[i]
+        for a in range(dim):
+            acc = -grad_p[i, a] * inv_rho + body_force[a]
+            if viscous:
+                div = 0.0
+                for b in range(dim):
+                    div += grad_eps[i, _tri(a, b, dim), b]
+                acc += mu * inv_rho * div
+            out[i, a] = acc
+
+
+@njit(cache=True, parallel=True)
+def repulsive_force(x, length, start, index, fluid_count, strength, cutoff, n1, n2, out):
+    """Section 5.1: f_i += D [(r0/r)^n1 − (r0/r)^n2] (x_i − x_j)/r² for wall neighbours j with r < r0."""
+    dim = x.shape[1]
+    for i in prange(fluid_count):
+        for k in range(start[i], start[i + 1]):
+            j = index[k]
+            if j < fluid_count:
+                continue
+            r2 = 0.0
+            for a in range(dim):
+                d = x[i, a] - x[j, a]
+                if length[a] > 0.0:
+                    d -= length[a] * np.floor(d / length[a] + 0.5)
+                r2 += d * d
+            if r2 >= cutoff * cutoff or r2 == 0.0:
+                continue
+            q = cutoff / math.sqrt(r2)
+            mag = strength * (q**n1 - q**n2) / r2
+            for a in range(dim):
+                d = x[i, a] - x[j, a]
+                if length[a] > 0.0:
+                    d -= length[a] * np.floor(d / length[a] + 0.5)
+                out[i, a] += mag * d
+
+
+@njit(cache=True, parallel=True)
+def wall_pressure(x, length, start, index, phi, fluid_count, p, rho, body_force, p_empty):
+    """Wall pressure extrapolated from the fluid (Adami, Hu & Adams 2012), hydrostatics included.
+
+    p_w = Σ_f (p_f + ρ_f F·(x_w − x_f)) W_wf ΔV_f / Σ_f W_wf ΔV_f; ``p_empty`` where no fluid is near.
+    Written into p[fluid_count:]. The paper does not say how wall pressure is set; this keeps
+    the wall in hydrostatic balance under gravity, which a fixed wall density does not.
+    """
+    n, dim = x.shape
+    for w in prange(fluid_count, n):
+        num = 0.0
+        den = 0.0
+        for k in range(start[w], start[w + 1]):
+            j = index[k]
+            if j >= fluid_count:
+                continue
+            hydro = 0.0
+            for a in range(dim):
+                d = x[w, a] - x[j, a]
+                if length[a] > 0.0:
+                    d -= length[a] * np.floor(d / length[a] + 0.5)
+                hydro += body_force[a] * d
+            wk = phi[k, 0]
+            num += (p[j] + rho[j] * hydro) * wk
+            den += wk
+        p[w] = num / den if den > 0.0 else p_empty

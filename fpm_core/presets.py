@@ -1,0 +1,150 @@
+"""The paper's cases (Section 5) as small functions returning specs with its parameters.
+
+Every preset takes ``method``, ``resolution`` (fluid particles across the channel width or
+the cavity side; the paper's value by default) and ``t_end``.
+"""
+
+from __future__ import annotations
+
+import inspect
+from typing import Callable
+
+from .spec import (
+    CaseSpec,
+    Discretisation,
+    Fluid,
+    FluidBlock,
+    Geometry,
+    LinearEOS,
+    OutputSpec,
+    RepulsiveForce,
+    SoundSpeedEstimate,
+    TimeSpec,
+    WallSegment,
+)
+
+WATER = Fluid(rho0=1000.0, nu=1e-6)
+CHANNEL_WIDTH = 1e-3  # l, m (Sections 5.1-5.3)
+PAPER_RESOLUTION = 40
+PAPER_DT = 1e-4  # s, at 40 particles across (Sections 5.1-5.2)
+
+
+def _scaled_dt(paper_dt: float, resolution: int) -> float:
+    """The paper's dt, scaled with dx² (the viscous limit) away from its resolution."""
+    return paper_dt * min(1.0, (PAPER_RESOLUTION / resolution) ** 2)
+
+
+def _channel(name, *, method, resolution, t_end, body_force, top_speed, peak_speed, output_every):
+    """Plates at y = 0 and y = l, periodic along x over l/2 (Fig. 2), one wall row on each plate."""
+    if resolution < 4 or resolution % 2:
+        raise ValueError("resolution must be an even number >= 4 (particles across the channel)")
+    dx = CHANNEL_WIDTH / resolution
+    nx = resolution // 2
+    length = nx * dx
+    c = 10.0 * peak_speed  # M = 0.1, as in the paper
+    dt = _scaled_dt(PAPER_DT, resolution)
+    return CaseSpec(
+        name=name,
+        geometry=Geometry(
+            fluid=[FluidBlock(origin=(0.0, 0.0), size=(length, CHANNEL_WIDTH), counts=(nx, resolution))],
+            walls=[
+                WallSegment(start=(0.0, 0.0), end=(length, 0.0), count=nx),
+                WallSegment(start=(0.0, CHANNEL_WIDTH), end=(length, CHANNEL_WIDTH), count=nx,
+                            velocity=(top_speed, 0.0)),
+            ],
+            periodic=((0.0, length), None),
+        ),
+        fluid=WATER,
+        eos=LinearEOS(sound_speed=c),
+        body_force=(body_force, 0.0),
+        # r0 = dx/2, the initial fluid-wall gap: no force at rest, repulsion only on approach
+        wall_force=RepulsiveForce(strength=(10.0 * peak_speed) ** 2, cutoff=0.5 * dx),
+        discretisation=Discretisation(method=method, h_over_dx=1.1),
+        time=TimeSpec(t_end=t_end, dt=dt),
+        output=OutputSpec(every=max(1, round(output_every / dt)), fields=["density", "pressure", "kind"]),
+    )
+
+
+def poiseuille(re: float = 0.025, method: str = "fpm", resolution: int = PAPER_RESOLUTION,
+               t_end: float = 0.5) -> CaseSpec:
+    """Section 5.1: body-force-driven flow between fixed plates; F = 8νV0/l² with V0 = Re ν / l."""
+    peak = re * WATER.nu / CHANNEL_WIDTH
+    force = 8.0 * WATER.nu * peak / CHANNEL_WIDTH**2
+    return _channel(f"poiseuille_re{re:g}", method=method, resolution=resolution, t_end=t_end,
+                    body_force=force, top_speed=0.0, peak_speed=peak, output_every=0.01)
+
+
+def couette(re: float = 0.025, method: str = "fpm", resolution: int = PAPER_RESOLUTION,
+            t_end: float = 0.5) -> CaseSpec:
+    """Section 5.2: the upper plate starts moving at V0 = Re ν / l at t = 0."""
+    speed = re * WATER.nu / CHANNEL_WIDTH
+    return _channel(f"couette_re{re:g}", method=method, resolution=resolution, t_end=t_end,
+                    body_force=0.0, top_speed=speed, peak_speed=speed, output_every=0.01)
+
+
+def cavity(re: float = 1.0, method: str = "fpm", resolution: int = PAPER_RESOLUTION,
+           t_end: float = 0.5) -> CaseSpec:
+    """Section 5.3: lid-driven square cavity, l = 1 mm; 4·(2n+1) − 4 wall particles at spacing dx/2.
+
+    The paper's sound speed "0.1 V_top" would be Mach 10. We take c from Eq. 28 with δ = 1 %
+    and the length scale dx, not l: at the lid corners the velocity jumps across one particle
+    spacing, and with c = 10 V_top (δ = 1 % on l) the corner particles compress by 50 % and the
+    run stops (measured). At the paper's resolution this gives c = 0.063 m/s, M = 0.016.
+    """
+    if resolution < 4:
+        raise ValueError("resolution must be >= 4 (particles across the cavity)")
+    side = CHANNEL_WIDTH
+    lid = re * WATER.nu / side
+    dx = side / resolution
+    n_wall = 2 * resolution + 1  # 81 per side at the paper's 40
+    dt = _scaled_dt(5e-5, resolution)
+    half = 0.5 * dx
+    return CaseSpec(
+        name=f"cavity_re{re:g}",
+        geometry=Geometry(
+            fluid=[FluidBlock(origin=(0.0, 0.0), size=(side, side), counts=(resolution, resolution))],
+            walls=[
+                WallSegment(start=(0.0, 0.0), end=(side, 0.0), count=n_wall, include_ends=True),
+                WallSegment(start=(0.0, half), end=(0.0, side - half), count=n_wall - 2, include_ends=True),
+                WallSegment(start=(side, half), end=(side, side - half), count=n_wall - 2, include_ends=True),
+                WallSegment(start=(0.0, side), end=(side, side), count=n_wall, include_ends=True,
+                            velocity=(lid, 0.0)),
+            ],
+        ),
+        fluid=Fluid(rho0=WATER.rho0, nu=WATER.nu),
+        eos=LinearEOS(sound_speed=SoundSpeedEstimate(density_variation=0.01, velocity_scale=lid, length_scale=dx)),
+        wall_force=RepulsiveForce(strength=(10.0 * lid) ** 2, cutoff=0.5 * dx),
+        discretisation=Discretisation(method=method, h_over_dx=1.1),
+        time=TimeSpec(t_end=t_end, dt=dt),
+        output=OutputSpec(every=max(1, round(0.05 / dt)), fields=["density", "pressure", "kind"]),
+    )
+
+
+PRESETS: dict[str, Callable[..., CaseSpec]] = {
+    "poiseuille": poiseuille,
+    "couette": couette,
+    "cavity": cavity,
+}
+
+
+def preset_names() -> list[str]:
+    return sorted(PRESETS)
+
+
+def preset(name: str, **params) -> CaseSpec:
+    """The spec of a named case with the paper's parameters, overridden by ``params``."""
+    try:
+        make = PRESETS[name]
+    except KeyError:
+        raise ValueError(f"unknown preset {name!r}; choose one of {preset_names()}") from None
+    allowed = inspect.signature(make).parameters
+    unknown = sorted(set(params) - set(allowed))
+    if unknown:
+        raise ValueError(f"preset {name!r} takes {sorted(allowed)}; unknown: {unknown}")
+    return make(**params)
+
+
+def preset_parameters(name: str) -> dict[str, object]:
+    """The parameters of a preset and their defaults."""
+    preset(name)  # validates the name
+    return {k: p.default for k, p in inspect.signature(PRESETS[name]).parameters.items()}

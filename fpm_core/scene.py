@@ -1,0 +1,142 @@
+"""From a case spec to particles: positions, volumes, smoothing lengths and kinds.
+
+Fluid particles come first (indices 0..fluid_count−1), then the fixed virtual wall particles.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .spec import CaseSpec, FluidBlock, MeshFluid, WallSegment
+
+FLUID, WALL, MOVING_WALL = 0, 1, 2
+"""Values of the ``kind`` field."""
+
+
+@dataclass(frozen=True)
+class Scene:
+    x: np.ndarray  # (N, 2) m
+    v: np.ndarray  # (N, 2) m/s; walls keep theirs (prescribed)
+    volume: np.ndarray  # (N,) m², initial lumped volumes
+    h: np.ndarray  # (N,) m
+    kind: np.ndarray  # (N,) int8
+    fluid_count: int
+    spacing: float  # nominal fluid particle spacing dx, m
+    bounds: np.ndarray  # (2, 2) [[xlo, xhi], [ylo, yhi]]: a fluid particle outside has left the domain
+
+    @property
+    def count(self) -> int:
+        return self.x.shape[0]
+
+
+def block_particles(block: FluidBlock) -> tuple[np.ndarray, np.ndarray]:
+    """Particles at the cell centres of the block's grid, volume dx²."""
+    (x0, y0), (lx, ly), (nx, ny) = block.origin, block.size, block.counts
+    dx = lx / nx
+    gx = x0 + (np.arange(nx) + 0.5) * dx
+    gy = y0 + (np.arange(ny) + 0.5) * (ly / ny)
+    x = np.stack(np.meshgrid(gx, gy, indexing="ij"), axis=-1).reshape(-1, 2)
+    return x, np.full(len(x), dx * (ly / ny))
+
+
+def mesh_particles(path: str) -> tuple[np.ndarray, np.ndarray]:
+    """Section 2.1: one particle at each cell centroid of a 2D triangle/quad mesh, volume = cell area."""
+    import meshio
+
+    try:
+        mesh = meshio.read(path)
+    except Exception as exc:  # meshio raises many types for unreadable files
+        raise ValueError(f"cannot read mesh {path!r}: {exc}") from exc
+    centres, areas = [], []
+    for block in mesh.cells:
+        if block.type not in ("triangle", "quad"):
+            continue
+        poly = mesh.points[block.data][:, :, :2]  # (cells, corners, 2)
+        xs, ys = poly[..., 0], poly[..., 1]
+        xn, yn = np.roll(xs, -1, axis=1), np.roll(ys, -1, axis=1)
+        cross = xs * yn - xn * ys
+        area = 0.5 * cross.sum(axis=1)
+        cx = ((xs + xn) * cross).sum(axis=1) / (6.0 * area)
+        cy = ((ys + yn) * cross).sum(axis=1) / (6.0 * area)
+        centres.append(np.column_stack([cx, cy]))
+        areas.append(np.abs(area))
+    if not centres:
+        raise ValueError(f"mesh {path!r} has no triangle or quad cells")
+    area = np.concatenate(areas)
+    if np.any(area <= 0):
+        raise ValueError(f"mesh {path!r} has degenerate (zero-area) cells")
+    return np.concatenate(centres), area
+
+
+def wall_particles(wall: WallSegment) -> tuple[np.ndarray, np.ndarray, float]:
+    start, end = np.asarray(wall.start), np.asarray(wall.end)
+    length = float(np.linalg.norm(end - start))
+    if wall.include_ends:
+        s = np.linspace(0.0, 1.0, wall.count)
+        spacing = length / (wall.count - 1)
+    else:
+        s = (np.arange(wall.count) + 0.5) / wall.count
+        spacing = length / wall.count
+    x = start + s[:, None] * (end - start)
+    vol = wall.volume if wall.volume is not None else spacing * spacing
+    return x, np.full(wall.count, vol), spacing
+
+
+def fluid_count(spec: CaseSpec) -> int:
+    """Number of fluid particles, without building them (a mesh file is read for its cells)."""
+    total = 0
+    for part in spec.geometry.fluid:
+        if isinstance(part, FluidBlock):
+            total += part.counts[0] * part.counts[1]
+        else:
+            total += len(mesh_particles(part.path)[1])
+    return total
+
+
+def nominal_spacing(spec: CaseSpec) -> float:
+    """The fluid spacing dx that sets h = h_over_dx · dx: the first block's, or √(mean cell area)."""
+    first = spec.geometry.fluid[0]
+    if isinstance(first, FluidBlock):
+        return first.spacing
+    return math.sqrt(float(np.mean(mesh_particles(first.path)[1])))
+
+
+def build_scene(spec: CaseSpec) -> Scene:
+    xs, vs, vols = [], [], []
+    for part in spec.geometry.fluid:
+        x, vol = block_particles(part) if isinstance(part, FluidBlock) else mesh_particles(part.path)
+        xs.append(x)
+        vols.append(vol)
+        vs.append(np.broadcast_to(np.asarray(part.velocity, dtype=float), x.shape))
+    n_fluid = sum(len(x) for x in xs)
+    kinds = [np.full(n_fluid, FLUID, dtype=np.int8)]
+    for wall in spec.geometry.walls:
+        x, vol, _ = wall_particles(wall)
+        xs.append(x)
+        vols.append(vol)
+        vs.append(np.broadcast_to(np.asarray(wall.velocity, dtype=float), x.shape))
+        kinds.append(np.full(len(x), MOVING_WALL if any(wall.velocity) else WALL, dtype=np.int8))
+    x = np.concatenate(xs)
+    dx = nominal_spacing(spec)
+    h_over_dx = spec.discretisation.h_over_dx
+    h = np.full(len(x), h_over_dx * dx)
+    if isinstance(spec.geometry.fluid[0], MeshFluid) or len(spec.geometry.fluid) > 1:
+        fluid_vol = np.concatenate(vols)[:n_fluid]
+        h[:n_fluid] = h_over_dx * np.sqrt(fluid_vol)
+        h[n_fluid:] = h[:n_fluid].max()
+    lo, hi = x.min(axis=0), x.max(axis=0)
+    margin = 0.5 * (hi - lo) + 4.0 * h.max()
+    bounds = np.column_stack([lo - margin, hi + margin])
+    return Scene(
+        x=x,
+        v=np.concatenate(vs).copy(),
+        volume=np.concatenate(vols),
+        h=h,
+        kind=np.concatenate(kinds),
+        fluid_count=n_fluid,
+        spacing=dx,
+        bounds=bounds,
+    )

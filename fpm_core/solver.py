@@ -1,0 +1,283 @@
+"""The flow solver: Eq. 20 on the particles of a scene, advanced with the leapfrog of Eqs. 22–24.
+
+Only the terms a case declares are assembled: no viscous pass when ν = 0, no wall force
+without ``wall_force``, no wall-pressure extrapolation without walls.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable
+
+import numba
+import numpy as np
+
+from . import __version__
+from .kernels import SUPPORT, kernel_id
+from .neighbours import Box, _build
+from .operators import DEFAULT_MAX_CONDITION, _apply, _build_operators, method_id
+from .output import Result, ResultWriter
+from .physics import (
+    continuity,
+    momentum,
+    pressure_linear,
+    pressure_tait,
+    repulsive_force,
+    strain_rate,
+    wall_pressure,
+)
+from .scene import FLUID, Scene, build_scene, fluid_count, nominal_spacing
+from .spec import CaseSpec, TaitEOS
+from .timestep import resolve_time_step, sound_speed
+
+MAX_DENSITY_DEVIATION = 0.5
+"""|ρ/ρ0 − 1| beyond this stops the run: the weakly compressible model no longer holds."""
+PROGRESS_INTERVAL_S = 0.25
+PARALLEL_MIN_PARTICLES = 20_000
+"""Below this, one thread: launching a parallel region costs more than it saves (measured)."""
+
+
+@dataclass(frozen=True)
+class Progress:
+    step: int
+    n_steps: int
+    t: float
+    t_end: float
+    wall_s: float
+    eta_s: float | None
+    frames: int
+
+
+@dataclass(frozen=True)
+class CaseSize:
+    particles: int
+    steps: int
+    frames: int
+
+
+class RunError(RuntimeError):
+    """A run that went wrong numerically: names the step, time, reason and particles."""
+
+    def __init__(self, step: int, t: float, reason: str, particles: np.ndarray):
+        self.step, self.t, self.reason = step, t, reason
+        self.particles = np.asarray(particles)[:20].tolist()
+        shown = ", ".join(map(str, self.particles))
+        more = f" (+{len(particles) - 20} more)" if len(particles) > 20 else ""
+        super().__init__(f"step {step} (t = {t:.6g} s): {reason}; particles {shown}{more}")
+
+
+def case_size(spec: CaseSpec) -> CaseSize:
+    """Particle, step and frame counts of a case, without running it."""
+    n_fluid = fluid_count(spec)
+    walls = sum(w.count for w in spec.geometry.walls)
+    dt = resolve_time_step(spec, spec.discretisation.h_over_dx * nominal_spacing(spec))
+    steps = _step_count(spec.time.t_end, dt)
+    return CaseSize(particles=n_fluid + walls, steps=steps, frames=steps // spec.output.every + 1 +
+                    (1 if steps % spec.output.every else 0))
+
+
+def _step_count(t_end: float, dt: float) -> int:
+    return max(1, math.ceil(t_end / dt - 1e-9))
+
+
+class FlowSolver:
+    """State and right-hand side of one case; ``step()`` advances by dt (Eqs. 22–24)."""
+
+    def __init__(self, spec: CaseSpec, scene: Scene, dt: float):
+        self.spec, self.scene, self.dt = spec, scene, dt
+        nf, n = scene.fluid_count, scene.count
+        self.nf = nf
+        self.box = Box.from_periodic(list(spec.geometry.periodic), 2)
+        self.rho0 = spec.fluid.rho0
+        self.c = sound_speed(spec)
+        self.mu = spec.fluid.nu * self.rho0
+        self.body_force = np.asarray(spec.body_force, dtype=np.float64)
+        self.kernel = kernel_id(spec.discretisation.kernel)
+        self.method = method_id(spec.discretisation.method)
+        self.x = self.box.wrap(scene.x)
+        self.v = scene.v.copy()
+        self.rho = np.full(n, self.rho0)
+        self.mass = self.rho0 * scene.volume[:nf]
+        self.volume = scene.volume.copy()
+        self.h = scene.h
+        self.radius = SUPPORT * scene.h
+        self.p = np.zeros(n)
+        self.drho = np.zeros(nf)
+        self.dv = np.zeros((nf, 2))
+        self.step_index = 0
+        self.t = 0.0
+        self._half = None  # (rho, v) at t − dt/2 once started
+        self.condition = np.ones(n)
+        self.status = np.zeros(n, dtype=np.int8)
+        self._neighbours = None
+
+    # -- physics -----------------------------------------------------------------------------
+    def pressure(self, rho: np.ndarray) -> np.ndarray:
+        eos = self.spec.eos
+        if isinstance(eos, TaitEOS):
+            return pressure_tait(rho, self.rho0, self.c, eos.gamma)
+        return pressure_linear(rho, self.c)
+
+    def derivatives(self, x, v, rho):
+        """Dρ/Dt and Dv/Dt of the fluid particles at (x, v, ρ) — Eq. 20 with Eq. 21 nested."""
+        nf, spec = self.nf, self.spec
+        self.volume[:nf] = self.mass / rho[:nf]
+        start, index = _build(x, self.radius, self.box.lo, self.box.length)
+        self._neighbours = (start, index)
+        phi, cmat, offset, self.condition, self.status = _build_operators(
+            x, self.volume, self.h, self.box.length, start, index, self.kernel, self.method,
+            DEFAULT_MAX_CONDITION, True)
+        self.p[:nf] = self.pressure(rho[:nf])
+        if self.scene.count > nf:
+            wall_pressure(x, self.box.length, start, index, phi, nf, self.p, rho, self.body_force,
+                          self.pressure(np.array([self.rho0]))[0])
+        first = _apply(np.column_stack([v, self.p]), start, index, phi, cmat, offset)
+        grad_v, grad_p = first[:, :2, 1:], np.ascontiguousarray(first[:, 2, 1:])
+        continuity(rho, grad_v, nf, self.drho)
+        grad_eps = np.zeros((0, 3, 2))
+        if self.mu > 0.0:
+            eps = np.empty((len(x), 3))
+            strain_rate(np.ascontiguousarray(grad_v), eps)
+            grad_eps = _apply(eps, start, index, phi, cmat, offset)[:, :, 1:]
+        momentum(rho, grad_p, np.ascontiguousarray(grad_eps), self.mu, self.body_force, nf, self.dv)
+        if spec.wall_force is not None:
+            wf = spec.wall_force
+            repulsive_force(x, self.box.length, start, index, nf, wf.strength, wf.cutoff, wf.n1, wf.n2, self.dv)
+        return self.drho, self.dv
+
+    # -- leapfrog (Eqs. 22-24) ---------------------------------------------------------------
+    def predicted(self) -> tuple[np.ndarray, np.ndarray]:
+        """ρ and v at the current time t (Eq. 23); the initial state before the first step."""
+        if self._half is None:
+            return self.rho, self.v
+        rho_half, v_half = self._half
+        rho = self.rho.copy()
+        v = self.v.copy()
+        rho[: self.nf] = rho_half + 0.5 * self.dt * self.drho
+        v[: self.nf] = v_half + 0.5 * self.dt * self.dv
+        return rho, v
+
+    def step(self) -> None:
+        nf, dt = self.nf, self.dt
+        rho, v = self.predicted()
+        drho, dv = self.derivatives(self.x, v, rho)
+        if self._half is None:  # Eq. 22: half-step start
+            rho_half = rho[:nf] + 0.5 * dt * drho
+            v_half = v[:nf] + 0.5 * dt * dv
+        else:  # Eq. 24
+            rho_half = self._half[0] + dt * drho
+            v_half = self._half[1] + dt * dv
+        self._half = (rho_half, v_half)
+        self.x[:nf] += dt * v_half
+        self.x = self.box.wrap(self.x)
+        self.step_index += 1
+        self.t = self.step_index * dt
+
+    # -- measurements ------------------------------------------------------------------------
+    def frame(self, fields) -> dict[str, np.ndarray]:
+        rho, v = self.predicted()
+        data = {"position": self.x.copy(), "velocity": v.copy()}
+        available = {
+            "density": lambda: rho.copy(),
+            "pressure": lambda: np.concatenate([self.pressure(rho[: self.nf]), self.p[self.nf :]]),
+            "kind": lambda: self.scene.kind.copy(),
+            "volume": lambda: self.volume.copy(),
+            "condition": lambda: self.condition.copy(),
+        }
+        for name in fields:
+            data[name] = available[name]()
+        return data
+
+    def diagnostics(self) -> dict[str, float]:
+        rho, v = self.predicted()
+        nf = self.nf
+        speed2 = np.einsum("ij,ij->i", v[:nf], v[:nf])
+        return {
+            "kinetic_energy": float(0.5 * np.dot(self.mass, speed2)),
+            "max_density_deviation": float(np.max(np.abs(rho[:nf] / self.rho0 - 1.0))),
+            "max_speed": float(np.sqrt(speed2.max())),
+            "mach": float(np.sqrt(speed2.max()) / self.c),
+            "fallback_count": float(np.count_nonzero(self.status)),
+        }
+
+    def check(self) -> None:
+        """Raise RunError if the state is no longer physical."""
+        rho, v = self.predicted()
+        nf = self.nf
+        bad = ~(np.isfinite(rho[:nf]) & np.isfinite(v[:nf]).all(axis=1) & np.isfinite(self.x[:nf]).all(axis=1))
+        if bad.any():
+            raise RunError(self.step_index, self.t, "non-finite density, velocity or position", np.flatnonzero(bad))
+        dev = np.abs(rho[:nf] / self.rho0 - 1.0)
+        if dev.max() > MAX_DENSITY_DEVIATION:
+            worst = np.flatnonzero(dev > MAX_DENSITY_DEVIATION)
+            raise RunError(self.step_index, self.t, f"|rho/rho0 - 1| = {dev.max():.3g} exceeds "
+                           f"{MAX_DENSITY_DEVIATION} (time step or sound speed too large for the flow?)", worst)
+        lo, hi = self.scene.bounds[:, 0], self.scene.bounds[:, 1]
+        out = np.flatnonzero(((self.x[:nf] < lo) | (self.x[:nf] > hi)).any(axis=1))
+        if out.size:
+            raise RunError(self.step_index, self.t, "particles left the domain (through a wall?)", out)
+
+
+def run(spec: CaseSpec, out_dir, progress: Callable[[Progress], None] | None = None) -> Result:
+    """Run a case, writing frames to ``out_dir/results.vtkhdf`` (and VTU frames); returns the Result."""
+    wall_start = time.perf_counter()
+    scene = build_scene(spec)
+    threads = numba.get_num_threads()
+    numba.set_num_threads(threads if scene.count >= PARALLEL_MIN_PARTICLES else 1)
+    try:
+        return _run(spec, scene, Path(out_dir), progress, wall_start)
+    finally:
+        numba.set_num_threads(threads)
+
+
+def _run(spec, scene, out_dir, progress, wall_start) -> Result:
+    dt = resolve_time_step(spec, float(scene.h.max()))
+    n_steps = _step_count(spec.time.t_end, dt)
+    solver = FlowSolver(spec, scene, dt)
+    fields = list(spec.output.fields)
+    meta = {"version": __version__, "method": spec.discretisation.method, "dt": dt, "n_steps": n_steps,
+            "particles": scene.count, "fluid_particles": scene.fluid_count, "sound_speed": solver.c,
+            "h": float(scene.h.max()), "status": "running"}
+    writer = ResultWriter(out_dir, spec_json=spec.to_json(), dim=2, fields=fields, vtu=spec.output.vtu,
+                          metadata=meta)
+    last_report = -math.inf
+
+    def report(force=False):
+        nonlocal last_report
+        now = time.perf_counter()
+        if progress is None or (not force and now - last_report < PROGRESS_INTERVAL_S):
+            return
+        last_report = now
+        elapsed = now - wall_start
+        done = solver.step_index
+        eta = elapsed / done * (n_steps - done) if done else None
+        progress(Progress(done, n_steps, solver.t, spec.time.t_end, elapsed, eta, writer.n_frames))
+
+    def write():
+        writer.write_frame(solver.step_index, solver.t, solver.frame(fields), solver.diagnostics())
+
+    try:
+        solver.derivatives(solver.x, solver.v, solver.rho)  # fills pressure etc. for frame 0
+        write()
+        report(force=True)
+        while solver.step_index < n_steps:
+            solver.step()
+            solver.check()
+            if solver.step_index % spec.output.every == 0 or solver.step_index == n_steps:
+                write()
+                report(force=True)
+            else:
+                report()
+    except RunError as err:
+        if writer.n_frames == 0 or solver.step_index % spec.output.every:
+            write()  # the offending state, as the last frame
+        writer.close({"status": "failed", "error": str(err), "wall_s": time.perf_counter() - wall_start})
+        raise
+    except BaseException as err:
+        writer.close({"status": "stopped", "error": repr(err), "wall_s": time.perf_counter() - wall_start})
+        raise
+    writer.close({"status": "ok", "wall_s": time.perf_counter() - wall_start})
+    return Result.open(out_dir)
