@@ -93,6 +93,7 @@ class ResultWriter:
             "created": datetime.now(timezone.utc).isoformat(timespec="seconds"),
             **(metadata or {}),
         }
+        metadata_json = _to_json(self._metadata)
         self._dir = Path(out_dir)
         self._dir.mkdir(parents=True, exist_ok=True)
         self._vtu = vtu
@@ -100,8 +101,10 @@ class ResultWriter:
         if vtu:
             _prepare_frames_dir(self._dir / FRAMES_DIR)
             _write_pvd(self._dir / PVD_NAME, self._pvd_entries)
-        self._file = h5py.File(self._dir / RESULTS_NAME, "w", libver=_LIBVER)
-        _create_layout(self._file, self._fields, self._dim, spec_json, _to_json(self._metadata))
+        # No HDF5 file lock, so that readers (Result, ParaView) can follow a running job, in
+        # this process or another. One output directory takes one writer at a time.
+        self._file = h5py.File(self._dir / RESULTS_NAME, "w", libver=_LIBVER, locking=False)
+        _create_layout(self._file, self._fields, self._dim, spec_json, metadata_json)
         self._file.flush()
         self._n_frames = 0
         self._n_points = 0
@@ -144,7 +147,7 @@ class ResultWriter:
         """The three phases described in the module docstring."""
         frame = self._n_frames
         if frame == 0:
-            self._create_diagnostics(diag)
+            self._create_diagnostics(tuple(diag))
         for path, start, rows in self._frame_rows(step, arrays, diag):
             _put_rows(self._file[path], start, rows)
         self._file.flush()
@@ -188,21 +191,24 @@ class ResultWriter:
 
     def _validated_diagnostics(self, diagnostics: Mapping[str, float]) -> dict[str, float]:
         if self._diagnostic_names is None:
-            for name in diagnostics:
+            names = tuple(diagnostics)
+            for name in names:
                 _check_h5_name(name, "diagnostic")
-            self._diagnostic_names = tuple(diagnostics)
-        elif set(diagnostics) != set(self._diagnostic_names):
-            missing = sorted(set(self._diagnostic_names) - set(diagnostics))
-            extra = sorted(set(diagnostics) - set(self._diagnostic_names))
-            raise ValueError(
-                f"diagnostics must have the first frame's names: missing {missing}, unexpected {extra}"
-            )
-        return {name: _real_scalar(diagnostics[name], f"diagnostic {name!r}") for name in self._diagnostic_names}
+        else:
+            names = self._diagnostic_names
+            if set(diagnostics) != set(names):
+                missing = sorted(set(names) - set(diagnostics))
+                extra = sorted(set(diagnostics) - set(names))
+                raise ValueError(
+                    f"diagnostics must have the first frame's names: missing {missing}, unexpected {extra}"
+                )
+        return {name: _real_scalar(diagnostics[name], f"diagnostic {name!r}") for name in names}
 
-    def _create_diagnostics(self, names: Sequence[str]) -> None:
+    def _create_diagnostics(self, names: tuple[str, ...]) -> None:
         group = self._file["fpmflow/diagnostics"]
         for name in names:
             _create_appendable(group, name, np.float64, chunk=_FRAME_CHUNK)
+        self._diagnostic_names = names
 
     def _frame_rows(
         self, step: int, arrays: Mapping[str, np.ndarray], diag: Mapping[str, float]
@@ -337,7 +343,7 @@ class Result:
 
 
 def _open_read(path: Path) -> h5py.File:
-    # No file lock: the writer holds one for as long as it runs.
+    # Same locking setting as the writer: HDF5 refuses to mix them on one file in one process.
     return h5py.File(path, "r", locking=False)
 
 
@@ -356,8 +362,10 @@ def _create_layout(f: h5py.File, fields: tuple[str, ...], dim: int, spec_json: s
         group = root.create_group(topology)
         for name in ("NumberOfCells", "NumberOfConnectivityIds"):
             _create_appendable(group, name, np.int64, chunk=_FRAME_CHUNK)
-        for name in ("Offsets", "Connectivity"):
-            _create_appendable(group, name, np.int64)
+        # Only vertices are used: the other topologies hold one Offsets entry per frame.
+        offsets_chunk = _PARTICLE_CHUNK if topology == "Vertices" else _FRAME_CHUNK
+        _create_appendable(group, "Offsets", np.int64, chunk=offsets_chunk)
+        _create_appendable(group, "Connectivity", np.int64)
     point_data = root.create_group("PointData")
     _create_appendable(point_data, "velocity", np.float64, width=3)
     for name in fields:

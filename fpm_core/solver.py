@@ -256,8 +256,11 @@ def _run(spec, scene, out_dir, progress, wall_start) -> Result:
         eta = elapsed / done * (n_steps - done) if done else None
         progress(Progress(done, n_steps, solver.t, spec.time.t_end, elapsed, eta, writer.n_frames))
 
+    written = []
+
     def write():
         writer.write_frame(solver.step_index, solver.t, solver.frame(fields), solver.diagnostics())
+        written.append(solver.step_index)
 
     try:
         solver.derivatives(solver.x, solver.v, solver.rho)  # fills pressure etc. for frame 0
@@ -272,7 +275,7 @@ def _run(spec, scene, out_dir, progress, wall_start) -> Result:
             else:
                 report()
     except RunError as err:
-        if writer.n_frames == 0 or solver.step_index % spec.output.every:
+        if not written or written[-1] != solver.step_index:
             write()  # the offending state, as the last frame
         writer.close({"status": "failed", "error": str(err), "wall_s": time.perf_counter() - wall_start})
         raise

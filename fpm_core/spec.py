@@ -13,10 +13,12 @@ from typing import Annotated, Literal
 from pydantic import (
     BaseModel,
     ConfigDict,
+    Discriminator,
     Field,
     NonNegativeFloat,
     PositiveFloat,
     PositiveInt,
+    Tag,
     model_validator,
 )
 
@@ -86,8 +88,20 @@ class WallSegment(_Model):
         return self
 
 
+def _fluid_kind(value) -> str:
+    if isinstance(value, dict):
+        return value.get("kind", "block")
+    return getattr(value, "kind", "block")
+
+
+FluidPart = Annotated[
+    Annotated[FluidBlock, Tag("block")] | Annotated[MeshFluid, Tag("mesh")],
+    Discriminator(_fluid_kind),
+]
+
+
 class Geometry(_Model):
-    fluid: list[Annotated[FluidBlock | MeshFluid, Field(discriminator="kind")]] = Field(min_length=1)
+    fluid: list[FluidPart] = Field(min_length=1)
     walls: list[WallSegment] = []
     periodic: tuple[Interval | None, Interval | None] = (None, None)
     """Per axis: ``None`` or the periodic interval ``(lo, hi)`` (Section 5.1)."""

@@ -1,0 +1,89 @@
+"""Equations of Sections 3–4 (Eqs. 19–21, 25–28) and the time-step rules, one by one."""
+
+import math
+
+import numpy as np
+import pytest
+
+from fpm_core import physics
+from fpm_core.timestep import resolve_time_step, sound_speed, time_step_limits
+from fpm_core.presets import poiseuille
+from fpm_core.spec import SoundSpeedEstimate
+
+
+def test_linear_eos_eq26():
+    rho = np.array([990.0, 1000.0, 1010.0])
+    np.testing.assert_allclose(physics.pressure_linear(rho, 2.0), 4.0 * rho)
+
+
+def test_tait_eos_eq25():
+    rho = np.array([1000.0, 1010.0])
+    c, gamma = 50.0, 7.0
+    b = 1000.0 * c**2 / gamma
+    np.testing.assert_allclose(physics.pressure_tait(rho, 1000.0, c, gamma), [0.0, b * (1.01**7 - 1)])
+
+
+def test_sound_speed_eq28_takes_the_largest_term():
+    # V²/δ = 1e-4, νV/(δL) = 1e-6·1e-3/(0.01·1e-3) = 1e-4·1, FL/δ = 8e-4·1e-3/0.01 = 8e-5
+    assert physics.sound_speed_estimate(0.01, 1e-3, 1e-3, 1e-6, 8e-4) == pytest.approx(math.sqrt(1e-4))
+    assert physics.sound_speed_estimate(0.01, 1e-3, 1e-5, 1e-6, 0.0) == pytest.approx(math.sqrt(1e-2))
+
+
+def test_strain_rate_eq19():
+    grad_v = np.zeros((1, 2, 2))
+    grad_v[0] = [[1.0, 2.0], [3.0, -4.0]]  # [β, α] = ∂v^β/∂x^α
+    out = np.empty((1, 3))
+    physics.strain_rate(grad_v, out)
+    div = 1.0 - 4.0
+    np.testing.assert_allclose(out[0], [2 * 1.0 - 2 / 3 * div, 2.0 + 3.0, 2 * -4.0 - 2 / 3 * div])
+
+
+def test_continuity_and_momentum_eq20():
+    rho = np.array([1000.0, 1000.0])
+    grad_v = np.array([[[0.1, 0.0], [0.0, 0.2]], [[0.0, 0.0], [0.0, 0.0]]])
+    drho = np.zeros(1)
+    physics.continuity(rho, grad_v, 1, drho)  # only the first (fluid) particle
+    assert drho[0] == pytest.approx(-1000.0 * 0.3)
+    grad_p = np.array([[10.0, -20.0], [0.0, 0.0]])
+    grad_eps = np.zeros((2, 3, 2))
+    grad_eps[0, 0, 0] = 1.0  # ∂ε^xx/∂x
+    grad_eps[0, 1, 1] = 2.0  # ∂ε^xy/∂y
+    grad_eps[0, 1, 0] = 3.0  # ∂ε^xy/∂x
+    grad_eps[0, 2, 1] = 4.0  # ∂ε^yy/∂y
+    dv = np.zeros((1, 2))
+    mu = 1e-3
+    physics.momentum(rho, grad_p, grad_eps, mu, np.array([0.5, -9.81]), 1, dv)
+    np.testing.assert_allclose(dv[0], [-10.0 / 1000 + mu / 1000 * 3.0 + 0.5, 20.0 / 1000 + mu / 1000 * 7.0 - 9.81])
+
+
+def test_repulsive_force_only_inside_cutoff_and_along_centreline():
+    x = np.array([[0.0, 0.9], [0.0, 2.0], [0.0, 0.0]])  # fluid, fluid, wall
+    start = np.array([0, 1, 1, 1])
+    index = np.array([2], dtype=np.int32)
+    out = np.zeros((2, 2))
+    physics.repulsive_force(x, np.zeros(2), start, index, 2, 1.0, 1.0, 12, 4, out)
+    q = 1.0 / 0.9
+    assert out[0, 0] == 0.0 and out[0, 1] == pytest.approx((q**12 - q**4) * 0.9 / 0.81)
+    assert np.all(out[1] == 0.0)
+
+
+def test_time_step_limits_and_refusal():
+    spec = poiseuille(resolution=40)
+    h = 1.1 * 1e-3 / 40
+    limits = time_step_limits(spec, h)
+    assert limits.viscous == pytest.approx(0.125 * h * h / 1e-6)
+    assert limits.acoustic == pytest.approx(0.25 * h / 2.5e-4)
+    assert limits.body_force == pytest.approx(0.25 * math.sqrt(h / 2e-4))
+    assert resolve_time_step(spec, h) == 1e-4  # the paper's dt is inside the measured limit
+    too_big = spec.model_copy(update={"time": spec.time.model_copy(update={"dt": 1e-2})})
+    with pytest.raises(ValueError, match="viscous stability limit"):
+        resolve_time_step(too_big, h)
+    auto = spec.model_copy(update={"time": spec.time.model_copy(update={"dt": "auto"})})
+    assert resolve_time_step(auto, h) == pytest.approx(limits.smallest[1])
+
+
+def test_sound_speed_from_density_variation():
+    spec = poiseuille()
+    est = spec.model_copy(update={"eos": spec.eos.model_copy(update={"sound_speed": SoundSpeedEstimate(
+        density_variation=0.01, velocity_scale=2.5e-5, length_scale=1e-3)})})
+    assert sound_speed(est) == pytest.approx(math.sqrt(max(2.5e-5**2, 1e-6 * 2.5e-5 / 1e-3, 2e-4 * 1e-3) / 0.01))

@@ -1,0 +1,88 @@
+"""The solver's machinery: leapfrog (Eqs. 22–24), only declared terms, mesh particles, errors."""
+
+import numpy as np
+import pytest
+
+import fpm_core
+from fpm_core import solver as solver_module
+from fpm_core.scene import build_scene, mesh_particles
+from fpm_core.spec import CaseSpec
+
+
+def single_particle(**update) -> CaseSpec:
+    tree = {
+        "geometry": {"fluid": [{"origin": [0.0, 0.0], "size": [0.1, 0.1], "counts": [1, 1]}]},
+        "fluid": {"rho0": 1000.0},
+        "eos": {"kind": "tait", "sound_speed": 10.0},
+        "body_force": [0.0, -9.81],
+        "time": {"t_end": 0.2, "dt": 1e-3},
+        "output": {"every": 50, "fields": [], "vtu": False},
+    }
+    tree.update(update)
+    return CaseSpec.model_validate(tree)
+
+
+def test_isolated_particle_falls_exactly_half_g_t_squared(tmp_path):
+    # one particle, no neighbours: FPM's matrix is singular (fallback, no NaN) and the
+    # leapfrog of Eqs. 22-24 integrates constant acceleration exactly
+    result = fpm_core.run(single_particle(), tmp_path)
+    assert result.n_frames == 5
+    for i, t in enumerate(result.times):
+        frame = result.frame(i)
+        assert frame["position"][0, 1] == pytest.approx(0.05 - 0.5 * 9.81 * t * t, abs=1e-12)
+        assert frame["velocity"][0, 1] == pytest.approx(-9.81 * t, abs=1e-12)
+    assert set(result.frame(0)) == {"position", "velocity"}  # only the fields asked for
+    assert result.diagnostics["fallback_count"][-1] == 1
+
+
+def test_only_declared_terms_are_assembled(tmp_path, monkeypatch):
+    def forbidden(*args):
+        raise AssertionError("a term the scene did not declare was computed")
+
+    for name in ("strain_rate", "wall_pressure", "repulsive_force"):
+        monkeypatch.setattr(solver_module, name, forbidden)
+    fpm_core.run(single_particle(), tmp_path)  # inviscid, no walls
+
+
+def test_fixed_dt_above_stability_limit_is_refused(tmp_path):
+    with pytest.raises(ValueError, match="acoustic stability limit"):
+        fpm_core.run(single_particle(time={"t_end": 1.0, "dt": 0.5}), tmp_path)
+
+
+def test_run_error_names_step_time_reason_and_keeps_frames(tmp_path):
+    # a fluid column released inside a tiny domain box: it falls out of the domain
+    spec = single_particle(time={"t_end": 5.0, "dt": 1e-3}, output={"every": 100, "fields": [], "vtu": False})
+    with pytest.raises(fpm_core.RunError, match=r"step \d+ \(t = .* s\): particles left the domain") as err:
+        fpm_core.run(spec, tmp_path)
+    assert err.value.particles == [0]
+    result = fpm_core.Result.open(tmp_path)
+    assert result.n_frames >= 2 and result.metadata["status"] == "failed"
+    assert result.steps[-1] == err.value.step  # the offending state is the last frame
+
+
+def test_progress_is_reported_and_can_stop_a_run(tmp_path):
+    seen = []
+
+    def progress(p):
+        seen.append(p)
+        if p.step >= 100:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        fpm_core.run(single_particle(time={"t_end": 1.0, "dt": 1e-3}), tmp_path, progress=progress)
+    assert seen[0].step == 0 and seen[-1].step >= 100 and seen[-1].n_steps == 1000
+    assert fpm_core.Result.open(tmp_path).n_frames >= 2
+
+
+def test_mesh_particles_at_cell_centres_with_cell_areas(tmp_path):
+    meshio = pytest.importorskip("meshio")
+    points = np.array([[0, 0], [1, 0], [2, 0], [0, 1], [1, 1], [2, 1]], dtype=float)
+    cells = [("quad", np.array([[0, 1, 4, 3]])), ("triangle", np.array([[1, 2, 5], [1, 5, 4]]))]
+    path = tmp_path / "m.vtu"
+    meshio.write(path, meshio.Mesh(np.column_stack([points, np.zeros(6)]), cells))
+    x, area = mesh_particles(str(path))
+    np.testing.assert_allclose(x, [[0.5, 0.5], [5 / 3, 1 / 3], [4 / 3, 2 / 3]])
+    np.testing.assert_allclose(area, [1.0, 0.5, 0.5])
+    spec = single_particle(geometry={"fluid": [{"kind": "mesh", "path": str(path)}]})
+    scene = build_scene(spec)
+    assert scene.fluid_count == 3 and np.allclose(scene.volume, [1.0, 0.5, 0.5])

@@ -1,0 +1,64 @@
+"""Case specs are data: validated up front, settings that do not apply are rejected."""
+
+import json
+import math
+
+import pytest
+from pydantic import ValidationError
+
+from fpm_core import CaseSpec, case_size, preset, preset_names
+
+
+def test_presets_round_trip_through_json():
+    for name in preset_names():
+        spec = preset(name)
+        again = CaseSpec.model_validate(json.loads(spec.to_json()))
+        assert again == spec
+
+
+def test_paper_parameters_of_the_presets():
+    p = preset("poiseuille", re=0.1)
+    assert p.body_force == pytest.approx((8e-4, 0.0)) and p.eos.sound_speed == pytest.approx(1e-3)
+    assert p.time.dt == 1e-4 and p.discretisation.h_over_dx == 1.1
+    size = case_size(p)
+    assert size.particles == 20 * 40 + 2 * 20 and size.steps == 5000
+    cav = preset("cavity")
+    assert case_size(cav).particles == 1600 + 320
+    c = preset("couette", re=0.025)
+    assert c.geometry.walls[1].velocity == pytest.approx((2.5e-5, 0.0))
+
+
+def test_unknown_fields_and_inapplicable_settings_are_rejected():
+    tree = preset("couette").model_dump(mode="json")
+    tree["fluid"]["viscosity"] = 1.0
+    with pytest.raises(ValidationError, match="Extra inputs"):
+        CaseSpec.model_validate(tree)
+    tree = preset("couette").model_dump(mode="json")
+    tree["geometry"]["walls"] = []
+    with pytest.raises(ValidationError, match="no walls"):
+        CaseSpec.model_validate(tree)
+
+
+@pytest.mark.parametrize("path,value,message", [
+    (("body_force",), [math.nan, 0.0], "finite"),
+    (("fluid", "rho0"), -1.0, "greater than 0"),
+    (("geometry", "fluid", 0, "counts"), [0, 4], "greater than 0"),
+    (("output", "fields"), ["density", "density"], "twice"),
+    (("output", "fields"), ["vorticity"], "Input should be"),
+    (("discretisation", "method"), "mps", "Input should be"),
+])
+def test_bad_values_name_the_field(path, value, message):
+    tree = preset("poiseuille").model_dump(mode="json")
+    node = tree
+    for k in path[:-1]:
+        node = node[k]
+    node[path[-1]] = value
+    with pytest.raises(ValidationError, match=message):
+        CaseSpec.model_validate(tree)
+
+
+def test_preset_rejects_unknown_names_and_parameters():
+    with pytest.raises(ValueError, match="unknown preset"):
+        preset("dam")
+    with pytest.raises(ValueError, match="unknown: \\['reynolds'\\]"):
+        preset("poiseuille", reynolds=1)
