@@ -109,6 +109,13 @@ def _cmd_preset(args) -> int:
     return 0
 
 
+def _cmd_validate(args) -> int:
+    from .validation import write_report
+
+    print(f"report written to {write_report(args.out)}")
+    return 0
+
+
 def _cmd_serve(args) -> int:
     from service import serve  # the one place fpm_core reaches the service: starting it
 
@@ -135,6 +142,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("name", choices=preset_names())
     p.add_argument("params", nargs="*", metavar="KEY=VALUE")
     p.set_defaults(func=_cmd_preset)
+
+    p = sub.add_parser("validate", help="run the paper's validation cases, write a Markdown report with plots")
+    p.add_argument("--out", required=True, type=Path)
+    p.set_defaults(func=_cmd_validate)
 
     p = sub.add_parser("serve", help="start the job service (needs the 'service' extra)")
     p.add_argument("--host", default=None)

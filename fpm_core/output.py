@@ -89,7 +89,7 @@ class ResultWriter:
         _checked_json_object(spec_json)
         self._metadata = {
             "status": "running",
-            "fpmflow_version": _package_version(),
+            "version": _package_version(),
             "created": datetime.now(timezone.utc).isoformat(timespec="seconds"),
             **(metadata or {}),
         }

@@ -1,0 +1,214 @@
+"""Measured accuracy against independent references (Figs. 3–7 of the paper).
+
+Errors are maxima over fluid particles (channel flows) or centreline points (cavity), as a
+fraction of the velocity scale: the steady peak F l²/(8ν) for Poiseuille, the plate speed
+V0 for Couette, the lid speed for the cavity. Channel results are compared with the Morris
+et al. (1997) series *at the same time* (at 0.5 s the flow is still ~0.7 % from steady).
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .operators import probe
+from .output import Result
+from .presets import preset
+from .references import CAVITY_PROFILES, cavity_reference, couette_series, poiseuille_series
+from .solver import run
+from .spec import CaseSpec
+
+CHANNEL_TIMES = (0.01, 0.1, 0.5)
+
+
+@dataclass(frozen=True)
+class ProfileError:
+    case: str
+    method: str
+    resolution: int
+    t: float
+    max_error: float  # fraction of the velocity scale
+    rms_error: float
+    wall_s: float
+    particles: int
+    steps: int
+
+
+def _channel(spec: CaseSpec):
+    walls = spec.geometry.walls
+    width = walls[1].start[1] - walls[0].start[1]
+    return width, spec.fluid.nu, spec.body_force[0], walls[1].velocity[0]
+
+
+def channel_reference(spec: CaseSpec, y: np.ndarray, t: float) -> tuple[np.ndarray, float]:
+    """Series solution u(y, t) for a Poiseuille or Couette spec, and its velocity scale."""
+    width, nu, force, top = _channel(spec)
+    if force:
+        return poiseuille_series(y, t, force=force, nu=nu, width=width), force * width**2 / (8.0 * nu)
+    return couette_series(y, t, wall_speed=top, nu=nu, width=width), top
+
+
+def frame_at(result: Result, t: float) -> int:
+    i = int(np.argmin(np.abs(result.times - t)))
+    if not np.isclose(result.times[i], t, rtol=1e-6, atol=1e-12):
+        raise ValueError(f"no frame at t = {t} s (nearest {result.times[i]})")
+    return i
+
+
+def channel_errors(result: Result, spec: CaseSpec, times=CHANNEL_TIMES) -> list[tuple[float, float, float]]:
+    """(t, max error, RMS error) of u over the fluid particles against the series, per time."""
+    out = []
+    for t in times:
+        frame = result.frame(frame_at(result, t))
+        fluid = frame["kind"] == 0
+        y, u = frame["position"][fluid, 1], frame["velocity"][fluid, 0]
+        ref, scale = channel_reference(spec, y, t)
+        err = np.abs(u - ref) / scale
+        out.append((t, float(err.max()), float(np.sqrt(np.mean(err**2)))))
+    return out
+
+
+def _cavity(spec: CaseSpec) -> tuple[float, float, float]:
+    """Side, lid speed and Reynolds number of a cavity spec (bottom wall first, lid last)."""
+    side = spec.geometry.walls[0].end[0] - spec.geometry.walls[0].start[0]
+    lid = spec.geometry.walls[-1].velocity[0]
+    return side, lid, round(lid * side / spec.fluid.nu, 6)
+
+
+def cavity_profiles(result: Result, spec: CaseSpec, i: int = -1) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """Our centreline profiles at frame i, probed with FPM at the reference coordinates."""
+    side, lid, re = _cavity(spec)
+    frame = result.frame(i)
+    h = spec.discretisation.h_over_dx * side / spec.geometry.fluid[0].counts[0]
+    out = {}
+    for component, profile in enumerate(CAVITY_PROFILES):
+        coord, _ = cavity_reference(re, profile)
+        inner = (coord > 0.0) & (coord < 1.0)
+        c = coord[inner]
+        pts = np.column_stack([np.full_like(c, 0.5), c]) if component == 0 else np.column_stack([c, np.full_like(c, 0.5)])
+        value, _ = probe(frame["position"], frame["volume"], frame["velocity"][:, component], h, pts * side)
+        out[profile] = (c, value / lid)
+    return out
+
+
+def cavity_errors(result: Result, spec: CaseSpec, i: int = -1) -> dict[str, float]:
+    """Max deviation (fraction of the lid speed) of each centreline profile from the FD reference."""
+    re = _cavity(spec)[2]
+    errors = {}
+    for profile, (coord, ours) in cavity_profiles(result, spec, i).items():
+        ref_c, ref_v = cavity_reference(re, profile)
+        errors[profile] = float(np.max(np.abs(ours - np.interp(coord, ref_c, ref_v))))
+    return errors
+
+
+def run_measured(spec: CaseSpec, out_dir: Path) -> tuple[Result, float]:
+    start = time.perf_counter()
+    result = run(spec, out_dir)
+    return result, time.perf_counter() - start
+
+
+def channel_case(case: str, re: float, method: str, resolution: int, out_dir: Path, t_end: float = 0.5):
+    """Run a Poiseuille/Couette case and measure it at 0.01, 0.1 and 0.5 s."""
+    spec = preset(case, re=re, method=method, resolution=resolution, t_end=t_end)
+    spec = spec.model_copy(update={"output": spec.output.model_copy(update={"vtu": False})})
+    result, wall = run_measured(spec, out_dir)
+    times = [t for t in CHANNEL_TIMES if t <= t_end + 1e-12]
+    n_steps = int(result.metadata["n_steps"])
+    rows = [ProfileError(f"{case} Re {re:g}", method, resolution, t, e_max, e_rms, wall,
+                         int(result.metadata["particles"]), n_steps)
+            for t, e_max, e_rms in channel_errors(result, spec, times)]
+    return spec, result, rows
+
+
+def cavity_case(method: str, resolution: int, out_dir: Path, re: float = 1.0, t_end: float | None = None):
+    params = {"re": re, "method": method, "resolution": resolution}
+    if t_end is not None:
+        params["t_end"] = t_end
+    spec = preset("cavity", **params)
+    spec = spec.model_copy(update={"output": spec.output.model_copy(
+        update={"vtu": False, "fields": ["density", "pressure", "kind", "volume"]})})
+    result, wall = run_measured(spec, out_dir)
+    errors = cavity_errors(result, spec)
+    row = ProfileError(f"cavity Re {re:g}", method, resolution, float(result.times[-1]), max(errors.values()),
+                       float("nan"), wall, int(result.metadata["particles"]), int(result.metadata["n_steps"]))
+    return spec, result, row, errors
+
+
+def write_report(out_dir: Path, resolutions=(10, 20, 40, 80), methods=("fpm", "sph")) -> Path:
+    """Run the validation cases and write ``summary.md`` with PNG plots in the style of Figs. 3–7."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    rows: list[ProfileError] = []
+    lines = ["# fpmflow validation report", "",
+             "Errors: max over fluid particles, as % of the peak velocity (Poiseuille), plate speed (Couette) "
+             "or lid speed (cavity); references: Morris et al. (1997) series at the same time, "
+             "`cavity_fd_reference.csv` (grid-converged FD).", ""]
+    for fig, (case, re) in enumerate([("poiseuille", 0.025), ("poiseuille", 0.1), ("couette", 0.025),
+                                      ("couette", 0.1)], start=3):
+        fig_ax = plt.subplots(figsize=(6, 4.5))
+        ax = fig_ax[1]
+        for method, marker in zip(methods, "os^"):
+            spec, result, case_rows = channel_case(case, re, method, 40, out_dir / f"{case}_re{re:g}_{method}")
+            rows += case_rows
+            for t in CHANNEL_TIMES:
+                frame = result.frame(frame_at(result, t))
+                fluid = frame["kind"] == 0
+                y, u = frame["position"][fluid, 1], frame["velocity"][fluid, 0]
+                ax.plot(u * 1e3, y * 1e3, marker, ms=3, mfc="none", label=f"{method.upper()} t = {t:g} s")
+        yy = np.linspace(0, 1e-3, 201)
+        for t in CHANNEL_TIMES:
+            ref, _ = channel_reference(spec, yy, t)
+            ax.plot(ref * 1e3, yy * 1e3, "k-", lw=1)
+        ax.set_xlabel("u (mm/s)")
+        ax.set_ylabel("y (mm)")
+        ax.set_title(f"Fig. {fig}: {case} Re {re:g} (lines: series)")
+        ax.legend(fontsize=7)
+        fig_ax[0].tight_layout()
+        fig_ax[0].savefig(out_dir / f"fig{fig}_{case}_re{re:g}.png", dpi=100)
+        plt.close(fig_ax[0])
+    fig, axes = plt.subplots(1, 2, figsize=(10, 4.5))
+    for method, marker in zip(methods + ("cspm",), "os^"):
+        spec, result, row, errors = cavity_case(method, 40, out_dir / f"cavity_{method}")
+        rows.append(row)
+        for ax, (profile, (coord, value)) in zip(axes, cavity_profiles(result, spec).items()):
+            ax.plot(coord, value, marker, ms=3, mfc="none", label=method.upper())
+    for ax, profile in zip(axes, CAVITY_PROFILES):
+        c, v = cavity_reference(1.0, profile)
+        ax.plot(c, v, "k-", lw=1, label="FD reference")
+        ax.set_title(f"Fig. 7: {profile.replace('_', ' ')}")
+        ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(out_dir / "fig7_cavity.png", dpi=100)
+    plt.close(fig)
+    convergence = {}
+    for method in methods:
+        errs = []
+        for n in resolutions:
+            _, _, case_rows = channel_case("poiseuille", 0.1, method, n, out_dir / f"conv_{method}_{n}")
+            errs.append(case_rows[-1].max_error)
+            rows.append(case_rows[-1])
+        convergence[method] = errs
+    lines += ["| case | method | particles across | t (s) | max error % | RMS % | wall s |",
+              "|---|---|---|---|---|---|---|"]
+    for r in rows:
+        lines.append(f"| {r.case} | {r.method} | {r.resolution} | {r.t:g} | {100 * r.max_error:.3f} | "
+                     f"{100 * r.rms_error:.3f} | {r.wall_s:.1f} |")
+    lines += ["", "## Convergence (Poiseuille Re 0.1, t = 0.5 s)", "",
+              "| method | " + " | ".join(map(str, resolutions)) + " | observed order |",
+              "|---|" + "---|" * (len(resolutions) + 1)]
+    for method, errs in convergence.items():
+        order = np.polyfit(np.log(1.0 / np.array(resolutions)), np.log(errs), 1)[0]
+        lines.append(f"| {method} | " + " | ".join(f"{100 * e:.3f} %" for e in errs) + f" | {order:.2f} |")
+    lines += ["", *(f"![{p.stem}]({p.name})" for p in sorted(out_dir.glob("fig*.png")))]
+    (out_dir / "summary.md").write_text("\n".join(lines) + "\n")
+    (out_dir / "errors.json").write_text(json.dumps([asdict(r) for r in rows], indent=1))
+    return out_dir / "summary.md"
