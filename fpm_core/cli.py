@@ -116,6 +116,18 @@ def _cmd_validate(args) -> int:
     return 0
 
 
+def _cmd_bench(args) -> int:
+    from .bench import bench
+
+    row = bench(args.case, args.method, args.resolution, args.steps, args.threads)
+    if not args.json:
+        print(f"{row['case']} {row['method']}: {row['particles']:,} particles, {row['steps']} steps on "
+              f"{row['threads']} thread(s): {row['wall_s']:.3f} s = {row['particle_steps_per_s'] / 1e6:.3f} M "
+              f"particle-steps/s (set-up {row['setup_s']:.2f} s, warm-up {row['warmup_s']:.2f} s)")
+    print(json.dumps(row) if args.json else "", end="\n" if args.json else "")
+    return 0
+
+
 def _cmd_serve(args) -> int:
     from service import serve  # the one place fpm_core reaches the service: starting it
 
@@ -146,6 +158,15 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("validate", help="run the paper's validation cases, write a Markdown report with plots")
     p.add_argument("--out", required=True, type=Path)
     p.set_defaults(func=_cmd_validate)
+
+    p = sub.add_parser("bench", help="time full solver steps of a preset")
+    p.add_argument("--case", required=True, choices=preset_names())
+    p.add_argument("--method", default="fpm", choices=["fpm", "cspm", "sph"])
+    p.add_argument("--resolution", type=int, required=True)
+    p.add_argument("--steps", type=int, default=100)
+    p.add_argument("--threads", type=int, default=None)
+    p.add_argument("--json", action="store_true", help="last line: one JSON object")
+    p.set_defaults(func=_cmd_bench)
 
     p = sub.add_parser("serve", help="start the job service (needs the 'service' extra)")
     p.add_argument("--host", default=None)

@@ -65,6 +65,22 @@ def _dw_dr(kernel: int, dim: int, r: float, h: float) -> float:
     return -5.0 * a * q * t * t * t
 
 
+@njit(cache=True, inline="always")
+def _w_and_dw(kernel: int, dim: int, q: float, a: float, inv_h: float):
+    """(W, dW/dr) at q = r/h with a = _normalisation(kernel, dim, h): one evaluation for both."""
+    if q >= 2.0:
+        return 0.0, 0.0
+    if kernel == 0:
+        if q < 1.0:
+            return a * (2.0 / 3.0 - q * q + 0.5 * q * q * q), a * inv_h * (-2.0 * q + 1.5 * q * q)
+        t = 2.0 - q
+        return a * t * t * t / 6.0, -0.5 * a * inv_h * t * t
+    t = 1.0 - 0.5 * q
+    if dim == 1:
+        return a * t * t * t * (1.5 * q + 1.0), -3.0 * a * inv_h * q * t * t
+    return a * t * t * t * t * (2.0 * q + 1.0), -5.0 * a * inv_h * q * t * t * t
+
+
 @njit(cache=True)
 def _w_array(kernel, dim, r, h):
     out = np.empty(r.shape[0])

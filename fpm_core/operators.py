@@ -27,7 +27,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit, prange
 
-from .kernels import SUPPORT, _dw_dr, _w, kernel_id
+from .kernels import SUPPORT, _normalisation, _w_and_dw, kernel_id
 from .neighbours import Box, Neighbours, check_points, find_neighbours
 
 METHODS = {"sph": 0, "cspm": 1, "fpm": 2}
@@ -87,35 +87,83 @@ def _invert(a, n, inv, work):
 
 
 @njit(cache=True, inline="always")
-def _basis_and_moments(i, x, vol, h, length, start, index, kernel, phi, a):
-    """Fill phi[k] = [W, ∇_i W]·ΔV_j for i's neighbours and the moment matrix a (Eq. 9)."""
+def _basis_and_moments(i, x, vol, h, length, start, index, kernel, phi, base, a, dx):
+    """Fill phi[k − base] = [W, ∇_i W]·ΔV_j for i's neighbours k and the moment matrix a (Eq. 9)."""
     dim = x.shape[1]
     m = dim + 1
     for r in range(m):
         for c in range(m):
             a[r, c] = 0.0
-    a[0, 0] = _w(kernel, dim, 0.0, h[i]) * vol[i]
-    dx = np.empty(3)
+    hi = h[i]
+    inv_h = 1.0 / hi
+    norm = _normalisation(kernel, dim, hi)
+    a[0, 0] = _w_and_dw(kernel, dim, 0.0, norm, inv_h)[0] * vol[i]
     for k in range(start[i], start[i + 1]):
         j = index[k]
         r2 = 0.0
         for q in range(dim):
             d = x[j, q] - x[i, q]
             if length[q] > 0.0:
-                d -= length[q] * np.floor(d / length[q] + 0.5)
+                d -= length[q] * np.floor(d * (1.0 / length[q]) + 0.5)
             dx[q] = d
             r2 += d * d
         r = np.sqrt(r2)
-        wv = _w(kernel, dim, r, h[i]) * vol[j]
-        gv = -_dw_dr(kernel, dim, r, h[i]) * vol[j] / r if r > 0.0 else 0.0
-        phi[k, 0] = wv
+        w, dw = _w_and_dw(kernel, dim, r * inv_h, norm, inv_h)
+        row = k - base
+        phi[row, 0] = w * vol[j]
+        gv = -dw * vol[j] / r if r > 0.0 else 0.0
         for q in range(dim):
-            phi[k, 1 + q] = gv * dx[q]
+            phi[row, 1 + q] = gv * dx[q]
         for mm in range(m):
-            pm = phi[k, mm]
+            pm = phi[row, mm]
             a[mm, 0] += pm
             for q in range(dim):
                 a[mm, 1 + q] += pm * dx[q]
+
+
+@njit(cache=True, inline="always")
+def _factor(a, hi, method, max_cond, sph_difference, cmat, offset, s, inv, work):
+    """C_i and o_i of one particle from its moment matrix a; returns (condition, status)."""
+    m = a.shape[0]
+    dim = m - 1
+    for r in range(m):
+        offset[r] = 0.0
+        for c in range(m):
+            cmat[r, c] = 0.0
+    offset[0] = 1.0
+    if method == 0:  # SPH, Eqs. 13-14
+        for r in range(m):
+            cmat[r, r] = 1.0
+            if not sph_difference:
+                offset[r] = a[r, 0]
+        return 1.0, AS_REQUESTED
+    if method == 2:  # FPM, Eq. 10, scaled so gradient unknowns are in units of h
+        for r in range(m):
+            for c in range(m):
+                sr = hi if r > 0 else 1.0
+                sc = 1.0 / hi if c > 0 else 1.0
+                s[r, c] = a[r, c] * sr * sc
+        cnd = _invert(s, m, inv, work)
+        if cnd <= max_cond:
+            for r in range(m):
+                for c in range(m):
+                    sr = 1.0 / hi if r > 0 else 1.0
+                    sc = hi if c > 0 else 1.0
+                    cmat[r, c] = sr * inv[r, c] * sc
+            return cnd, AS_REQUESTED
+    cmat[0, 0] = 1.0 / a[0, 0]  # Shepard value, Eq. 12 (a[0,0] > 0: self term)
+    for r in range(dim):
+        for c in range(dim):
+            s[r, c] = a[1 + r, 1 + c]
+    cnd = _invert(s, dim, inv, work)
+    if cnd <= max_cond:  # CSPM gradient, Eq. 15
+        for r in range(dim):
+            for c in range(dim):
+                cmat[1 + r, 1 + c] = inv[r, c]
+        return cnd, (CSPM_FALLBACK if method == 2 else AS_REQUESTED)
+    for r in range(dim):  # last resort: SPH difference gradient
+        cmat[1 + r, 1 + r] = 1.0
+    return 1.0, SHEPARD_FALLBACK
 
 
 @njit(cache=True, parallel=True)
@@ -129,51 +177,61 @@ def _build_operators(x, vol, h, length, start, index, kernel, method, max_cond, 
     status = np.zeros(n, dtype=np.int8)
     nchunks = (n + _CHUNK - 1) // _CHUNK
     for ch in prange(nchunks):
-        a = np.empty((m, m))
-        s = np.empty((m, m))
-        inv = np.empty((m, m))
-        work = np.empty((m, m))
+        a, s, inv, work = np.empty((m, m)), np.empty((m, m)), np.empty((m, m)), np.empty((m, m))
+        dx = np.empty(dim)
         for i in range(ch * _CHUNK, min(n, (ch + 1) * _CHUNK)):
-            _basis_and_moments(i, x, vol, h, length, start, index, kernel, phi, a)
-            offset[i, 0] = 1.0
-            if method == 0:  # SPH, Eqs. 13-14
-                for r in range(m):
-                    cmat[i, r, r] = 1.0
-                    if not sph_difference:
-                        offset[i, r] = a[r, 0]
-                continue
-            if method == 2:  # FPM, Eq. 10, scaled so gradient unknowns are in units of h
-                hi = h[i]
-                for r in range(m):
-                    for c in range(m):
-                        sr = hi if r > 0 else 1.0
-                        sc = 1.0 / hi if c > 0 else 1.0
-                        s[r, c] = a[r, c] * sr * sc
-                cnd = _invert(s, m, inv, work)
-                if cnd <= max_cond:
-                    for r in range(m):
-                        for c in range(m):
-                            sr = 1.0 / hi if r > 0 else 1.0
-                            sc = hi if c > 0 else 1.0
-                            cmat[i, r, c] = sr * inv[r, c] * sc
-                    cond[i] = cnd
-                    continue
-            cmat[i, 0, 0] = 1.0 / a[0, 0]  # Shepard value, Eq. 12 (a[0,0] > 0: self term)
-            for r in range(dim):
-                for c in range(dim):
-                    s[r, c] = a[1 + r, 1 + c]
-            cnd = _invert(s, dim, inv, work)
-            if cnd <= max_cond:  # CSPM gradient, Eq. 15
-                for r in range(dim):
-                    for c in range(dim):
-                        cmat[i, 1 + r, 1 + c] = inv[r, c]
-                cond[i] = cnd
-                status[i] = CSPM_FALLBACK if method == 2 else AS_REQUESTED
-                continue
-            for r in range(dim):  # last resort: SPH difference gradient
-                cmat[i, 1 + r, 1 + r] = 1.0
-            status[i] = SHEPARD_FALLBACK
+            _basis_and_moments(i, x, vol, h, length, start, index, kernel, phi, 0, a, dx)
+            cond[i], status[i] = _factor(a, h[i], method, max_cond, sph_difference, cmat[i], offset[i], s, inv,
+                                         work)
     return phi, cmat, offset, cond, status
+
+
+@njit(cache=True, parallel=True)
+def _gradient_weights(x, vol, h, length, start, index, kernel, method, max_cond, weight, grad_weight, cond, status):
+    """Per-pair gradient weights of the chosen method, for solvers that need only gradients.
+
+    With the difference form every method's gradient is ∇f_i = Σ_j g_ij (f_j − f_i), where
+    g_ij = C_i[1:] · φ_ij ΔV_j (o_i has no gradient part). Fills grad_weight (P, d) with g_ij,
+    weight (P,) with W_ij ΔV_j (for Shepard averages), and cond, status (N,).
+    """
+    n, dim = x.shape
+    m = dim + 1
+    nchunks = (n + _CHUNK - 1) // _CHUNK
+    for ch in prange(nchunks):
+        a, s, inv, work = np.empty((m, m)), np.empty((m, m)), np.empty((m, m)), np.empty((m, m))
+        cmat, offset, dx = np.empty((m, m)), np.empty(m), np.empty(dim)
+        phi = np.empty((0, m))
+        for i in range(ch * _CHUNK, min(n, (ch + 1) * _CHUNK)):
+            lo, hi = start[i], start[i + 1]
+            if phi.shape[0] < hi - lo:
+                phi = np.empty((2 * (hi - lo), m))
+            _basis_and_moments(i, x, vol, h, length, start, index, kernel, phi, lo, a, dx)
+            cond[i], status[i] = _factor(a, h[i], method, max_cond, True, cmat, offset, s, inv, work)
+            for k in range(lo, hi):
+                row = k - lo
+                weight[k] = phi[row, 0]
+                for q in range(dim):
+                    acc = 0.0
+                    for c in range(m):
+                        acc += cmat[1 + q, c] * phi[row, c]
+                    grad_weight[k, q] = acc
+
+
+@njit(cache=True, parallel=True)
+def _gradients(f, start, index, grad_weight, out):
+    """out[i, q, :] = Σ_j g_ij (f_j[q] − f_i[q]) — the gradient of every column of f."""
+    n, nf = f.shape
+    dim = grad_weight.shape[1]
+    for i in prange(n):
+        for q in range(nf):
+            for a in range(dim):
+                out[i, q, a] = 0.0
+        for k in range(start[i], start[i + 1]):
+            j = index[k]
+            for q in range(nf):
+                df = f[j, q] - f[i, q]
+                for a in range(dim):
+                    out[i, q, a] += df * grad_weight[k, a]
 
 
 @njit(cache=True, parallel=True)

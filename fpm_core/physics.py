@@ -119,7 +119,7 @@ def repulsive_force(x, length, start, index, fluid_count, strength, cutoff, n1, 
 
 
 @njit(cache=True, parallel=True)
-def wall_pressure(x, length, start, index, phi, fluid_count, p, rho, body_force, p_empty):
+def wall_pressure(x, length, start, index, weight, fluid_count, p, rho, body_force, p_empty):
     """Wall pressure extrapolated from the fluid (Adami, Hu & Adams 2012), hydrostatics included.
 
     p_w = Σ_f (p_f + ρ_f F·(x_w − x_f)) W_wf ΔV_f / Σ_f W_wf ΔV_f; ``p_empty`` where no fluid is near.
@@ -140,7 +140,7 @@ def wall_pressure(x, length, start, index, phi, fluid_count, p, rho, body_force,
                 if length[a] > 0.0:
                     d -= length[a] * np.floor(d / length[a] + 0.5)
                 hydro += body_force[a] * d
-            wk = phi[k, 0]
+            wk = weight[k]
             num += (p[j] + rho[j] * hydro) * wk
             den += wk
         p[w] = num / den if den > 0.0 else p_empty

@@ -18,7 +18,7 @@ import numpy as np
 from . import __version__
 from .kernels import SUPPORT, kernel_id
 from .neighbours import Box, _build
-from .operators import DEFAULT_MAX_CONDITION, _apply, _build_operators, method_id
+from .operators import DEFAULT_MAX_CONDITION, _gradient_weights, _gradients, method_id
 from .output import Result, ResultWriter
 from .physics import (
     continuity,
@@ -36,6 +36,8 @@ from .timestep import resolve_time_step, sound_speed
 MAX_DENSITY_DEVIATION = 0.5
 """|ρ/ρ0 − 1| beyond this stops the run: the weakly compressible model no longer holds."""
 PROGRESS_INTERVAL_S = 0.25
+SKIN = 0.2
+"""Verlet skin in units of h: neighbour lists are reused until a particle has moved SKIN·h/2."""
 PARALLEL_MIN_PARTICLES = 20_000
 """Below this, one thread: launching a parallel region costs more than it saves (measured)."""
 
@@ -103,7 +105,6 @@ class FlowSolver:
         self.mass = self.rho0 * scene.volume[:nf]
         self.volume = scene.volume.copy()
         self.h = scene.h
-        self.radius = SUPPORT * scene.h
         self.p = np.zeros(n)
         self.drho = np.zeros(nf)
         self.dv = np.zeros((nf, 2))
@@ -112,7 +113,23 @@ class FlowSolver:
         self._half = None  # (rho, v) at t − dt/2 once started
         self.condition = np.ones(n)
         self.status = np.zeros(n, dtype=np.int8)
-        self._neighbours = None
+        self.search_radius = (SUPPORT + SKIN) * scene.h
+        self._moved = np.full((nf, 2), np.inf)  # displacement since the neighbour list was built
+        self.rebuilds = 0
+        self.fields1 = np.empty((n, 3))  # v^x, v^y, p
+        self.grad1 = np.empty((n, 3, 2))
+        viscous = self.mu > 0.0
+        self.eps = np.empty((n if viscous else 0, 3))
+        self.grad_eps = np.empty((n if viscous else 0, 3, 2))
+
+    def _neighbours(self, x):
+        """The Verlet list: radius (2 + SKIN) h, rebuilt once a particle has moved SKIN·h/2."""
+        if np.max(np.einsum("ij,ij->i", self._moved, self._moved), initial=0.0) > (0.5 * SKIN * self.h.min()) ** 2:
+            self.start, self.index = _build(x, self.search_radius, self.box.lo, self.box.length)
+            self.weight = np.empty(self.index.size)
+            self.grad_weight = np.empty((self.index.size, 2))
+            self._moved[:] = 0.0
+            self.rebuilds += 1
 
     # -- physics -----------------------------------------------------------------------------
     def pressure(self, rho: np.ndarray) -> np.ndarray:
@@ -125,24 +142,23 @@ class FlowSolver:
         """Dρ/Dt and Dv/Dt of the fluid particles at (x, v, ρ) — Eq. 20 with Eq. 21 nested."""
         nf, spec = self.nf, self.spec
         self.volume[:nf] = self.mass / rho[:nf]
-        start, index = _build(x, self.radius, self.box.lo, self.box.length)
-        self._neighbours = (start, index)
-        phi, cmat, offset, self.condition, self.status = _build_operators(
-            x, self.volume, self.h, self.box.length, start, index, self.kernel, self.method,
-            DEFAULT_MAX_CONDITION, True)
+        self._neighbours(x)
+        start, index = self.start, self.index
+        _gradient_weights(x, self.volume, self.h, self.box.length, start, index, self.kernel, self.method,
+                          DEFAULT_MAX_CONDITION, self.weight, self.grad_weight, self.condition, self.status)
         self.p[:nf] = self.pressure(rho[:nf])
         if self.scene.count > nf:
-            wall_pressure(x, self.box.length, start, index, phi, nf, self.p, rho, self.body_force,
+            wall_pressure(x, self.box.length, start, index, self.weight, nf, self.p, rho, self.body_force,
                           self.pressure(np.array([self.rho0]))[0])
-        first = _apply(np.column_stack([v, self.p]), start, index, phi, cmat, offset)
-        grad_v, grad_p = first[:, :2, 1:], np.ascontiguousarray(first[:, 2, 1:])
+        self.fields1[:, :2] = v
+        self.fields1[:, 2] = self.p
+        _gradients(self.fields1, start, index, self.grad_weight, self.grad1)
+        grad_v, grad_p = self.grad1[:, :2], self.grad1[:, 2]
         continuity(rho, grad_v, nf, self.drho)
-        grad_eps = np.zeros((0, 3, 2))
         if self.mu > 0.0:
-            eps = np.empty((len(x), 3))
-            strain_rate(np.ascontiguousarray(grad_v), eps)
-            grad_eps = _apply(eps, start, index, phi, cmat, offset)[:, :, 1:]
-        momentum(rho, grad_p, np.ascontiguousarray(grad_eps), self.mu, self.body_force, nf, self.dv)
+            strain_rate(grad_v, self.eps)
+            _gradients(self.eps, start, index, self.grad_weight, self.grad_eps)
+        momentum(rho, grad_p, self.grad_eps, self.mu, self.body_force, nf, self.dv)
         if spec.wall_force is not None:
             wf = spec.wall_force
             repulsive_force(x, self.box.length, start, index, nf, wf.strength, wf.cutoff, wf.n1, wf.n2, self.dv)
@@ -171,6 +187,7 @@ class FlowSolver:
             rho_half = self._half[0] + dt * drho
             v_half = self._half[1] + dt * dv
         self._half = (rho_half, v_half)
+        self._moved += dt * v_half
         self.x[:nf] += dt * v_half
         self.x = self.box.wrap(self.x)
         self.step_index += 1

@@ -1,0 +1,39 @@
+"""Solver throughput: particle-steps per second of full steps of a preset, after warm-up."""
+
+from __future__ import annotations
+
+import time
+
+import numba
+
+from .presets import preset
+from .scene import build_scene
+from .solver import FlowSolver
+from .timestep import resolve_time_step
+
+
+def bench(case: str, method: str, resolution: int, steps: int, threads: int | None = None) -> dict:
+    """Time ``steps`` solver steps (compilation and set-up measured separately)."""
+    if threads is not None:
+        numba.set_num_threads(threads)
+    t0 = time.perf_counter()
+    spec = preset(case, method=method, resolution=resolution)
+    scene = build_scene(spec)
+    solver = FlowSolver(spec, scene, resolve_time_step(spec, float(scene.h.max())))
+    t1 = time.perf_counter()
+    solver.step()  # compiles, or loads the cache
+    t2 = time.perf_counter()
+    for _ in range(steps):
+        solver.step()
+    wall = time.perf_counter() - t2
+    return {
+        "case": case,
+        "method": method,
+        "particles": scene.count,
+        "steps": steps,
+        "threads": numba.get_num_threads(),
+        "setup_s": t1 - t0,
+        "warmup_s": t2 - t1,
+        "wall_s": wall,
+        "particle_steps_per_s": scene.count * steps / wall,
+    }
