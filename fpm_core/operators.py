@@ -186,13 +186,28 @@ def _build_operators(x, vol, h, length, start, index, kernel, method, max_cond, 
     return phi, cmat, offset, cond, status
 
 
+@njit(cache=True, inline="always")
+def _min_eigenvalue(a, dim):
+    """Smallest eigenvalue of the symmetric part of a[1:, 1:] (exact in 1D/2D, min diagonal in 3D)."""
+    if dim == 1:
+        return a[1, 1]
+    if dim == 2:
+        p, q, r = a[1, 1], 0.5 * (a[1, 2] + a[2, 1]), a[2, 2]
+        mean = 0.5 * (p + r)
+        return mean - np.sqrt(0.25 * (p - r) ** 2 + q * q)
+    return min(a[1, 1], a[2, 2], a[3, 3])
+
+
 @njit(cache=True, parallel=True)
-def _gradient_weights(x, vol, h, length, start, index, kernel, method, max_cond, weight, grad_weight, cond, status):
+def _gradient_weights(x, vol, h, length, start, index, kernel, method, max_cond, weight, grad_weight, cond, status,
+                      coverage):
     """Per-pair gradient weights of the chosen method, for solvers that need only gradients.
 
     With the difference form every method's gradient is ∇f_i = Σ_j g_ij (f_j − f_i), where
     g_ij = C_i[1:] · φ_ij ΔV_j (o_i has no gradient part). Fills grad_weight (P, d) with g_ij,
-    weight (P,) with W_ij ΔV_j (for Shepard averages), and cond, status (N,).
+    weight (P,) with W_ij ΔV_j (for Shepard averages), cond, status (N,), and coverage (N,):
+    the smallest eigenvalue of the symmetrised moment block Σ_j (x_j − x_i) ⊗ ∇_i W_ij ΔV_j,
+    ≈ 1 inside the fluid and ≲ 0.5 where the support is cut (free surface; Marrone et al. 2010).
     """
     n, dim = x.shape
     m = dim + 1
@@ -206,6 +221,7 @@ def _gradient_weights(x, vol, h, length, start, index, kernel, method, max_cond,
             if phi.shape[0] < hi - lo:
                 phi = np.empty((2 * (hi - lo), m))
             _basis_and_moments(i, x, vol, h, length, start, index, kernel, phi, lo, a, dx)
+            coverage[i] = _min_eigenvalue(a, dim)
             cond[i], status[i] = _factor(a, h[i], method, max_cond, True, cmat, offset, s, inv, work)
             for k in range(lo, hi):
                 row = k - lo

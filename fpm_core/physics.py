@@ -10,6 +10,16 @@ import math
 import numpy as np
 from numba import njit, prange
 
+from .kernels import _normalisation, _w_and_dw
+
+
+@njit(cache=True, inline="always")
+def _minimum_image(d, length):
+    """A coordinate difference folded to the nearest periodic image (length 0: not periodic)."""
+    if length > 0.0:
+        return d - length * np.floor(d / length + 0.5)
+    return d
+
 
 @njit(cache=True)
 def pressure_linear(rho, c):
@@ -103,18 +113,14 @@ def repulsive_force(x, length, start, index, fluid_count, strength, cutoff, n1, 
                 continue
             r2 = 0.0
             for a in range(dim):
-                d = x[i, a] - x[j, a]
-                if length[a] > 0.0:
-                    d -= length[a] * np.floor(d / length[a] + 0.5)
+                d = _minimum_image(x[i, a] - x[j, a], length[a])
                 r2 += d * d
             if r2 >= cutoff * cutoff or r2 == 0.0:
                 continue
             q = cutoff / math.sqrt(r2)
             mag = strength * (q**n1 - q**n2) / r2
             for a in range(dim):
-                d = x[i, a] - x[j, a]
-                if length[a] > 0.0:
-                    d -= length[a] * np.floor(d / length[a] + 0.5)
+                d = _minimum_image(x[i, a] - x[j, a], length[a])
                 out[i, a] += mag * d
 
 
@@ -136,11 +142,74 @@ def wall_pressure(x, length, start, index, weight, fluid_count, p, rho, body_for
                 continue
             hydro = 0.0
             for a in range(dim):
-                d = x[w, a] - x[j, a]
-                if length[a] > 0.0:
-                    d -= length[a] * np.floor(d / length[a] + 0.5)
+                d = _minimum_image(x[w, a] - x[j, a], length[a])
                 hydro += body_force[a] * d
             wk = weight[k]
             num += (p[j] + rho[j] * hydro) * wk
             den += wk
         p[w] = num / den if den > 0.0 else p_empty
+
+
+@njit(cache=True, parallel=True)
+def density_diffusion(x, length, start, index, rho, volume, h, kernel, c, delta, fluid_count, out):
+    """δ-SPH: Dρ_i/Dt += δ h c Σ_j 2(ρ_j − ρ_i) (x_j − x_i)·∇_i W_ij / r² ΔV_j over fluid j (Molteni & Colagrossi 2009)."""
+    dim = x.shape[1]
+    for i in prange(fluid_count):
+        a = _normalisation(kernel, dim, h[i])
+        inv_h = 1.0 / h[i]
+        acc = 0.0
+        for k in range(start[i], start[i + 1]):
+            j = index[k]
+            if j >= fluid_count:
+                continue
+            r2 = 0.0
+            for q in range(dim):
+                d = _minimum_image(x[j, q] - x[i, q], length[q])
+                r2 += d * d
+            if r2 == 0.0:
+                continue
+            r = math.sqrt(r2)
+            dw = _w_and_dw(kernel, dim, r * inv_h, a, inv_h)[1]
+            # (x_j − x_i)·∇_i W_ij = (x_j − x_i)·W' (x_i − x_j)/r = −W' r
+            acc += 2.0 * (rho[j] - rho[i]) * (-dw * r) / r2 * volume[j]
+        out[i] += delta * h[i] * c * acc
+
+
+@njit(cache=True, parallel=True)
+def artificial_viscosity(x, v, length, start, index, rho, volume, h, kernel, c, alpha, fluid_count, out):
+    """Monaghan (1992): Dv_i/Dt −= Σ_j m_j Π_ij ∇_i W_ij, Π_ij = −α c h v_ij·x_ij / (ρ̄_ij (r² + 0.01h²)) if v_ij·x_ij < 0."""
+    dim = x.shape[1]
+    for i in prange(fluid_count):
+        a = _normalisation(kernel, dim, h[i])
+        inv_h = 1.0 / h[i]
+        hi = h[i]
+        for k in range(start[i], start[i + 1]):
+            j = index[k]
+            r2 = 0.0
+            vx = 0.0
+            for q in range(dim):
+                d = _minimum_image(x[i, q] - x[j, q], length[q])
+                r2 += d * d
+                vx += (v[i, q] - v[j, q]) * d
+            if vx >= 0.0 or r2 == 0.0:
+                continue
+            r = math.sqrt(r2)
+            dw = _w_and_dw(kernel, dim, r * inv_h, a, inv_h)[1]
+            mass_j = rho[j] * volume[j]
+            pi_ij = -alpha * c * hi * vx / (0.5 * (rho[i] + rho[j]) * (r2 + 0.01 * hi * hi))
+            for q in range(dim):
+                out[i, q] -= mass_j * pi_ij * dw * _minimum_image(x[i, q] - x[j, q], length[q]) / r
+
+
+@njit(cache=True, parallel=True)
+def shepard_density(start, index, weight, rho, self_weight, fluid_count, out):
+    """Density re-initialisation: ρ_i = Σ_j ρ_j W_ij ΔV_j / Σ_j W_ij ΔV_j over fluid j, self included."""
+    for i in prange(fluid_count):
+        num = rho[i] * self_weight[i]
+        den = self_weight[i]
+        for k in range(start[i], start[i + 1]):
+            j = index[k]
+            if j < fluid_count:
+                num += rho[j] * weight[k]
+                den += weight[k]
+        out[i] = num / den

@@ -13,14 +13,19 @@ from .spec import (
     CaseSpec,
     Discretisation,
     Fluid,
+    FreeSurface,
     FluidBlock,
     Geometry,
     LinearEOS,
+    NormalisedTime,
     OutputSpec,
     RepulsiveForce,
     SoundSpeedEstimate,
+    SurgeFront,
+    TaitEOS,
     TimeSpec,
     WallSegment,
+    WaterHeight,
 )
 
 WATER = Fluid(rho0=1000.0, nu=1e-6)
@@ -120,7 +125,61 @@ def cavity(re: float = 1.0, method: str = "fpm", resolution: int = PAPER_RESOLUT
     )
 
 
+GRAVITY = 9.81
+
+
+def dam_break(method: str = "fpm", resolution: int = 50, t_end: float = 5.2, height: float = 25.0,
+              sound_speed_factor: float = 10.0) -> CaseSpec:
+    """Section 5.4: collapse of a square water column (H0 = 25 m, 50×50 particles) on a dry bed.
+
+    Tait EOS (γ = 7, c0 = sound_speed_factor·√(g H0)), gravity, the free-surface condition
+    p = 0, LJ wall force (D = 5 g H0, r0 = dx). The paper gives only "216 virtual particles";
+    here the tank is 5 H0 long (the front passes 4 H0 at t* ≈ 3.4 before it reaches the far
+    wall) and 3 H0 high, and each wall is three rows of fixed particles on the fluid's lattice
+    (at dx/2, 3dx/2, 5dx/2 behind the wall line): a single row would leave the kernel support
+    of the near-wall fluid cut, so the free-surface detector would flag the bed itself.
+    Measures: surge front and water height at the back wall over H0, against t* = t/√(H0/g).
+    """
+    if resolution < 4:
+        raise ValueError("resolution must be >= 4 (particles across the water column)")
+    dx = height / resolution
+    length, tank_height, rows = 5.0 * height, 3.0 * height, 3
+    walls = []
+    for r in range(rows):
+        off = (r + 0.5) * dx
+        walls.append(WallSegment(start=(-rows * dx, -off), end=(length + rows * dx, -off),
+                                 count=round(length / dx) + 2 * rows))
+        for x_wall in (-off, length + off):
+            walls.append(WallSegment(start=(x_wall, 0.0), end=(x_wall, tank_height), count=round(tank_height / dx)))
+    c0 = sound_speed_factor * (GRAVITY * height) ** 0.5
+    time_scale = (height / GRAVITY) ** 0.5
+    return CaseSpec(
+        name="dam_break",
+        geometry=Geometry(
+            fluid=[FluidBlock(origin=(0.0, 0.0), size=(height, height), counts=(resolution, resolution),
+                              hydrostatic=True)],
+            walls=walls,
+        ),
+        fluid=Fluid(rho0=1000.0, nu=0.0),
+        eos=TaitEOS(sound_speed=c0, gamma=7.0),
+        body_force=(0.0, -GRAVITY),
+        wall_force=RepulsiveForce(strength=5.0 * GRAVITY * height, cutoff=dx),
+        free_surface=FreeSurface(),
+        discretisation=Discretisation(method=method, h_over_dx=1.1),
+        time=TimeSpec(t_end=t_end, dt="auto"),
+        output=OutputSpec(
+            every=max(1, round(0.05 / (0.25 * 1.1 * dx / c0))),
+            fields=["density", "pressure", "kind", "free_surface"],
+            vtu=False,
+            measures=[SurgeFront(wall_x=0.0, scale=height),
+                      WaterHeight(wall_x=0.0, width=2.0 * dx, floor_y=0.0, scale=height),
+                      NormalisedTime(scale=time_scale)],
+        ),
+    )
+
+
 PRESETS: dict[str, Callable[..., CaseSpec]] = {
+    "dam_break": dam_break,
     "poiseuille": poiseuille,
     "couette": couette,
     "cavity": cavity,

@@ -26,6 +26,7 @@ class Scene:
     fluid_count: int
     spacing: float  # nominal fluid particle spacing dx, m
     bounds: np.ndarray  # (2, 2) [[xlo, xhi], [ylo, yhi]]: a fluid particle outside has left the domain
+    depth: np.ndarray  # (fluid_count,) m below the top of a hydrostatic block (0 elsewhere)
 
     @property
     def count(self) -> int:
@@ -105,9 +106,11 @@ def nominal_spacing(spec: CaseSpec) -> float:
 
 
 def build_scene(spec: CaseSpec) -> Scene:
-    xs, vs, vols = [], [], []
+    xs, vs, vols, depths = [], [], [], []
     for part in spec.geometry.fluid:
         x, vol = block_particles(part) if isinstance(part, FluidBlock) else mesh_particles(part.path)
+        top = part.origin[1] + part.size[1] if isinstance(part, FluidBlock) and part.hydrostatic else None
+        depths.append(top - x[:, 1] if top is not None else np.zeros(len(x)))
         xs.append(x)
         vols.append(vol)
         vs.append(np.broadcast_to(np.asarray(part.velocity, dtype=float), x.shape))
@@ -139,4 +142,5 @@ def build_scene(spec: CaseSpec) -> Scene:
         fluid_count=n_fluid,
         spacing=dx,
         bounds=bounds,
+        depth=np.concatenate(depths),
     )

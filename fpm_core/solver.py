@@ -16,21 +16,24 @@ import numba
 import numpy as np
 
 from . import __version__
-from .kernels import SUPPORT, kernel_id
+from .kernels import SUPPORT, kernel_id, kernel_value
 from .neighbours import Box, _build
 from .operators import DEFAULT_MAX_CONDITION, _gradient_weights, _gradients, method_id
 from .output import Result, ResultWriter
 from .physics import (
+    artificial_viscosity,
     continuity,
+    density_diffusion,
     momentum,
     pressure_linear,
     pressure_tait,
     repulsive_force,
+    shepard_density,
     strain_rate,
     wall_pressure,
 )
 from .scene import FLUID, Scene, build_scene, fluid_count, nominal_spacing
-from .spec import CaseSpec, TaitEOS
+from .spec import CaseSpec, SurgeFront, TaitEOS, WaterHeight
 from .timestep import resolve_time_step, sound_speed
 
 MAX_DENSITY_DEVIATION = 0.5
@@ -102,6 +105,8 @@ class FlowSolver:
         self.x = self.box.wrap(scene.x)
         self.v = scene.v.copy()
         self.rho = np.full(n, self.rho0)
+        self.p_ref = float(self.pressure(np.array([self.rho0]))[0])
+        self.rho[:nf] = self.density(self.p_ref + self.rho0 * np.hypot(*spec.body_force) * scene.depth)
         self.mass = self.rho0 * scene.volume[:nf]
         self.volume = scene.volume.copy()
         self.h = scene.h
@@ -113,6 +118,10 @@ class FlowSolver:
         self._half = None  # (rho, v) at t − dt/2 once started
         self.condition = np.ones(n)
         self.status = np.zeros(n, dtype=np.int8)
+        self.coverage = np.ones(n)
+        self.surface = np.zeros(nf, dtype=bool)
+        self._self_kernel = np.array([kernel_value(0.0, h, 2, spec.discretisation.kernel)[0] for h in scene.h[:nf]]) \
+            if spec.stabilisers.density_reinitialisation is not None else None
         self.search_radius = (SUPPORT + SKIN) * scene.h
         self._moved = np.full((nf, 2), np.inf)  # displacement since the neighbour list was built
         self.rebuilds = 0
@@ -138,6 +147,14 @@ class FlowSolver:
             return pressure_tait(rho, self.rho0, self.c, eos.gamma)
         return pressure_linear(rho, self.c)
 
+    def density(self, p: np.ndarray) -> np.ndarray:
+        """Inverse EOS: ρ for pressure p (Eq. 25 or 26 solved for ρ)."""
+        eos = self.spec.eos
+        if isinstance(eos, TaitEOS):
+            b = self.rho0 * self.c**2 / eos.gamma
+            return self.rho0 * (1.0 + p / b) ** (1.0 / eos.gamma)
+        return p / self.c**2
+
     def derivatives(self, x, v, rho):
         """Dρ/Dt and Dv/Dt of the fluid particles at (x, v, ρ) — Eq. 20 with Eq. 21 nested."""
         nf, spec = self.nf, self.spec
@@ -145,16 +162,24 @@ class FlowSolver:
         self._neighbours(x)
         start, index = self.start, self.index
         _gradient_weights(x, self.volume, self.h, self.box.length, start, index, self.kernel, self.method,
-                          DEFAULT_MAX_CONDITION, self.weight, self.grad_weight, self.condition, self.status)
+                          DEFAULT_MAX_CONDITION, self.weight, self.grad_weight, self.condition, self.status,
+                          self.coverage)
         self.p[:nf] = self.pressure(rho[:nf])
+        if spec.free_surface is not None:  # the dynamic condition p = p(ρ0) on the free surface
+            self.surface = self.coverage[:nf] < spec.free_surface.threshold
+            self.p[:nf][self.surface] = self.p_ref
         if self.scene.count > nf:
             wall_pressure(x, self.box.length, start, index, self.weight, nf, self.p, rho, self.body_force,
-                          self.pressure(np.array([self.rho0]))[0])
+                          self.p_ref)
         self.fields1[:, :2] = v
         self.fields1[:, 2] = self.p
         _gradients(self.fields1, start, index, self.grad_weight, self.grad1)
         grad_v, grad_p = self.grad1[:, :2], self.grad1[:, 2]
         continuity(rho, grad_v, nf, self.drho)
+        stab = spec.stabilisers
+        if stab.delta_sph is not None:
+            density_diffusion(x, self.box.length, start, index, rho, self.volume, self.h, self.kernel, self.c,
+                              stab.delta_sph.delta, nf, self.drho)
         if self.mu > 0.0:
             strain_rate(grad_v, self.eps)
             _gradients(self.eps, start, index, self.grad_weight, self.grad_eps)
@@ -162,7 +187,17 @@ class FlowSolver:
         if spec.wall_force is not None:
             wf = spec.wall_force
             repulsive_force(x, self.box.length, start, index, nf, wf.strength, wf.cutoff, wf.n1, wf.n2, self.dv)
+        if stab.artificial_viscosity is not None:
+            artificial_viscosity(x, v, self.box.length, start, index, rho, self.volume, self.h, self.kernel, self.c,
+                                 stab.artificial_viscosity.alpha, nf, self.dv)
         return self.drho, self.dv
+
+    def reinitialise_density(self) -> None:
+        """Shepard filter of the half-step density (uses the weights of the last derivatives call)."""
+        rho_half = self._half[0]
+        rho = np.concatenate([rho_half, self.rho[self.nf:]])
+        self_weight = self.volume[: self.nf] * self._self_kernel
+        shepard_density(self.start, self.index, self.weight, rho, self_weight, self.nf, rho_half)
 
     # -- leapfrog (Eqs. 22-24) ---------------------------------------------------------------
     def predicted(self) -> tuple[np.ndarray, np.ndarray]:
@@ -186,12 +221,17 @@ class FlowSolver:
         else:  # Eq. 24
             rho_half = self._half[0] + dt * drho
             v_half = self._half[1] + dt * dv
+        if self.spec.free_surface is not None:
+            rho_half[self.surface] = self.rho0  # the density that goes with p = p(ρ0)
         self._half = (rho_half, v_half)
         self._moved += dt * v_half
         self.x[:nf] += dt * v_half
         self.x = self.box.wrap(self.x)
         self.step_index += 1
         self.t = self.step_index * dt
+        reinit = self.spec.stabilisers.density_reinitialisation
+        if reinit is not None and self.step_index % reinit.every == 0:
+            self.reinitialise_density()
 
     # -- measurements ------------------------------------------------------------------------
     def frame(self, fields) -> dict[str, np.ndarray]:
@@ -199,14 +239,22 @@ class FlowSolver:
         data = {"position": self.x.copy(), "velocity": v.copy()}
         available = {
             "density": lambda: rho.copy(),
-            "pressure": lambda: np.concatenate([self.pressure(rho[: self.nf]), self.p[self.nf :]]),
+            "pressure": lambda: self.frame_pressure(rho),
             "kind": lambda: self.scene.kind.copy(),
             "volume": lambda: self.volume.copy(),
             "condition": lambda: self.condition.copy(),
+            "free_surface": lambda: np.concatenate([self.surface, np.zeros(self.scene.count - self.nf, bool)]),
         }
         for name in fields:
             data[name] = available[name]()
         return data
+
+    def frame_pressure(self, rho) -> np.ndarray:
+        p = self.p.copy()
+        p[: self.nf] = self.pressure(rho[: self.nf])
+        if self.spec.free_surface is not None:
+            p[: self.nf][self.surface] = self.p_ref
+        return p
 
     def diagnostics(self) -> dict[str, float]:
         rho, v = self.predicted()
@@ -218,7 +266,24 @@ class FlowSolver:
             "max_speed": float(np.sqrt(speed2.max())),
             "mach": float(np.sqrt(speed2.max()) / self.c),
             "fallback_count": float(np.count_nonzero(self.status)),
+            **self.measures(),
         }
+
+    def measures(self) -> dict[str, float]:
+        """The diagnostics a spec declares (``output.measures``), from the current positions."""
+        x = self.x[: self.nf]
+        half = 0.5 * self.scene.spacing
+        out = {}
+        for m in self.spec.output.measures:
+            if isinstance(m, SurgeFront):
+                out["surge_front"] = float((x[:, 0].max() + half - m.wall_x) / m.scale)
+            elif isinstance(m, WaterHeight):
+                near = (x[:, 0] >= m.wall_x) & (x[:, 0] < m.wall_x + m.width)
+                top = x[near, 1].max() + half if near.any() else m.floor_y
+                out["water_height"] = float((top - m.floor_y) / m.scale)
+            else:
+                out["t_star"] = self.t / m.scale
+        return out
 
     def check(self) -> None:
         """Raise RunError if the state is no longer physical."""

@@ -42,6 +42,8 @@ class FluidBlock(_Model):
     size: tuple[PositiveFloat, PositiveFloat]
     counts: tuple[PositiveInt, PositiveInt]
     velocity: Vec2 = (0.0, 0.0)
+    hydrostatic: bool = False
+    """Start at rest in hydrostatic balance: ρ from the EOS with p = p(ρ0) + ρ0 |F| depth below the top."""
 
     @property
     def spacing(self) -> float:
@@ -163,6 +165,71 @@ class RepulsiveForce(_Model):
         return self
 
 
+class FreeSurface(_Model):
+    """Free-surface particles (coverage below ``threshold``) get the dynamic condition p = p(ρ0)
+    (0 for Tait), and the density ρ0 that goes with it.
+
+    Coverage is the smallest eigenvalue of Σ_j (x_j − x_i) ⊗ ∇_i W_ij ΔV_j (Marrone et al.
+    2010): ≈ 1 with a full kernel support, ≈ 0.5 on a flat surface, → 0 for isolated particles.
+    """
+
+    threshold: float = Field(0.75, gt=0.0, lt=1.0)
+
+
+class DeltaSPH(_Model):
+    """Density diffusion δ h c Σ_j 2(ρ_j − ρ_i) x_ji·∇_i W_ij / r² ΔV_j (Molteni & Colagrossi 2009)."""
+
+    delta: PositiveFloat = Field(0.1, le=1.0)
+
+
+class ArtificialViscosity(_Model):
+    """Monaghan (1992): −Σ_j m_j Π_ij ∇_i W_ij, Π_ij = −α c h v_ij·x_ij / (ρ̄ (r² + 0.01 h²)) on approach."""
+
+    alpha: PositiveFloat = Field(0.02, le=1.0)
+
+
+class DensityReinitialisation(_Model):
+    """Shepard filter every ``every`` steps: ρ_i = Σ_j ρ_j W_ij ΔV_j / Σ_j W_ij ΔV_j over fluid j."""
+
+    every: PositiveInt = 30
+
+
+class Stabilisers(_Model):
+    """Literature stabilisers, each off unless a scene switches it on (their cost is measured)."""
+
+    delta_sph: DeltaSPH | None = None
+    artificial_viscosity: ArtificialViscosity | None = None
+    density_reinitialisation: DensityReinitialisation | None = None
+
+
+class SurgeFront(_Model):
+    """Diagnostic ``surge_front``: (max x of fluid particles + dx/2 − wall_x) / scale."""
+
+    kind: Literal["surge_front"] = "surge_front"
+    wall_x: FiniteFloat
+    scale: PositiveFloat
+
+
+class WaterHeight(_Model):
+    """Diagnostic ``water_height``: (max y + dx/2 − floor_y) / scale of fluid particles in [wall_x, wall_x + width)."""
+
+    kind: Literal["water_height"] = "water_height"
+    wall_x: FiniteFloat
+    width: PositiveFloat
+    floor_y: FiniteFloat
+    scale: PositiveFloat
+
+
+class NormalisedTime(_Model):
+    """Diagnostic ``t_star``: t / scale (e.g. √(H0/g) for the dam break)."""
+
+    kind: Literal["normalised_time"] = "normalised_time"
+    scale: PositiveFloat
+
+
+Measure = Annotated[SurgeFront | WaterHeight | NormalisedTime, Field(discriminator="kind")]
+
+
 class Discretisation(_Model):
     method: Literal["fpm", "cspm", "sph"] = "fpm"
     kernel: Literal["cubic_spline", "wendland_c2"] = "cubic_spline"
@@ -178,6 +245,7 @@ class OutputSpec(_Model):
     every: PositiveInt = Field(100, description="steps between frames (the initial state is frame 0)")
     fields: list[Literal[FIELD_NAMES]] = ["density", "pressure", "kind"]  # type: ignore[valid-type]
     vtu: bool = True
+    measures: list[Measure] = []
 
 
 class CaseSpec(_Model):
@@ -189,6 +257,8 @@ class CaseSpec(_Model):
     eos: Annotated[LinearEOS | TaitEOS, Field(discriminator="kind")]
     body_force: Vec2 = Field((0.0, 0.0), description="acceleration, m/s² (gravity included)")
     wall_force: RepulsiveForce | None = None
+    free_surface: FreeSurface | None = None
+    stabilisers: Stabilisers = Stabilisers()
     discretisation: Discretisation = Discretisation()
     time: TimeSpec
     output: OutputSpec = OutputSpec()
@@ -199,6 +269,10 @@ class CaseSpec(_Model):
             raise ValueError("wall_force is set but the geometry has no walls")
         if len(set(self.output.fields)) != len(self.output.fields):
             raise ValueError("output.fields lists a field twice")
+        if any(getattr(b, "hydrostatic", False) for b in self.geometry.fluid) and not any(self.body_force):
+            raise ValueError("a hydrostatic fluid block needs a body force")
+        if "free_surface" in self.output.fields and self.free_surface is None:
+            raise ValueError("output field 'free_surface' needs free_surface to be set")
         return self
 
     def to_json(self) -> str:
