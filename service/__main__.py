@@ -1,0 +1,22 @@
+"""``python -m service [--host H] [--port P] [--data-dir DIR] [--workers N]``."""
+
+from __future__ import annotations
+
+import argparse
+
+
+def main(argv: list[str] | None = None) -> None:
+    p = argparse.ArgumentParser(prog="python -m service", description="Run the fpmflow job service.")
+    p.add_argument("--host", help="address to listen on (FPMFLOW_HOST, default 127.0.0.1)")
+    p.add_argument("--port", type=int, help="TCP port (FPMFLOW_PORT, default 8000)")
+    p.add_argument("--data-dir", help="job store and results (FPMFLOW_DATA_DIR, default ./fpmflow-data)")
+    p.add_argument("--workers", type=int, help="solver worker processes (FPMFLOW_WORKERS)")
+    p.add_argument("--log-level", choices=["critical", "error", "warning", "info", "debug", "trace"])
+    a = p.parse_args(argv)
+    from . import serve
+
+    serve(host=a.host, port=a.port, data_dir=a.data_dir, workers=a.workers, log_level=a.log_level)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,516 @@
+"""The FastAPI application: HTTP routes over the store, the executor and fpm_core.
+
+``create_app(settings)`` builds it; :func:`service.serve` runs it under uvicorn. With
+uvicorn directly: ``uvicorn --factory service.app:create_app`` (settings from FPMFLOW_*).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import logging
+import time
+import uuid
+from contextlib import asynccontextmanager
+from datetime import datetime, timezone
+from pathlib import Path
+from typing import Any, Callable, Literal
+
+from fastapi import FastAPI, Query, Request
+from fastapi.concurrency import run_in_threadpool
+from fastapi.exceptions import RequestValidationError
+from fastapi.openapi.utils import get_openapi
+from starlette.background import BackgroundTask
+from starlette.exceptions import HTTPException as StarletteHTTPException
+from starlette.responses import FileResponse, JSONResponse, Response, StreamingResponse
+
+from . import __version__, artifacts
+from .executor import Executor, LocalProcessExecutor
+from .locks import FileLock, LockBusy
+from .middleware import BodyLimit
+from .models import ArtifactList, HealthView, JobPage, JobView, Problem
+from .problems import PROBLEM_JSON, PROBLEM_TYPES, ProblemError, field_error, problem_response
+from .settings import Settings, load_settings
+from .store import TERMINAL, IdempotencyMismatch, JobRecord, QueueFull, Store, UnknownCursor, WrongState
+
+log = logging.getLogger("fpmflow.service")
+
+_PROBLEM_RESPONSES: dict[int | str, dict[str, Any]] = {
+    code: {"model": Problem, "content": {PROBLEM_JSON: {}}, "description": desc}
+    for code, desc in ((404, "No such job or artifact"), (422, "Invalid request"))
+}
+
+
+def _iso(ts: float | None) -> str | None:
+    if ts is None:
+        return None
+    return datetime.fromtimestamp(ts, timezone.utc).isoformat(timespec="milliseconds").replace("+00:00", "Z")
+
+
+def job_view(job: JobRecord) -> dict[str, Any]:
+    base = f"/v1/jobs/{job.id}"
+    return {
+        "id": job.id,
+        "name": job.name,
+        "state": job.state,
+        "progress": job.progress,
+        "step": job.step,
+        "n_steps": job.n_steps,
+        "t": job.t,
+        "t_end": job.t_end,
+        "eta_s": job.eta_s if job.state == "running" else None,
+        "frames": job.frames,
+        "particles": job.particles,
+        "created_at": _iso(job.created_at),
+        "started_at": _iso(job.started_at),
+        "finished_at": _iso(job.finished_at),
+        "error": job.error,
+        "cancel_requested": job.cancel_requested_at is not None,
+        "attempts": job.attempts,
+        "source": job.source,
+        "links": {"self": base, "events": f"{base}/events", "cancel": f"{base}/cancel",
+                  "results": f"{base}/results", "spec": f"{base}/spec"},
+    }
+
+
+def _not_found(what: str) -> ProblemError:
+    return ProblemError(404, "not-found", what)
+
+
+def create_app(settings: Settings | None = None,
+               executor_factory: Callable[[Settings, Store], Executor] | None = None) -> FastAPI:
+    settings = settings or load_settings()
+    store = Store(settings.db_path)
+    executor_factory = executor_factory or LocalProcessExecutor
+    state: dict[str, Any] = {}
+
+    @asynccontextmanager
+    async def lifespan(app: FastAPI):
+        for d in (settings.data_dir, settings.jobs_dir, settings.cache_dir):
+            d.mkdir(parents=True, exist_ok=True)
+        lock = FileLock(settings.data_dir / "service.lock")
+        try:
+            lock.acquire()
+        except LockBusy:
+            raise RuntimeError(f"another fpmflow service (pid {lock.holder_pid()}) is using {settings.data_dir}"
+                               ) from None
+        try:
+            store.init()
+            artifacts.empty_trash(settings.data_dir)
+            import fpm_core  # noqa: F401  (import once here, not during the first request)
+
+            from .worker import import_function
+
+            try:  # fail at start-up, not in every worker
+                import_function(settings.job_function)
+            except Exception as exc:
+                raise RuntimeError(f"FPMFLOW_JOB_FUNCTION={settings.job_function!r}: {exc}") from exc
+
+            executor = executor_factory(settings, store)
+            await run_in_threadpool(executor.start)
+            state["executor"] = executor
+            app.state.on_exit_signal = executor.begin_shutdown
+            log.info("fpmflow service: data dir %s, %d worker(s), job function %s",
+                     settings.data_dir, settings.workers, settings.job_function)
+            yield
+        finally:
+            ex = state.pop("executor", None)
+            if ex is not None:
+                await run_in_threadpool(ex.shutdown)
+            lock.release()
+
+    app = FastAPI(
+        title="fpmflow",
+        version=__version__,
+        summary="Run Finite Particle Method cases, follow them, download HDF5/VTU results.",
+        lifespan=lifespan,
+        responses=_PROBLEM_RESPONSES,
+    )
+    app.state.settings = settings
+    app.state.store = store
+    app.state.server = None  # set by service.serve, to end event streams on shutdown
+
+    def executor() -> Executor:
+        return state["executor"]
+
+    # -- errors --------------------------------------------------------------------------
+    @app.exception_handler(ProblemError)
+    async def _problem(request: Request, exc: ProblemError) -> Response:
+        return problem_response(exc.status, exc.slug, exc.detail, request.url.path, errors=exc.errors,
+                                headers=exc.headers, **exc.extra)
+
+    @app.exception_handler(StarletteHTTPException)
+    async def _http(request: Request, exc: StarletteHTTPException) -> Response:
+        if exc.status_code == 404:
+            slug, detail = "not-found", f"no resource at {request.url.path}"
+        elif exc.status_code == 405:
+            slug, detail = "method-not-allowed", f"{request.method} is not allowed on {request.url.path}"
+        else:
+            slug, detail = "http-error", str(exc.detail)
+        return problem_response(exc.status_code, slug, detail, request.url.path, headers=getattr(exc, "headers", None))
+
+    @app.exception_handler(RequestValidationError)
+    async def _validation(request: Request, exc: RequestValidationError) -> Response:
+        errors = [field_error([str(p) for p in e.get("loc", ())], str(e.get("msg")), str(e.get("type")))
+                  for e in exc.errors()]
+        detail = "; ".join(f"{e['path']}: {e['message']}" for e in errors)
+        return problem_response(422, "validation-error", detail, request.url.path, errors=errors)
+
+    @app.exception_handler(Exception)
+    async def _internal(request: Request, exc: Exception) -> Response:
+        log.exception("unhandled error on %s %s", request.method, request.url.path)
+        return problem_response(500, "internal-error", "unexpected error; see the service log", request.url.path)
+
+    # -- helpers -------------------------------------------------------------------------
+    def get_job(job_id: str) -> JobRecord:
+        if not artifacts.JOB_ID.match(job_id):
+            raise _not_found(f"no job {job_id!r}")
+        job = store.get(job_id)
+        if job is None:
+            raise _not_found(f"no job {job_id!r}")
+        return job
+
+    def jdir(job: JobRecord) -> Path:
+        return artifacts.job_dir(settings.jobs_dir, job.id)
+
+    # -- service -------------------------------------------------------------------------
+    @app.get("/healthz", response_model=HealthView, tags=["service"],
+             responses={503: {"model": HealthView, "description": "no worker alive"}})
+    def healthz() -> Response:
+        counts = store.counts()
+        workers = executor().health() if "executor" in state else {}
+        ok = not settings.workers or workers.get("alive", 0) > 0
+        body = {"status": "ok" if ok else "degraded", "version": __version__, "jobs": counts, "workers": workers}
+        return JSONResponse(body, status_code=200 if ok else 503)
+
+    @app.get("/problems/{slug}", tags=["service"], include_in_schema=False)
+    def problem_type(slug: str) -> dict[str, Any]:
+        if slug not in PROBLEM_TYPES:
+            raise _not_found(f"no problem type {slug!r}")
+        title, description = PROBLEM_TYPES[slug]
+        return {"type": f"/problems/{slug}", "title": title, "description": description}
+
+    # -- presets -------------------------------------------------------------------------
+    @app.get("/v1/presets", tags=["presets"])
+    def list_presets() -> dict[str, Any]:
+        import fpm_core
+
+        names = list(fpm_core.preset_names())
+        return {"items": [{"name": n, "href": f"/v1/presets/{n}"} for n in names]}
+
+    @app.get("/v1/presets/{name}", tags=["presets"],
+             description="The case a preset builds (with the paper's parameters). Query parameters are "
+                         "passed to the preset, e.g. `?resolution=20&re=0.1`; submit the result as "
+                         '`{"case": ...}` or submit `{"preset": name, "params": {...}}` directly.')
+    def get_preset(name: str, request: Request) -> Response:
+        import fpm_core
+
+        if name not in fpm_core.preset_names():
+            raise _not_found(f"no preset {name!r}; known: {', '.join(fpm_core.preset_names())}")
+        from .cases import parse_json
+
+        params: dict[str, Any] = {}
+        for key, value in request.query_params.items():
+            try:  # ?re=0.1&method=sph: JSON values where they parse, else strings
+                params[key] = parse_json(value.encode())
+            except ProblemError:
+                params[key] = value
+        try:
+            spec = fpm_core.preset(name, **params)
+        except Exception as exc:  # bad parameter
+            raise ProblemError(422, "validation-error", f"{type(exc).__name__}: {exc}",
+                               errors=[field_error(["query"], str(exc), "value_error")])
+        return Response(spec.model_dump_json(indent=2), media_type="application/json")
+
+    # -- jobs ------------------------------------------------------------------------------
+    @app.post("/v1/jobs", status_code=202, response_model=JobView, tags=["jobs"],
+              openapi_extra={"requestBody": {"required": True, "content": {"application/json": {
+                  "schema": {"$ref": "#/components/schemas/JobCreate"}}}}},
+              responses={400: {"model": Problem, "content": {PROBLEM_JSON: {}}, "description": "Malformed JSON"},
+                         413: {"model": Problem, "content": {PROBLEM_JSON: {}}, "description": "Body too large"},
+                         415: {"model": Problem, "content": {PROBLEM_JSON: {}}, "description": "Not JSON"}},
+              description="Submit a case (`{\"case\": CaseSpec}`) or a preset (`{\"preset\": name, \"params\": "
+                          "{...}}`). Answers 202 with the queued job and `Location`. With an `Idempotency-Key` "
+                          "header, the same key and body return the same job (never a second run).")
+    async def create_job(request: Request) -> Response:
+        from .cases import parse_json, resolve
+
+        ctype = request.headers.get("content-type", "").split(";")[0].strip().lower()
+        if ctype != "application/json" and not (ctype.startswith("application/") and ctype.endswith("+json")):
+            raise ProblemError(415, "unsupported-media-type",
+                               f"send the body as JSON with 'Content-Type: application/json' (got {ctype or 'none'}; "
+                               "with curl use --json or -H 'Content-Type: application/json')")
+        key = request.headers.get("idempotency-key")
+        if key is not None and not (1 <= len(key) <= 255 and key.isprintable() and key.isascii()):
+            raise ProblemError(400, "validation-error", "Idempotency-Key must be 1-255 printable ASCII characters",
+                               errors=[field_error(["headers", "Idempotency-Key"], "1-255 printable ASCII characters",
+                                                   "value_error")])
+        document = parse_json(await request.body())
+        resolved = await run_in_threadpool(resolve, document, settings)
+        job_id = uuid.uuid4().hex
+        try:
+            job, created = await run_in_threadpool(
+                store.create, job_id=job_id, name=resolved.spec.name, source=resolved.source,
+                spec_json=resolved.spec.model_dump_json(), particles=resolved.particles, n_steps=resolved.steps,
+                planned_frames=resolved.frames, t_end=float(resolved.spec.time.t_end),
+                idempotency_key=key, request_hash=resolved.request_hash, max_queued=settings.max_queued)
+        except IdempotencyMismatch as exc:
+            raise ProblemError(422, "idempotency-key-reused",
+                               f"Idempotency-Key {key!r} was used for job {exc.job_id} with a different body",
+                               job_id=exc.job_id)
+        except QueueFull:
+            raise ProblemError(503, "queue-full", f"{settings.max_queued} jobs are already queued; retry later",
+                               headers={"Retry-After": "30"})
+        if created:
+            executor().submit(job)
+            log.info("job %s queued (%s, %d particles, %d steps)", job.id, job.name, resolved.particles,
+                     resolved.steps)
+        headers = {"Location": f"/v1/jobs/{job.id}"}
+        if not created:
+            headers["Idempotent-Replayed"] = "true"
+        return JSONResponse(job_view(job), status_code=202, headers=headers)
+
+    @app.get("/v1/jobs", response_model=JobPage, tags=["jobs"])
+    def list_jobs(limit: int = Query(20, ge=1, le=100, description="jobs per page"),
+                  after: str | None = Query(None, description="id of the last job of the previous page"),
+                  state_: Literal["queued", "running", "succeeded", "failed", "cancelled"] | None = Query(
+                      None, alias="state", description="only jobs in this state")) -> Response:
+        if after is not None and not artifacts.JOB_ID.match(after):
+            raise ProblemError(422, "validation-error", f"after: no job {after!r}",
+                               errors=[field_error(["query", "after"], "not a job id", "value_error")])
+        try:
+            jobs, more = store.list(limit, after, state_)
+        except UnknownCursor:
+            raise ProblemError(422, "validation-error", f"after: no job {after!r}",
+                               errors=[field_error(["query", "after"], "no such job (deleted?)", "value_error")])
+        def url(after_id: str | None) -> str:
+            q = f"/v1/jobs?limit={limit}"
+            if state_:
+                q += f"&state={state_}"
+            return q + (f"&after={after_id}" if after_id else "")
+        nxt = url(jobs[-1].id) if more and jobs else None
+        headers = {"Link": f'<{nxt}>; rel="next"'} if nxt else None
+        return JSONResponse({"items": [job_view(j) for j in jobs], "next": nxt,
+                             "links": {"self": url(after), "next": nxt}}, headers=headers)
+
+    @app.get("/v1/jobs/{job_id}", response_model=JobView, tags=["jobs"])
+    def get_job_route(job_id: str) -> dict[str, Any]:
+        job = get_job(job_id)
+        return job_view(job)
+
+    @app.get("/v1/jobs/{job_id}/spec", tags=["jobs"], description="The resolved case the job runs.")
+    def get_spec(job_id: str) -> Response:
+        job = get_job(job_id)
+        return Response(job.spec_json, media_type="application/json")
+
+    @app.post("/v1/jobs/{job_id}/cancel", response_model=JobView, tags=["jobs"],
+              responses={202: {"model": JobView, "description": "running: stops at its next step batch"},
+                         409: {"model": Problem, "content": {PROBLEM_JSON: {}}, "description": "already ended"}},
+              description="A queued job is cancelled at once (200); a running job stops at its next step "
+                          "batch and keeps the frames written so far (202).")
+    def cancel_job(job_id: str) -> Response:
+        get_job(job_id)
+        try:
+            job, action = store.request_cancel(job_id)
+        except WrongState as exc:
+            raise ProblemError(409, "job-state-conflict", f"job {job_id} has already {exc.job.state}; nothing to "
+                               "cancel", state=exc.job.state)
+        if action == "requested":
+            executor().cancel(job)
+            log.info("job %s: cancel requested", job_id)
+        return JSONResponse(job_view(job), status_code=202 if action == "requested" else 200)
+
+    @app.delete("/v1/jobs/{job_id}", status_code=204, tags=["jobs"],
+                responses={409: {"model": Problem, "content": {PROBLEM_JSON: {}}, "description": "not ended yet"}})
+    def delete_job(job_id: str) -> Response:
+        get_job(job_id)
+        try:
+            store.delete(job_id)
+        except WrongState as exc:
+            raise ProblemError(409, "job-state-conflict",
+                               f"job {job_id} is {exc.job.state}; cancel it first and delete it once it has ended",
+                               state=exc.job.state)
+        artifacts.remove_job_files(settings.data_dir, settings.jobs_dir, settings.cache_dir, job_id)
+        log.info("job %s deleted", job_id)
+        return Response(status_code=204)
+
+    @app.get("/v1/jobs/{job_id}/events", tags=["jobs"], response_class=StreamingResponse,
+             responses={200: {"content": {"text/event-stream": {}}, "description": "event stream"}},
+             description="Server-Sent Events: `progress` events (data: the job) whenever it changes, then one "
+                         "`end` event when the job has ended; the stream then closes.")
+    async def job_events(job_id: str, request: Request) -> Response:
+        await run_in_threadpool(get_job, job_id)
+        poll = min(0.25, settings.progress_interval_s)
+
+        def frame(event: str, seq: int, data: dict[str, Any]) -> str:
+            return f"event: {event}\nid: {seq}\ndata: {json.dumps(data, separators=(',', ':'))}\n\n"
+
+        async def stream():
+            yield "retry: 2000\n\n"
+            last_key, seq, last_sent = None, 0, time.monotonic()
+            while True:
+                job = await run_in_threadpool(store.get, job_id)
+                if job is None:
+                    seq += 1
+                    yield frame("end", seq, {"id": job_id, "state": "deleted"})
+                    return
+                key = (job.state, job.step, job.frames, job.updated_at)
+                if key != last_key:
+                    last_key = key
+                    seq += 1
+                    yield frame("progress", seq, job_view(job))
+                    last_sent = time.monotonic()
+                if job.state in TERMINAL:
+                    seq += 1
+                    yield frame("end", seq, job_view(job))
+                    return
+                server = app.state.server
+                if server is not None and server.should_exit:
+                    return
+                if time.monotonic() - last_sent > 15:
+                    yield ": keep-alive\n\n"
+                    last_sent = time.monotonic()
+                await asyncio.sleep(poll)
+
+        return StreamingResponse(stream(), media_type="text/event-stream",
+                                 headers={"Cache-Control": "no-cache", "X-Accel-Buffering": "no"})
+
+    # -- results ---------------------------------------------------------------------------
+    @app.get("/v1/jobs/{job_id}/results", response_model=ArtifactList, tags=["results"])
+    def list_results(job_id: str) -> dict[str, Any]:
+        job = get_job(job_id)
+        d = jdir(job)
+        base = f"/v1/jobs/{job.id}/results"
+        items: list[dict[str, Any]] = []
+        h5 = artifacts.hdf5_file(d)
+        if h5 is not None:
+            items.append({"name": artifacts.HDF5_NAME, "size": h5.size, "media_type": "application/x-hdf5",
+                          "href": f"{base}/{artifacts.HDF5_NAME}", "ready": job.terminal})
+        found = artifacts.frames(d)
+        if found:
+            times = artifacts.frame_times(d, found)
+            for k, info in found.items():
+                items.append({"name": f"frames/{k}.vtu", "size": info.size, "media_type": "application/xml",
+                              "href": f"{base}/frames/{k}.vtu", "frame": k, "time": times.get(k), "ready": True})
+            items.append({"name": artifacts.PVD_NAME, "size": None, "media_type": "application/xml",
+                          "href": f"{base}/{artifacts.PVD_NAME}", "ready": True})
+            cached = artifacts.regular_file(settings.cache_dir / job.id / artifacts.ZIP_NAME)
+            items.append({"name": artifacts.ZIP_NAME, "size": cached.size if cached else None,
+                          "media_type": "application/zip", "href": f"{base}/{artifacts.ZIP_NAME}", "ready": True})
+        return {"job_id": job.id, "state": job.state, "frames": len(found), "artifacts": items}
+
+    def _check_range(request: Request, size: int) -> None:
+        """Answer bad Range headers with problem+json (Starlette would answer text/plain)."""
+        value = request.headers.get("range")
+        if value is None:
+            return
+        unit, _, spec = value.partition("=")
+        if unit.strip().lower() != "bytes" or not spec.strip():
+            raise ProblemError(400, "bad-range", f"malformed Range header {value!r}; use e.g. 'bytes=0-1023'")
+        starts = []
+        for part in spec.split(","):
+            part = part.strip()
+            if not part or "-" not in part:
+                continue
+            first, _, last = part.partition("-")
+            first, last = first.strip(), last.strip()
+            if (first and not first.isdigit()) or (last and not last.isdigit()) or not (first or last):
+                continue
+            if first and last and int(last) < int(first):
+                raise ProblemError(400, "bad-range", f"malformed Range header {value!r}: end before start")
+            starts.append(int(first) if first else max(0, size - int(last)))
+        if not starts:
+            raise ProblemError(400, "bad-range", f"malformed Range header {value!r}; use e.g. 'bytes=0-1023'")
+        if any(not 0 <= s < size for s in starts):
+            raise ProblemError(416, "range-not-satisfiable", f"the file has {size} bytes; {value!r} is outside it",
+                               headers={"Content-Range": f"bytes */{size}"})
+
+    def _file(request: Request, info: artifacts.FileInfo, media_type: str, filename: str,
+              background: BackgroundTask | None = None) -> FileResponse:
+        _check_range(request, info.size)
+        return FileResponse(info.path, media_type=media_type, filename=filename, background=background)
+
+    @app.get("/v1/jobs/{job_id}/results/results.vtkhdf", tags=["results"], response_class=FileResponse,
+             responses={200: {"content": {"application/x-hdf5": {}}}, 206: {"description": "partial content"},
+                        409: {"model": Problem, "content": {PROBLEM_JSON: {}},
+                              "description": "the job is still writing it"}},
+             description="The whole run as one VTKHDF (HDF5) file; Range requests supported.")
+    def get_hdf5(job_id: str, request: Request) -> Response:
+        job = get_job(job_id)
+        info = artifacts.hdf5_file(jdir(job))
+        if info is None:
+            if not job.terminal:
+                raise ProblemError(409, "results-not-ready", f"job {job_id} is {job.state}; results.vtkhdf "
+                                   "is available when it has ended")
+            raise _not_found(f"job {job_id} has no results.vtkhdf")
+        if not job.terminal:
+            raise ProblemError(409, "results-not-ready", f"job {job_id} is still writing results.vtkhdf; download "
+                               "it when the job has ended (finished frames are at .../results/frames/{k}.vtu)")
+        return _file(request, info, "application/x-hdf5", f"{job.name}-{job.id[:8]}.vtkhdf")
+
+    @app.get("/v1/jobs/{job_id}/results/results.pvd", tags=["results"],
+             responses={200: {"content": {"application/xml": {}}}},
+             description="ParaView collection of the complete frames (their paths are frames/{k}.vtu).")
+    def get_pvd(job_id: str) -> Response:
+        job = get_job(job_id)
+        d = jdir(job)
+        found = artifacts.frames(d)
+        if not found:
+            raise _not_found(f"job {job_id} has no VTU frames")
+        return Response(artifacts.pvd_text(found, artifacts.frame_times(d, found)), media_type="application/xml",
+                        headers={"Content-Disposition": 'attachment; filename="results.pvd"'})
+
+    @app.get("/v1/jobs/{job_id}/results/frames/{name}", tags=["results"], response_class=FileResponse,
+             responses={200: {"content": {"application/xml": {}}}},
+             description="Frame `k` (counting from 0) as VTU, e.g. `.../frames/0.vtu`.")
+    def get_frame(job_id: str, name: str, request: Request) -> Response:
+        job = get_job(job_id)
+        m = artifacts.FRAME_FILE.match(name)
+        if m is None or (len(m.group(1)) > 1 and m.group(1).startswith("0")):
+            raise _not_found(f"no frame {name!r}; frames are named <k>.vtu with k = 0, 1, ...")
+        k = int(m.group(1))
+        info = artifacts.frames(jdir(job)).get(k)
+        if info is None:
+            raise _not_found(f"job {job_id} has no frame {k}")
+        return _file(request, info, "application/xml", f"{job.name}-{job.id[:8]}-{k}.vtu")
+
+    @app.get("/v1/jobs/{job_id}/results/vtu.zip", tags=["results"], response_class=FileResponse,
+             responses={200: {"content": {"application/zip": {}}}},
+             description="`results.pvd` and `frames/*.vtu`: unzip and open results.pvd in ParaView (a time "
+                         "series). For a job still running it holds the frames written so far.")
+    async def get_zip(job_id: str, request: Request) -> Response:
+        job = await run_in_threadpool(get_job, job_id)
+        d = jdir(job)
+        if not await run_in_threadpool(artifacts.frames, d):
+            raise _not_found(f"job {job_id} has no VTU frames" + ("" if job.terminal else " yet"))
+        filename = f"{job.name}-{job.id[:8]}-vtu.zip"
+        if job.terminal:
+            dest = settings.cache_dir / job.id / artifacts.ZIP_NAME
+            info = artifacts.regular_file(dest)
+            if info is None:
+                await run_in_threadpool(artifacts.build_zip, d, dest)
+                info = artifacts.regular_file(dest)
+            return _file(request, info, "application/zip", filename)
+        tmp = settings.cache_dir / "tmp" / f"{job.id}-{uuid.uuid4().hex[:8]}.zip"
+        await run_in_threadpool(artifacts.build_zip, d, tmp)
+        return _file(request, artifacts.regular_file(tmp), "application/zip", filename,
+                     background=BackgroundTask(tmp.unlink, missing_ok=True))
+
+    # -- OpenAPI: document the request body we parse by hand -----------------------------------
+    def openapi() -> dict[str, Any]:
+        if app.openapi_schema:
+            return app.openapi_schema
+        from .cases import JobCreate
+
+        schema = get_openapi(title=app.title, version=app.version, summary=app.summary, routes=app.routes,
+                             description="Errors are RFC 9457 `application/problem+json`.")
+        body = JobCreate.model_json_schema(ref_template="#/components/schemas/{model}")
+        comps = schema.setdefault("components", {}).setdefault("schemas", {})
+        comps.update(body.pop("$defs", {}))
+        comps["JobCreate"] = body
+        app.openapi_schema = schema
+        return schema
+
+    app.openapi = openapi  # type: ignore[method-assign]
+    app.add_middleware(BodyLimit, max_bytes=settings.max_body_bytes)
+    return app

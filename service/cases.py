@@ -1,0 +1,173 @@
+"""From a request body to a validated, size-checked :class:`fpm_core.CaseSpec`.
+
+Nothing here runs a solver: ``fpm_core.case_size`` is a cheap count. Every rejection is a
+:class:`~service.problems.ProblemError` (4xx) raised before a job record exists.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+from dataclasses import dataclass
+from typing import Any
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+
+import fpm_core
+
+from .problems import ProblemError, field_error, pydantic_errors
+from .settings import Settings
+
+
+class JobCreate(BaseModel):
+    """Body of ``POST /v1/jobs``: a full case, or a preset name with its parameters."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    case: fpm_core.CaseSpec | None = Field(None, description="a complete case specification")
+    preset: str | None = Field(None, min_length=1, max_length=64, description="a preset name, see GET /v1/presets")
+    params: dict[str, Any] | None = Field(None, description="keyword parameters of the preset, e.g. {\"re\": 0.1}")
+
+    @model_validator(mode="after")
+    def _one_of(self) -> "JobCreate":
+        if (self.case is None) == (self.preset is None):
+            raise ValueError('give exactly one of "case" or "preset"')
+        if self.params is not None and self.preset is None:
+            raise ValueError('"params" goes with "preset"')
+        return self
+
+
+@dataclass(frozen=True)
+class ResolvedCase:
+    spec: Any  # fpm_core.CaseSpec
+    source: dict[str, Any]
+    particles: int
+    steps: int
+    frames: int
+    request_hash: str
+
+
+class _NonFinite(ValueError):
+    pass
+
+
+def _reject_constant(name: str) -> Any:
+    raise _NonFinite(name)
+
+
+def _finite_float(text: str) -> float:
+    value = float(text)
+    if not math.isfinite(value):
+        raise _NonFinite(text)
+    return value
+
+
+def parse_json(body: bytes) -> Any:
+    """Strict JSON: UTF-8, no NaN/Infinity, no number that overflows to infinity."""
+    if not body.strip():
+        raise ProblemError(400, "malformed-json", "the request body is empty; send a JSON object")
+    try:
+        text = body.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise ProblemError(400, "malformed-json", f"the request body is not UTF-8 ({exc.reason} at byte {exc.start})")
+    try:
+        return json.loads(text, parse_constant=_reject_constant, parse_float=_finite_float)
+    except _NonFinite as exc:
+        raise ProblemError(400, "malformed-json",
+                           f"{exc.args[0]!r} is not a finite number; JSON has no NaN or Infinity")
+    except json.JSONDecodeError as exc:
+        raise ProblemError(400, "malformed-json", f"invalid JSON: {exc.msg} at line {exc.lineno} column {exc.colno}")
+    except RecursionError:
+        raise ProblemError(400, "malformed-json", "invalid JSON: nested too deeply")
+    except ValueError as exc:  # e.g. an integer literal with thousands of digits
+        raise ProblemError(400, "malformed-json", f"invalid JSON: {exc}")
+
+
+def request_hash(document: Any) -> str:
+    canonical = json.dumps(document, sort_keys=True, separators=(",", ":"), ensure_ascii=False)
+    return hashlib.sha256(canonical.encode()).hexdigest()
+
+
+def _validation_problem(errors: list[dict[str, Any]], detail: str | None = None) -> ProblemError:
+    if detail is None:
+        n = len(errors)
+        detail = f"{n} invalid field{'s' if n != 1 else ''}: " + "; ".join(
+            f"{e['path']}: {e['message']}" for e in errors[:5]) + ("; ..." if n > 5 else "")
+    return ProblemError(422, "validation-error", detail, errors=errors)
+
+
+def _mesh_paths(spec: Any) -> list[list[str | int]]:
+    return [["geometry", "fluid", i, "kind"] for i, block in enumerate(spec.geometry.fluid)
+            if getattr(block, "kind", None) == "mesh"]
+
+
+def resolve(document: Any, settings: Settings) -> ResolvedCase:
+    """Validate a parsed ``POST /v1/jobs`` body and check it against the service limits."""
+    if not isinstance(document, dict):
+        raise _validation_problem([field_error([], f"expected a JSON object, got {_json_type(document)}",
+                                               "model_type")])
+    try:
+        req = JobCreate.model_validate_json(json.dumps(document), strict=True)
+    except ValidationError as exc:
+        raise _validation_problem(pydantic_errors(exc.errors(include_url=False), document))
+
+    if req.case is not None:
+        spec, prefix = req.case, ["case"]
+        source: dict[str, Any] = {"case": spec.name}
+    else:
+        name = req.preset
+        names = list(fpm_core.preset_names())
+        if name not in names:
+            raise _validation_problem([field_error(["preset"], f"unknown preset {name!r}; known: {', '.join(names)}",
+                                                   "unknown_preset")])
+        params = req.params or {}
+        try:
+            spec = fpm_core.preset(name, **params)
+        except ValidationError as exc:
+            errors = [field_error(["params"], f"{'.'.join(map(str, e.get('loc', ()))) or 'case'}: {e.get('msg')}",
+                                  str(e.get("type", "value_error"))) for e in exc.errors(include_url=False)]
+            raise _validation_problem(errors)
+        except (TypeError, ValueError, KeyError) as exc:
+            raise _validation_problem([field_error(["params"], str(exc) or type(exc).__name__, "value_error")])
+        prefix = ["params"]
+        source = {"preset": name, "params": params}
+
+    mesh = _mesh_paths(spec)
+    if mesh:
+        raise _validation_problem([
+            field_error([*(["case"] if req.case is not None else ["params"]), *p],
+                        "mesh-file geometry is not accepted over HTTP (it would read a file on the server); "
+                        "use block geometry", "mesh_not_allowed")
+            for p in mesh])
+
+    try:
+        size = fpm_core.case_size(spec)
+        particles, steps, frames = int(size.particles), int(size.steps), int(size.frames)
+    except (ValueError, OverflowError, ZeroDivisionError, ArithmeticError) as exc:
+        raise _validation_problem([field_error(prefix, f"cannot size this case: {exc}", "value_error")])
+
+    over = []
+    is_case = req.case is not None
+    for what, value, limit, env, where in (
+        ("particle count", particles, settings.max_particles, "FPMFLOW_MAX_PARTICLES", ["geometry"]),
+        ("time steps", steps, settings.max_steps, "FPMFLOW_MAX_STEPS", ["time"]),
+        ("output frames", frames, settings.max_frames, "FPMFLOW_MAX_FRAMES", ["output", "every"]),
+    ):
+        if value > limit:
+            path = [*prefix, *where] if is_case else prefix
+            over.append(field_error(path, f"{what} {value} exceeds this service's limit of {limit} ({env})",
+                                    "limit_exceeded"))
+    if over:
+        raise ProblemError(422, "limit-exceeded", "; ".join(e["message"] for e in over), errors=over,
+                           limits={"particles": settings.max_particles, "steps": settings.max_steps,
+                                   "frames": settings.max_frames},
+                           size={"particles": particles, "steps": steps, "frames": frames})
+
+    return ResolvedCase(spec=spec, source=source, particles=particles, steps=steps, frames=frames,
+                        request_hash=request_hash(document))
+
+
+def _json_type(value: Any) -> str:
+    return {dict: "an object", list: "an array", str: "a string", bool: "a boolean", type(None): "null",
+            int: "a number", float: "a number"}.get(type(value), type(value).__name__)

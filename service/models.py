@@ -1,0 +1,92 @@
+"""Response models (for the OpenAPI document at /docs)."""
+
+from __future__ import annotations
+
+from typing import Any, Literal
+
+from pydantic import BaseModel, Field
+
+JobState = Literal["queued", "running", "succeeded", "failed", "cancelled"]
+
+
+class JobLinks(BaseModel):
+    self: str
+    events: str
+    cancel: str
+    results: str
+    spec: str
+
+
+class JobView(BaseModel):
+    id: str
+    name: str
+    state: JobState
+    progress: float = Field(ge=0, le=1)
+    step: int
+    n_steps: int | None
+    t: float
+    t_end: float | None
+    eta_s: float | None = Field(description="estimated seconds to go (running jobs)")
+    frames: int = Field(description="output frames written")
+    particles: int | None
+    created_at: str
+    started_at: str | None
+    finished_at: str | None
+    error: str | None = Field(description="why the job failed or was cancelled")
+    cancel_requested: bool
+    attempts: int = Field(description="times a worker started this job (0 or 1)")
+    source: dict[str, Any] = Field(description='{"preset": name, "params": {...}} or {"case": name}')
+    links: JobLinks
+
+
+class PageLinks(BaseModel):
+    self: str
+    next: str | None
+
+
+class JobPage(BaseModel):
+    items: list[JobView]
+    next: str | None = Field(description="URL of the next (older) page, or null")
+    links: PageLinks
+
+
+class Artifact(BaseModel):
+    name: str
+    size: int | None
+    media_type: str
+    href: str
+    ready: bool = Field(description="false while the job still writes it")
+    frame: int | None = None
+    time: float | None = None
+
+
+class ArtifactList(BaseModel):
+    job_id: str
+    state: JobState
+    frames: int
+    artifacts: list[Artifact]
+
+
+class HealthView(BaseModel):
+    status: Literal["ok", "degraded"]
+    version: str
+    jobs: dict[str, int]
+    workers: dict[str, Any]
+
+
+class FieldError(BaseModel):
+    path: str = Field(description="dotted path of the bad field, e.g. case.time.t_end")
+    pointer: str = Field(description="the same as a JSON pointer, e.g. #/case/time/t_end")
+    message: str
+    type: str
+
+
+class Problem(BaseModel):
+    """RFC 9457 problem details."""
+
+    type: str
+    title: str
+    status: int
+    detail: str | None = None
+    instance: str | None = None
+    errors: list[FieldError] | None = None

@@ -1,0 +1,45 @@
+"""Run the app under uvicorn (one web process; the solver runs in the worker processes)."""
+
+from __future__ import annotations
+
+import logging
+import sys
+
+from .settings import load_settings
+
+
+def serve(host=None, port=None, data_dir=None, workers=None, **overrides) -> None:
+    import uvicorn
+    from pydantic import ValidationError
+
+    from .app import create_app
+
+    try:
+        settings = load_settings(host=host, port=port, data_dir=data_dir, workers=workers, **overrides)
+    except ValidationError as exc:
+        for e in exc.errors():
+            name = "FPMFLOW_" + "_".join(str(p) for p in e["loc"]).upper()
+            print(f"fpmflow serve: invalid setting {name}={e.get('input')!r}: {e['msg']}", file=sys.stderr)
+        sys.exit(2)
+    level = "DEBUG" if settings.log_level == "trace" else settings.log_level.upper()
+    logging.basicConfig(level=level, format="%(asctime)s %(levelname)s %(name)s: %(message)s", stream=sys.stderr)
+    app = create_app(settings)
+    config = uvicorn.Config(
+        app, host=settings.host, port=settings.port, log_level=settings.log_level,
+        access_log=settings.access_log, lifespan="on", timeout_graceful_shutdown=5,
+        server_header=False, proxy_headers=False,
+    )
+    class Server(uvicorn.Server):
+        def handle_exit(self, sig, frame):
+            # Stop handing out jobs and interrupt running ones at once, while uvicorn
+            # waits for open connections to close.
+            hook = getattr(app.state, "on_exit_signal", None)
+            if hook is not None:
+                hook()
+            super().handle_exit(sig, frame)
+
+    server = Server(config)
+    app.state.server = server
+    server.run()
+    if not server.started:
+        sys.exit(3)

@@ -1,0 +1,381 @@
+"""The job store: one SQLite database (WAL) shared by the web process and the workers.
+
+Every state change is one short transaction. Writers use ``BEGIN IMMEDIATE`` so two
+processes never interleave a read-modify-write: a queued job is claimed by exactly one
+worker, a cancel never races a claim, an idempotency key is inserted once.
+
+States::
+
+    queued ──claim──▶ running ──▶ succeeded | failed | cancelled
+       └──────cancel──────────────────────────────▶ cancelled
+"""
+
+from __future__ import annotations
+
+import json
+import sqlite3
+import threading
+import time
+from contextlib import contextmanager
+from dataclasses import dataclass, fields
+from pathlib import Path
+from typing import Any, Iterator
+
+QUEUED, RUNNING, SUCCEEDED, FAILED, CANCELLED = "queued", "running", "succeeded", "failed", "cancelled"
+STATES = (QUEUED, RUNNING, SUCCEEDED, FAILED, CANCELLED)
+TERMINAL = frozenset((SUCCEEDED, FAILED, CANCELLED))
+
+SCHEMA_VERSION = 1
+
+_SCHEMA = f"""
+CREATE TABLE IF NOT EXISTS jobs (
+    seq                 INTEGER PRIMARY KEY AUTOINCREMENT,
+    id                  TEXT NOT NULL UNIQUE,
+    state               TEXT NOT NULL CHECK (state IN {STATES!r}),
+    name                TEXT NOT NULL,
+    source_json         TEXT NOT NULL,
+    spec_json           TEXT NOT NULL,
+    idempotency_key     TEXT UNIQUE,
+    request_hash        TEXT,
+    particles           INTEGER,
+    n_steps             INTEGER,
+    planned_frames      INTEGER,
+    step                INTEGER NOT NULL DEFAULT 0,
+    t                   REAL NOT NULL DEFAULT 0,
+    t_end               REAL,
+    eta_s               REAL,
+    wall_s              REAL,
+    frames              INTEGER NOT NULL DEFAULT 0,
+    created_at          REAL NOT NULL,
+    started_at          REAL,
+    finished_at         REAL,
+    updated_at          REAL NOT NULL,
+    cancel_requested_at REAL,
+    error               TEXT,
+    worker_id           TEXT,
+    worker_pid          INTEGER,
+    attempts            INTEGER NOT NULL DEFAULT 0
+);
+CREATE INDEX IF NOT EXISTS jobs_by_state ON jobs (state, seq);
+CREATE INDEX IF NOT EXISTS jobs_by_worker ON jobs (worker_id) WHERE state = 'running';
+"""
+
+
+@dataclass(frozen=True)
+class JobRecord:
+    seq: int
+    id: str
+    state: str
+    name: str
+    source_json: str
+    spec_json: str
+    idempotency_key: str | None
+    request_hash: str | None
+    particles: int | None
+    n_steps: int | None
+    planned_frames: int | None
+    step: int
+    t: float
+    t_end: float | None
+    eta_s: float | None
+    wall_s: float | None
+    frames: int
+    created_at: float
+    started_at: float | None
+    finished_at: float | None
+    updated_at: float
+    cancel_requested_at: float | None
+    error: str | None
+    worker_id: str | None
+    worker_pid: int | None
+    attempts: int
+
+    @property
+    def terminal(self) -> bool:
+        return self.state in TERMINAL
+
+    @property
+    def source(self) -> dict[str, Any]:
+        return json.loads(self.source_json)
+
+    @property
+    def progress(self) -> float:
+        if self.state == SUCCEEDED:
+            return 1.0
+        if not self.n_steps:
+            return 0.0
+        return min(1.0, max(0.0, self.step / self.n_steps))
+
+
+_COLUMNS = [f.name for f in fields(JobRecord)]
+
+
+class StoreError(Exception):
+    pass
+
+
+class IdempotencyMismatch(StoreError):
+    """The Idempotency-Key was used before with a different request body."""
+
+    def __init__(self, job_id: str):
+        super().__init__(job_id)
+        self.job_id = job_id
+
+
+class QueueFull(StoreError):
+    pass
+
+
+class UnknownCursor(StoreError):
+    pass
+
+
+class NotFound(StoreError):
+    pass
+
+
+class WrongState(StoreError):
+    def __init__(self, job: JobRecord):
+        super().__init__(job.state)
+        self.job = job
+
+
+def _record(row: sqlite3.Row | None) -> JobRecord | None:
+    return None if row is None else JobRecord(**{k: row[k] for k in _COLUMNS})
+
+
+class Store:
+    """Thread-safe (one connection per thread) and process-safe (SQLite locking)."""
+
+    def __init__(self, path: str | Path, *, busy_timeout_s: float = 30.0):
+        self.path = Path(path)
+        self.busy_timeout_s = busy_timeout_s
+        self._local = threading.local()
+
+    # -- connections -------------------------------------------------------------------
+    def _conn(self) -> sqlite3.Connection:
+        conn = getattr(self._local, "conn", None)
+        if conn is None:
+            conn = sqlite3.connect(self.path, timeout=self.busy_timeout_s, isolation_level=None)
+            conn.row_factory = sqlite3.Row
+            conn.execute("PRAGMA journal_mode=WAL")
+            conn.execute("PRAGMA synchronous=FULL")
+            self._local.conn = conn
+        return conn
+
+    def close(self) -> None:
+        conn = getattr(self._local, "conn", None)
+        if conn is not None:
+            conn.close()
+            self._local.conn = None
+
+    @contextmanager
+    def _write(self) -> Iterator[sqlite3.Connection]:
+        conn = self._conn()
+        conn.execute("BEGIN IMMEDIATE")
+        try:
+            yield conn
+        except BaseException:
+            conn.execute("ROLLBACK")
+            raise
+        else:
+            conn.execute("COMMIT")
+
+    def init(self) -> None:
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        conn = self._conn()
+        version = conn.execute("PRAGMA user_version").fetchone()[0]
+        if version > SCHEMA_VERSION:
+            raise StoreError(f"{self.path} has schema version {version}; this fpmflow knows up to {SCHEMA_VERSION}")
+        # Idempotent DDL; only the web process runs it, before any worker starts.
+        conn.executescript(_SCHEMA)
+        conn.execute(f"PRAGMA user_version={SCHEMA_VERSION}")
+
+    # -- reads ---------------------------------------------------------------------------
+    def get(self, job_id: str) -> JobRecord | None:
+        return _record(self._conn().execute("SELECT * FROM jobs WHERE id = ?", (job_id,)).fetchone())
+
+    def list(self, limit: int, after: str | None = None, state: str | None = None) -> tuple[list[JobRecord], bool]:
+        """Newest first; ``after`` is the id of the last job of the previous page."""
+        conn = self._conn()
+        where, args = [], []
+        if after is not None:
+            row = conn.execute("SELECT seq FROM jobs WHERE id = ?", (after,)).fetchone()
+            if row is None:
+                raise UnknownCursor(after)
+            where.append("seq < ?")
+            args.append(row["seq"])
+        if state is not None:
+            where.append("state = ?")
+            args.append(state)
+        sql = "SELECT * FROM jobs" + (" WHERE " + " AND ".join(where) if where else "")
+        rows = conn.execute(sql + " ORDER BY seq DESC LIMIT ?", (*args, limit + 1)).fetchall()
+        return [_record(r) for r in rows[:limit]], len(rows) > limit
+
+    def counts(self) -> dict[str, int]:
+        out = dict.fromkeys(STATES, 0)
+        for row in self._conn().execute("SELECT state, count(*) AS n FROM jobs GROUP BY state"):
+            out[row["state"]] = row["n"]
+        return out
+
+    def running(self) -> list[JobRecord]:
+        rows = self._conn().execute("SELECT * FROM jobs WHERE state = 'running' ORDER BY seq").fetchall()
+        return [_record(r) for r in rows]
+
+    # -- web process ---------------------------------------------------------------------
+    def create(
+        self,
+        *,
+        job_id: str,
+        name: str,
+        source: dict[str, Any],
+        spec_json: str,
+        particles: int | None,
+        n_steps: int | None,
+        planned_frames: int | None,
+        t_end: float | None,
+        idempotency_key: str | None = None,
+        request_hash: str | None = None,
+        max_queued: int | None = None,
+    ) -> tuple[JobRecord, bool]:
+        """Insert a queued job; with an idempotency key seen before, return that job instead.
+
+        Returns ``(job, created)``.
+        """
+        now = time.time()
+        with self._write() as c:
+            if idempotency_key is not None:
+                old = _record(c.execute("SELECT * FROM jobs WHERE idempotency_key = ?", (idempotency_key,)).fetchone())
+                if old is not None:
+                    if old.request_hash != request_hash:
+                        raise IdempotencyMismatch(old.id)
+                    return old, False
+            if max_queued is not None:
+                n = c.execute("SELECT count(*) FROM jobs WHERE state = 'queued'").fetchone()[0]
+                if n >= max_queued:
+                    raise QueueFull(n)
+            c.execute(
+                "INSERT INTO jobs (id, state, name, source_json, spec_json, idempotency_key, request_hash,"
+                " particles, n_steps, planned_frames, t_end, created_at, updated_at)"
+                " VALUES (?, 'queued', ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+                (job_id, name, json.dumps(source, sort_keys=True), spec_json, idempotency_key, request_hash,
+                 particles, n_steps, planned_frames, t_end, now, now),
+            )
+            job = _record(c.execute("SELECT * FROM jobs WHERE id = ?", (job_id,)).fetchone())
+        return job, True
+
+    def request_cancel(self, job_id: str) -> tuple[JobRecord, str]:
+        """Cancel a queued job at once, or flag a running one for its worker.
+
+        Returns ``(job, action)`` with action ``"cancelled"`` (was queued), ``"requested"``
+        (running: the worker stops at its next step batch) or ``"none"`` (already cancelled).
+        Raises :class:`NotFound`, or :class:`WrongState` for a job that succeeded or failed.
+        """
+        now = time.time()
+        with self._write() as c:
+            job = _record(c.execute("SELECT * FROM jobs WHERE id = ?", (job_id,)).fetchone())
+            if job is None:
+                raise NotFound(job_id)
+            if job.state == QUEUED:
+                c.execute(
+                    "UPDATE jobs SET state = 'cancelled', cancel_requested_at = ?, finished_at = ?, updated_at = ?,"
+                    " error = 'cancelled before it started' WHERE id = ?",
+                    (now, now, now, job_id),
+                )
+                action = "cancelled"
+            elif job.state == RUNNING:
+                if job.cancel_requested_at is None:
+                    c.execute("UPDATE jobs SET cancel_requested_at = ?, updated_at = ? WHERE id = ?",
+                              (now, now, job_id))
+                action = "requested"
+            elif job.state == CANCELLED:
+                action = "none"
+            else:
+                raise WrongState(job)
+            job = _record(c.execute("SELECT * FROM jobs WHERE id = ?", (job_id,)).fetchone())
+        return job, action
+
+    def delete(self, job_id: str) -> JobRecord:
+        """Remove a finished job's record (its files are the caller's business)."""
+        with self._write() as c:
+            job = _record(c.execute("SELECT * FROM jobs WHERE id = ?", (job_id,)).fetchone())
+            if job is None:
+                raise NotFound(job_id)
+            if not job.terminal:
+                raise WrongState(job)
+            c.execute("DELETE FROM jobs WHERE id = ?", (job_id,))
+        return job
+
+    # -- workers -------------------------------------------------------------------------
+    def claim(self, worker_id: str, pid: int) -> JobRecord | None:
+        """Atomically move the oldest queued job to ``running`` for this worker."""
+        now = time.time()
+        with self._write() as c:
+            row = c.execute("SELECT id FROM jobs WHERE state = 'queued' ORDER BY seq LIMIT 1").fetchone()
+            if row is None:
+                return None
+            c.execute(
+                "UPDATE jobs SET state = 'running', worker_id = ?, worker_pid = ?, started_at = ?, updated_at = ?,"
+                " attempts = attempts + 1 WHERE id = ? AND state = 'queued'",
+                (worker_id, pid, now, now, row["id"]),
+            )
+            return _record(c.execute("SELECT * FROM jobs WHERE id = ?", (row["id"],)).fetchone())
+
+    def report_progress(
+        self, job_id: str, worker_id: str, *, step: int, n_steps: int, t: float, t_end: float,
+        eta_s: float | None, wall_s: float | None, frames: int,
+    ) -> str:
+        """Store a progress snapshot. Returns ``"run"``, ``"cancel"`` (a cancel was
+        requested) or ``"lost"`` (the job is no longer this worker's running job)."""
+        rows = self._conn().execute(
+            "UPDATE jobs SET step = ?, n_steps = ?, t = ?, t_end = ?, eta_s = ?, wall_s = ?, frames = ?,"
+            " updated_at = ? WHERE id = ? AND state = 'running' AND worker_id = ?"
+            " RETURNING cancel_requested_at",
+            (step, n_steps, t, t_end, eta_s, wall_s, frames, time.time(), job_id, worker_id),
+        ).fetchall()
+        if not rows:
+            return "lost"
+        return "cancel" if rows[0][0] is not None else "run"
+
+    def finish(self, job_id: str, worker_id: str, state: str, error: str | None = None,
+               frames: int | None = None) -> bool:
+        """End this worker's running job. False if it was not (any longer) this worker's."""
+        assert state in TERMINAL
+        now = time.time()
+        with self._write() as c:
+            cur = c.execute(
+                "UPDATE jobs SET state = ?, error = ?, finished_at = ?, updated_at = ?, eta_s = NULL,"
+                " frames = coalesce(?, frames),"
+                " step = CASE WHEN ? = 'succeeded' AND n_steps IS NOT NULL THEN n_steps ELSE step END,"
+                " t = CASE WHEN ? = 'succeeded' AND t_end IS NOT NULL THEN t_end ELSE t END"
+                " WHERE id = ? AND state = 'running' AND worker_id = ?",
+                (state, error, now, now, frames, state, state, job_id, worker_id),
+            )
+            return cur.rowcount == 1
+
+    # -- supervisor ----------------------------------------------------------------------
+    def fail_jobs_of_worker(self, worker_id: str, reason: str, cancel_reason: str | None = None) -> list[str]:
+        """The worker is gone: its running job ends now (``cancelled`` if a cancel had been
+        requested, else ``failed``). Returns the ids of the jobs ended."""
+        now = time.time()
+        with self._write() as c:
+            rows = c.execute(
+                "UPDATE jobs SET"
+                " state = CASE WHEN cancel_requested_at IS NULL THEN 'failed' ELSE 'cancelled' END,"
+                " error = CASE WHEN cancel_requested_at IS NULL THEN ? ELSE ? END,"
+                " finished_at = ?, updated_at = ?, eta_s = NULL"
+                " WHERE state = 'running' AND worker_id = ? RETURNING id",
+                (reason, cancel_reason or reason, now, now, worker_id),
+            ).fetchall()
+        return [r[0] for r in rows]
+
+    def interrupt_running(self, reason: str) -> list[str]:
+        """On start-up: every job still marked running was cut off by the last shutdown."""
+        now = time.time()
+        with self._write() as c:
+            rows = c.execute(
+                "UPDATE jobs SET state = 'failed', error = ?, finished_at = ?, updated_at = ?, eta_s = NULL"
+                " WHERE state = 'running' RETURNING id",
+                (reason, now, now),
+            ).fetchall()
+        return [r[0] for r in rows]

@@ -1,0 +1,205 @@
+"""A worker process: claims one queued job at a time from the store and runs it.
+
+Runs in a *spawned* process (never in the web process). Progress goes to the store, at
+most every ``progress_interval_s``; the answer to each progress write says whether a cancel
+was requested, and then the progress callback raises :class:`JobCancelled`, which stops the
+solver at its current step batch (every frame written so far stays on disk).
+"""
+
+from __future__ import annotations
+
+import ctypes
+import importlib
+import logging
+import math
+import os
+import signal
+import sys
+import threading
+import time
+import traceback
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any, Callable
+
+from .locks import FileLock
+from .store import CANCELLED, FAILED, SUCCEEDED, JobRecord, Store
+
+log = logging.getLogger("fpmflow.worker")
+
+_TERMINATE = threading.Event()  # set by SIGTERM: finish like a service shutdown
+
+
+@dataclass(frozen=True)
+class WorkerConfig:
+    worker_id: str
+    db_path: str
+    jobs_dir: str
+    workers_lock: str
+    job_function: str
+    progress_interval_s: float
+    poll_interval_s: float
+    parent_pid: int
+    log_level: str = "info"
+    numba_threads: int | None = None
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+class JobStopped(Exception):
+    """Raised from the progress callback to stop a run."""
+
+
+class JobCancelled(JobStopped):
+    pass
+
+
+class JobInterrupted(JobStopped):
+    pass
+
+
+def import_function(path: str) -> Callable[..., Any]:
+    module, _, name = path.partition(":")
+    if not module or not name:
+        raise ValueError(f"job function must be 'module:function', got {path!r}")
+    obj: Any = importlib.import_module(module)
+    for part in name.split("."):
+        obj = getattr(obj, part)
+    if not callable(obj):
+        raise TypeError(f"{path} is not callable")
+    return obj
+
+
+def _die_with_parent() -> None:
+    """Linux: get SIGKILL when the thread that spawned us (the supervisor) goes away."""
+    if not sys.platform.startswith("linux"):
+        return
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        PR_SET_PDEATHSIG = 1
+        libc.prctl(PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0)
+    except (OSError, AttributeError):
+        pass
+
+
+def _num(value: Any, default: float | None = None) -> float | None:
+    try:
+        f = float(value)
+    except (TypeError, ValueError):
+        return default
+    return f if math.isfinite(f) else default
+
+
+class Reporter:
+    """The progress callback handed to the job function."""
+
+    def __init__(self, store: Store, job: JobRecord, cfg: WorkerConfig, stop_event: Any):
+        self.store, self.job, self.cfg, self.stop_event = store, job, cfg, stop_event
+        self.last_write = -math.inf
+        self.last: Any = None
+        self.stopped: tuple[str, str] | None = None  # (state, message) once we asked the run to stop
+        self.lost = False
+
+    def _where(self) -> str:
+        p = self.last
+        if p is None:
+            return "before the first step"
+        n = getattr(p, "n_steps", None)
+        return f"at step {getattr(p, 'step', '?')}{f' of {n}' if n else ''} (t = {_num(getattr(p, 't', 0), 0):.6g} s)"
+
+    def frames(self) -> int | None:
+        return None if self.last is None else int(getattr(self.last, "frames", 0) or 0)
+
+    def _stop(self, exc_type: type[JobStopped], state: str, message: str) -> None:
+        self.stopped = (state, message)
+        raise exc_type(message)
+
+    def __call__(self, p: Any) -> None:
+        self.last = p
+        if self.stop_event.is_set() or _TERMINATE.is_set():
+            self._stop(JobInterrupted, FAILED, f"interrupted by service shutdown {self._where()}")
+        if os.getppid() != self.cfg.parent_pid:
+            self._stop(JobInterrupted, FAILED, f"interrupted: the service process died {self._where()}")
+        now = time.monotonic()
+        if now - self.last_write < self.cfg.progress_interval_s:
+            return
+        self.last_write = now
+        self.write()
+
+    def write(self) -> None:
+        p = self.last
+        if p is None:
+            return
+        answer = self.store.report_progress(
+            self.job.id, self.cfg.worker_id,
+            step=int(getattr(p, "step", 0) or 0), n_steps=int(getattr(p, "n_steps", 0) or 0),
+            t=_num(getattr(p, "t", 0.0), 0.0), t_end=_num(getattr(p, "t_end", None)),
+            eta_s=_num(getattr(p, "eta_s", None)), wall_s=_num(getattr(p, "wall_s", None)),
+            frames=int(getattr(p, "frames", 0) or 0),
+        )
+        if answer == "cancel":
+            frames = self.frames() or 0
+            self._stop(JobCancelled, CANCELLED,
+                       f"cancelled by request {self._where()}; {frames} frame{'s' if frames != 1 else ''} kept")
+        if answer == "lost":  # someone else ended the job (e.g. a restarted service): just stop
+            self.lost = True
+            self._stop(JobInterrupted, FAILED, "the job is no longer assigned to this worker")
+
+
+def _describe(exc: BaseException) -> str:
+    text = str(exc).strip()
+    return f"{type(exc).__name__}: {text}" if text else type(exc).__name__
+
+
+def run_one(store: Store, job: JobRecord, cfg: WorkerConfig, func: Callable[..., Any], stop_event: Any) -> str:
+    import fpm_core
+
+    reporter = Reporter(store, job, cfg, stop_event)
+    state, error = SUCCEEDED, None
+    out_dir = Path(cfg.jobs_dir) / job.id
+    log.info("job %s (%s): started", job.id, job.name)
+    try:
+        out_dir.mkdir(parents=True, exist_ok=True)
+        spec = fpm_core.CaseSpec.model_validate_json(job.spec_json)
+        func(spec, out_dir, reporter)
+    except JobStopped:
+        pass
+    except Exception as exc:  # the solver failed (RunError) or the job function is broken
+        state, error = FAILED, _describe(exc)
+        log.warning("job %s failed: %s\n%s", job.id, error, traceback.format_exc())
+    if reporter.stopped is not None:  # wins even if the job function re-wrapped our exception
+        state, error = reporter.stopped
+    if not reporter.lost:
+        store.finish(job.id, cfg.worker_id, state, error, frames=reporter.frames())
+    log.info("job %s: %s%s", job.id, state, f" ({error})" if error else "")
+    return state
+
+
+def worker_main(cfg_dict: dict[str, Any], stop_event: Any, wake_event: Any) -> None:
+    cfg = WorkerConfig(**cfg_dict)
+    _die_with_parent()
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C goes to the web process, which stops us
+    signal.signal(signal.SIGTERM, lambda *_: _TERMINATE.set())  # e.g. systemd signalling the whole group
+    logging.basicConfig(level=cfg.log_level.upper() if cfg.log_level != "trace" else "DEBUG",
+                        format=f"%(asctime)s %(levelname)s [worker {cfg.worker_id} pid {os.getpid()}] %(message)s",
+                        stream=sys.stderr)
+    if os.getppid() != cfg.parent_pid:
+        return
+    if cfg.numba_threads:  # before numba is imported
+        os.environ["NUMBA_NUM_THREADS"] = str(cfg.numba_threads)
+    lock = FileLock(cfg.workers_lock).acquire(shared=True, timeout_s=10.0)
+    store = Store(cfg.db_path)
+    func = import_function(cfg.job_function)
+    log.info("ready")
+    try:
+        while not (stop_event.is_set() or _TERMINATE.is_set()) and os.getppid() == cfg.parent_pid:
+            wake_event.clear()
+            job = store.claim(cfg.worker_id, os.getpid())
+            if job is None:
+                wake_event.wait(cfg.poll_interval_s)
+                continue
+            run_one(store, job, cfg, func, stop_event)
+    finally:
+        store.close()
+        lock.release()

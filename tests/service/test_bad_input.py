@@ -1,0 +1,325 @@
+"""Bad input never gets a 5xx and never creates a job: a clear RFC 9457 problem instead.
+
+The service under test has no workers (nothing could run anyway) and small limits, and
+every rejection is checked to leave the job count unchanged.
+"""
+
+from __future__ import annotations
+
+import copy
+import json
+
+import httpx
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from .conftest import Server
+
+LIMITS = {"FPMFLOW_MAX_PARTICLES": "5000", "FPMFLOW_MAX_STEPS": "100000", "FPMFLOW_MAX_FRAMES": "500",
+          "FPMFLOW_MAX_BODY_BYTES": "65536"}
+
+
+@pytest.fixture(scope="module")
+def srv(tmp_path_factory, warm_numba):
+    s = Server(tmp_path_factory.mktemp("badinput") / "data", workers=0, env=LIMITS).start()
+    yield s
+    s.stop()
+
+
+@pytest.fixture(scope="module")
+def case(srv) -> dict:
+    r = srv.client.get("/v1/presets/poiseuille", params={"resolution": 4, "t_end": 0.002})
+    assert r.status_code == 200, r.text
+    return r.json()
+
+
+def n_jobs(srv: Server) -> int:
+    return sum(srv.client.get("/healthz").json()["jobs"].values())
+
+
+def problem(r: httpx.Response, status: int) -> dict:
+    assert r.status_code == status, (r.status_code, r.text)
+    assert r.headers["content-type"].startswith("application/problem+json"), r.headers
+    body = r.json()
+    assert body["status"] == status and body["title"] and body["type"].startswith("/problems/"), body
+    assert body.get("detail"), body
+    return body
+
+
+def post_raw(srv: Server, content: bytes | str, status: int, ctype: str = "application/json", **kw) -> dict:
+    before = n_jobs(srv)
+    r = srv.client.post("/v1/jobs", content=content, headers={"content-type": ctype, **kw.pop("headers", {})}, **kw)
+    body = problem(r, status)
+    assert n_jobs(srv) == before, "a rejected request created a job"
+    return body
+
+
+def post(srv: Server, doc, status: int, **kw) -> dict:
+    return post_raw(srv, json.dumps(doc), status, **kw)
+
+
+def paths(body: dict) -> list[str]:
+    assert body.get("errors"), body
+    for e in body["errors"]:
+        assert e["path"] and e["pointer"].startswith("#") and e["message"], e
+    return [e["path"] for e in body["errors"]]
+
+
+def with_(case: dict, dotted: str, value) -> dict:
+    doc = copy.deepcopy(case)
+    node = doc
+    *head, last = [int(p) if p.isdigit() else p for p in dotted.split(".")]
+    for p in head:
+        node = node[p]
+    node[last] = value
+    return {"case": doc}
+
+
+@pytest.mark.parametrize("content", [
+    '{"preset": "poiseuille",',  # truncated
+    "{'preset': 'poiseuille'}",  # not JSON quotes
+    "",  # empty
+    b"\xff\xfe{}",  # not UTF-8
+    "[" * 5000 + "]" * 5000,  # nested too deeply for comfort (or: not an object)
+])
+def test_malformed_json_is_400_or_422(srv, content):
+    r = srv.client.post("/v1/jobs", content=content, headers={"content-type": "application/json"})
+    assert r.status_code in (400, 422), r.text
+    problem(r, r.status_code)
+
+
+def test_malformed_json_says_where(srv):
+    body = post_raw(srv, '{"preset": "poiseuille", "params": {"re": }}', 400)
+    assert body["type"] == "/problems/malformed-json"
+    assert "line 1 column" in body["detail"]
+
+
+@pytest.mark.parametrize("literal", ["NaN", "Infinity", "-Infinity", "1e999", "-1e400"])
+def test_non_finite_numbers_are_rejected(srv, literal):
+    body = post_raw(srv, '{"preset": "poiseuille", "params": {"re": %s}}' % literal, 400)
+    assert "finite" in body["detail"] or "NaN" in body["detail"]
+
+
+def test_non_finite_inside_a_case(srv, case):
+    text = json.dumps({"case": case}).replace('"t_end": 0.002', '"t_end": NaN')
+    assert "NaN" in text
+    post_raw(srv, text, 400)
+
+
+def test_huge_integer_literal(srv):
+    post_raw(srv, '{"preset": "poiseuille", "params": {"resolution": %s}}' % ("9" * 6000), 400)
+
+
+@pytest.mark.parametrize("doc, where", [
+    ([], "(body)"),
+    ("poiseuille", "(body)"),
+    ({"preset": 5}, "preset"),
+    ({"preset": "poiseuille", "params": [1, 2]}, "params"),
+])
+def test_wrong_types_at_the_top(srv, doc, where):
+    body = post(srv, doc, 422)
+    assert where in paths(body)
+
+
+@pytest.mark.parametrize("field, value, where", [
+    ("time.t_end", "0.5", "case.time.t_end"),  # a string is not a number (strict)
+    ("geometry.fluid.0.counts", [True, 4], "case.geometry.fluid.0.counts.0"),
+    ("geometry.fluid.0.counts", [2.5, 4], "case.geometry.fluid.0.counts.0"),
+    ("fluid", "water", "case.fluid"),
+    ("output.vtu", "yes", "case.output.vtu"),
+])
+def test_wrong_types_in_a_case(srv, case, field, value, where):
+    assert where in paths(post(srv, with_(case, field, value), 422))
+
+
+@pytest.mark.parametrize("field, value, where", [
+    ("geometry.fluid.0.size", [0.0, 0.001], "case.geometry.fluid.0.size.0"),
+    ("geometry.fluid.0.size", [-0.0005, 0.001], "case.geometry.fluid.0.size.0"),
+    ("geometry.fluid.0.counts", [0, 4], "case.geometry.fluid.0.counts.0"),
+    ("geometry.fluid.0.counts", [-2, 4], "case.geometry.fluid.0.counts.0"),
+    ("time.t_end", 0, "case.time.t_end"),
+    ("time.t_end", -1.0, "case.time.t_end"),
+    ("time.dt", -1e-4, "case.time.dt"),
+    ("fluid.rho0", 0, "case.fluid.rho0"),
+    ("output.every", 0, "case.output.every"),
+    ("geometry.walls.0.count", 0, "case.geometry.walls.0.count"),
+])
+def test_zero_or_negative_sizes(srv, case, field, value, where):
+    body = post(srv, with_(case, field, value), 422)
+    assert body["type"] == "/problems/validation-error"
+    assert where in paths(body), body
+
+
+def test_union_errors_name_the_real_path(srv, case):
+    body = post(srv, with_(case, "eos.sound_speed", -1), 422)
+    assert set(paths(body)) == {"case.eos.sound_speed"}, body
+
+
+@pytest.mark.parametrize("doc, where", [
+    ({"preset": "poiseuille", "colour": "red"}, "colour"),
+    ({"preset": "poiseuille", "params": {"resolution": 4, "viscosity": 1}}, "params"),
+])
+def test_unknown_fields(srv, doc, where):
+    assert where in paths(post(srv, doc, 422))
+
+
+def test_unknown_field_deep_in_a_case(srv, case):
+    doc = with_(case, "fluid.viscosity", 1e-6)
+    assert "case.fluid.viscosity" in paths(post(srv, doc, 422))
+
+
+@pytest.mark.parametrize("doc, where", [
+    ({}, "(body)"),
+    ({"preset": "poiseuille", "case": {}}, "case"),
+    ({"preset": "no-such-case"}, "preset"),
+    ({"preset": "poiseuille", "params": {"resolution": -2}}, "params"),
+    ({"preset": "poiseuille", "params": {"resolution": 5}}, "params"),  # odd: the preset refuses it
+])
+def test_bad_request_shape_and_preset_params(srv, doc, where):
+    body = post(srv, doc, 422)
+    assert any(p.startswith(where) for p in paths(body)), body
+
+
+def test_missing_case_fields(srv, case):
+    doc = copy.deepcopy(case)
+    del doc["time"]
+    assert "case.time" in paths(post(srv, {"case": doc}, 422))
+
+
+@pytest.mark.parametrize("params, limit", [
+    ({"resolution": 200}, "FPMFLOW_MAX_PARTICLES"),  # 200 x 100 fluid particles
+    ({"resolution": 4, "t_end": 100.0}, "FPMFLOW_MAX_STEPS"),
+    ({"resolution": 10**12}, "FPMFLOW_MAX_PARTICLES"),
+])
+def test_over_the_limits_preset(srv, params, limit):
+    body = post(srv, {"preset": "poiseuille", "params": params}, 422)
+    assert body["type"] == "/problems/limit-exceeded" and limit in body["detail"], body
+    assert paths(body)
+
+
+def test_over_the_frame_limit_case(srv, case):
+    doc = with_(case, "time.t_end", 0.5)  # 5000 steps
+    doc["case"]["output"]["every"] = 1  # 5001 frames > 500
+    body = post(srv, doc, 422)
+    assert "FPMFLOW_MAX_FRAMES" in body["detail"] and "case.output.every" in paths(body), body
+
+
+def test_absurd_particle_count_case(srv, case):
+    dx = case["geometry"]["fluid"][0]["size"][0] / case["geometry"]["fluid"][0]["counts"][0]
+    doc = with_(case, "geometry.fluid.0.counts", [10**6, 2 * 10**6])  # 2e12 particles, same spacing
+    doc["case"]["geometry"]["fluid"][0]["size"] = [10**6 * dx, 2 * 10**6 * dx]
+    body = post(srv, doc, 422)
+    assert "FPMFLOW_MAX_PARTICLES" in body["detail"], body
+
+
+def test_mesh_geometry_is_refused_over_http(srv, case):
+    doc = copy.deepcopy(case)
+    doc["geometry"]["fluid"] = [{"kind": "mesh", "path": "/etc/passwd"}]
+    body = post(srv, {"case": doc}, 422)
+    assert "case.geometry.fluid.0.kind" in paths(body)
+    assert "mesh" in body["detail"]
+
+
+def test_oversized_body_with_content_length(srv):
+    body = post_raw(srv, json.dumps({"preset": "poiseuille", "pad": "x" * 100_000}), 413)
+    assert "65536" in body["detail"]
+
+
+def test_oversized_chunked_body(srv):
+    def chunks():
+        yield b'{"preset": "poiseuille", "pad": "'
+        for _ in range(40):
+            yield b"x" * 4096
+        yield b'"}'
+
+    before = n_jobs(srv)
+    r = srv.client.post("/v1/jobs", content=chunks(), headers={"content-type": "application/json"})
+    problem(r, 413)
+    assert n_jobs(srv) == before
+
+
+@pytest.mark.parametrize("ctype", ["application/x-www-form-urlencoded", "text/plain"])
+def test_not_json_content_type(srv, ctype):
+    body = post_raw(srv, json.dumps({"preset": "poiseuille"}), 415, ctype=ctype)
+    assert "application/json" in body["detail"]
+
+
+def test_bad_idempotency_key(srv):
+    post_raw(srv, json.dumps({"preset": "poiseuille"}), 400, headers={"Idempotency-Key": "k" * 300})
+
+
+@pytest.mark.parametrize("query, where", [
+    ("limit=0", "query.limit"), ("limit=1000", "query.limit"), ("limit=abc", "query.limit"),
+    ("after=../../etc", "query.after"), ("after=" + "0" * 32, "query.after"), ("state=done", "query.state"),
+])
+def test_bad_list_queries(srv, query, where):
+    body = problem(srv.client.get(f"/v1/jobs?{query}"), 422)
+    assert where in paths(body)
+
+
+def test_unknown_routes_and_methods_are_problems(srv):
+    problem(srv.client.get("/v2/nothing"), 404)
+    problem(srv.client.put("/v1/jobs"), 405)
+    problem(srv.client.get("/v1/jobs/" + "a" * 32), 404)
+    problem(srv.client.get("/v1/jobs/not-a-job-id"), 404)
+    problem(srv.client.post("/v1/jobs/" + "a" * 32 + "/cancel"), 404)
+    problem(srv.client.delete("/v1/jobs/" + "a" * 32), 404)
+    problem(srv.client.get("/v1/presets/nope"), 404)
+
+
+def test_problem_types_are_documented(srv):
+    body = post(srv, {"preset": 5}, 422)
+    r = srv.client.get(body["type"])
+    assert r.status_code == 200 and r.json()["title"] == body["title"]
+
+
+# -- fuzzing: mutate a valid case anywhere, never a 5xx ---------------------------------------
+
+def _leaves(node, prefix=()):
+    if isinstance(node, dict):
+        for k, v in node.items():
+            yield from _leaves(v, (*prefix, k))
+    elif isinstance(node, list):
+        for i, v in enumerate(node):
+            yield from _leaves(v, (*prefix, i))
+    yield prefix
+
+
+JUNK = st.recursive(
+    st.none() | st.booleans() | st.integers(-(10**20), 10**20) | st.floats(allow_nan=False, allow_infinity=False)
+    | st.text(max_size=20),
+    lambda inner: st.lists(inner, max_size=3) | st.dictionaries(st.text(max_size=8), inner, max_size=3),
+    max_leaves=6,
+)
+
+
+@settings(max_examples=80, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture,
+                                                                  HealthCheck.too_slow])
+@given(data=st.data())
+def test_fuzzed_cases_never_5xx(srv, case, data):
+    doc = {"case": copy.deepcopy(case)}
+    leaves = [p for p in _leaves(doc["case"]) if p]
+    for _ in range(data.draw(st.integers(1, 3))):
+        path = data.draw(st.sampled_from(leaves))
+        node = doc["case"]
+        try:
+            for p in path[:-1]:
+                node = node[p]
+            action = data.draw(st.sampled_from(["replace", "delete", "extra"]))
+            if action == "replace":
+                node[path[-1]] = data.draw(JUNK)
+            elif action == "delete" and isinstance(node, dict):
+                del node[path[-1]]
+            elif isinstance(node, dict):
+                node[data.draw(st.text(min_size=1, max_size=8))] = data.draw(JUNK)
+        except (KeyError, IndexError, TypeError):
+            continue
+    before = n_jobs(srv)
+    r = srv.client.post("/v1/jobs", json=doc)
+    assert r.status_code < 500, r.text
+    if r.status_code == 202:
+        assert n_jobs(srv) == before + 1
+    else:
+        problem(r, r.status_code)
+        assert n_jobs(srv) == before
