@@ -55,6 +55,23 @@ def continuity(rho, grad_v, fluid_count, out):
 
 
 @njit(cache=True, parallel=True)
+def convection(v, grad, fluid_count, drho, dv):
+    """Eulerian frame (fixed particles, Section 2.1): ∂ρ/∂t = Dρ/Dt − v·∇ρ, ∂v/∂t = Dv/Dt − (v·∇)v.
+
+    ``grad[i]`` rows: ∇v^x, ∇v^y, ∇p, ∇ρ.
+    """
+    dim = v.shape[1]
+    for i in prange(fluid_count):
+        for b in range(dim):
+            drho[i] -= v[i, b] * grad[i, dim + 1, b]
+        for a in range(dim):
+            acc = 0.0
+            for b in range(dim):
+                acc += v[i, b] * grad[i, a, b]
+            dv[i, a] -= acc
+
+
+@njit(cache=True, parallel=True)
 def strain_rate(grad_v, out):
     """Eqs. 19/21: ε^{αβ} = ∂v^β/∂x^α + ∂v^α/∂x^β − (2/3)(∇·v)δ^{αβ}, stored as the upper triangle.
 

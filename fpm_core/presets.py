@@ -88,13 +88,19 @@ def couette(re: float = 0.025, method: str = "fpm", resolution: int = PAPER_RESO
 
 
 def cavity(re: float = 1.0, method: str = "fpm", resolution: int = PAPER_RESOLUTION,
-           t_end: float = 0.5) -> CaseSpec:
+           t_end: float = 0.5, frame: str = "eulerian") -> CaseSpec:
     """Section 5.3: lid-driven square cavity, l = 1 mm; 4·(2n+1) − 4 wall particles at spacing dx/2.
 
     The paper's sound speed "0.1 V_top" would be Mach 10. We take c from Eq. 28 with δ = 1 %
     and the length scale dx, not l: at the lid corners the velocity jumps across one particle
     spacing, and with c = 10 V_top (δ = 1 % on l) the corner particles compress by 50 % and the
     run stops (measured). At the paper's resolution this gives c = 0.063 m/s, M = 0.016.
+
+    ``frame="eulerian"`` (default) keeps the particles fixed and adds the convective terms:
+    with moving particles the recirculation disorders them near the lid corners, and the
+    nested viscous operator, blind to grid-scale modes, lets the noise grow until the run
+    fails near t = 0.12 s (measured; see docs/validation.md). ``frame="lagrangian"`` is the
+    paper's moving-particle version, with the wall force.
     """
     if resolution < 4:
         raise ValueError("resolution must be >= 4 (particles across the cavity)")
@@ -118,8 +124,8 @@ def cavity(re: float = 1.0, method: str = "fpm", resolution: int = PAPER_RESOLUT
         ),
         fluid=Fluid(rho0=WATER.rho0, nu=WATER.nu),
         eos=LinearEOS(sound_speed=SoundSpeedEstimate(density_variation=0.01, velocity_scale=lid, length_scale=dx)),
-        wall_force=RepulsiveForce(strength=(10.0 * lid) ** 2, cutoff=0.5 * dx),
-        discretisation=Discretisation(method=method, h_over_dx=1.1),
+        wall_force=RepulsiveForce(strength=(10.0 * lid) ** 2, cutoff=0.5 * dx) if frame == "lagrangian" else None,
+        discretisation=Discretisation(method=method, h_over_dx=1.1, frame=frame),
         time=TimeSpec(t_end=t_end, dt=dt),
         output=OutputSpec(every=max(1, round(0.05 / dt)), fields=["density", "pressure", "kind"]),
     )

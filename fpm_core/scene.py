@@ -40,6 +40,8 @@ def block_particles(block: FluidBlock) -> tuple[np.ndarray, np.ndarray]:
     gx = x0 + (np.arange(nx) + 0.5) * dx
     gy = y0 + (np.arange(ny) + 0.5) * (ly / ny)
     x = np.stack(np.meshgrid(gx, gy, indexing="ij"), axis=-1).reshape(-1, 2)
+    if block.jitter:
+        x += np.random.default_rng(block.seed).uniform(-block.jitter, block.jitter, x.shape) * dx
     return x, np.full(len(x), dx * (ly / ny))
 
 

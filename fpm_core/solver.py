@@ -23,6 +23,7 @@ from .output import Result, ResultWriter
 from .physics import (
     artificial_viscosity,
     continuity,
+    convection,
     density_diffusion,
     momentum,
     pressure_linear,
@@ -125,8 +126,9 @@ class FlowSolver:
         self.search_radius = (SUPPORT + SKIN) * scene.h
         self._moved = np.full((nf, 2), np.inf)  # displacement since the neighbour list was built
         self.rebuilds = 0
-        self.fields1 = np.empty((n, 3))  # v^x, v^y, p
-        self.grad1 = np.empty((n, 3, 2))
+        self.eulerian = spec.discretisation.frame == "eulerian"
+        self.fields1 = np.empty((n, 4 if self.eulerian else 3))  # v^x, v^y, p (, ρ)
+        self.grad1 = np.empty((n, self.fields1.shape[1], 2))
         viscous = self.mu > 0.0
         self.eps = np.empty((n if viscous else 0, 3))
         self.grad_eps = np.empty((n if viscous else 0, 3, 2))
@@ -158,12 +160,14 @@ class FlowSolver:
     def derivatives(self, x, v, rho):
         """Dρ/Dt and Dv/Dt of the fluid particles at (x, v, ρ) — Eq. 20 with Eq. 21 nested."""
         nf, spec = self.nf, self.spec
-        self.volume[:nf] = self.mass / rho[:nf]
-        self._neighbours(x)
+        if not self.eulerian or self.step_index == 0:  # fixed particles: the operator never changes
+            if not self.eulerian:
+                self.volume[:nf] = self.mass / rho[:nf]
+            self._neighbours(x)
+            _gradient_weights(x, self.volume, self.h, self.box.length, self.start, self.index, self.kernel,
+                              self.method, DEFAULT_MAX_CONDITION, self.weight, self.grad_weight, self.condition,
+                              self.status, self.coverage)
         start, index = self.start, self.index
-        _gradient_weights(x, self.volume, self.h, self.box.length, start, index, self.kernel, self.method,
-                          DEFAULT_MAX_CONDITION, self.weight, self.grad_weight, self.condition, self.status,
-                          self.coverage)
         self.p[:nf] = self.pressure(rho[:nf])
         if spec.free_surface is not None:  # the dynamic condition p = p(ρ0) on the free surface
             self.surface = self.coverage[:nf] < spec.free_surface.threshold
@@ -173,6 +177,8 @@ class FlowSolver:
                           self.p_ref)
         self.fields1[:, :2] = v
         self.fields1[:, 2] = self.p
+        if self.eulerian:
+            self.fields1[:, 3] = rho
         _gradients(self.fields1, start, index, self.grad_weight, self.grad1)
         grad_v, grad_p = self.grad1[:, :2], self.grad1[:, 2]
         continuity(rho, grad_v, nf, self.drho)
@@ -190,6 +196,8 @@ class FlowSolver:
         if stab.artificial_viscosity is not None:
             artificial_viscosity(x, v, self.box.length, start, index, rho, self.volume, self.h, self.kernel, self.c,
                                  stab.artificial_viscosity.alpha, nf, self.dv)
+        if self.eulerian:
+            convection(v, self.grad1, nf, self.drho, self.dv)
         return self.drho, self.dv
 
     def reinitialise_density(self) -> None:
@@ -224,9 +232,10 @@ class FlowSolver:
         if self.spec.free_surface is not None:
             rho_half[self.surface] = self.rho0  # the density that goes with p = p(ρ0)
         self._half = (rho_half, v_half)
-        self._moved += dt * v_half
-        self.x[:nf] += dt * v_half
-        self.x = self.box.wrap(self.x)
+        if not self.eulerian:
+            self._moved += dt * v_half
+            self.x[:nf] += dt * v_half
+            self.x = self.box.wrap(self.x)
         self.step_index += 1
         self.t = self.step_index * dt
         reinit = self.spec.stabilisers.density_reinitialisation

@@ -44,6 +44,9 @@ class FluidBlock(_Model):
     velocity: Vec2 = (0.0, 0.0)
     hydrostatic: bool = False
     """Start at rest in hydrostatic balance: ρ from the EOS with p = p(ρ0) + ρ0 |F| depth below the top."""
+    jitter: float = Field(0.0, ge=0.0, le=0.45)
+    """Random displacement of every particle, uniform in ±jitter·dx per axis (a disordered start)."""
+    seed: int = 0
 
     @property
     def spacing(self) -> float:
@@ -234,6 +237,9 @@ class Discretisation(_Model):
     method: Literal["fpm", "cspm", "sph"] = "fpm"
     kernel: Literal["cubic_spline", "wendland_c2"] = "cubic_spline"
     h_over_dx: PositiveFloat = Field(1.1, le=3.0)
+    frame: Literal["lagrangian", "eulerian"] = "lagrangian"
+    """Particles move with the flow, or stay fixed with the convective terms added (Section 2.1:
+    "These particles can be fixed in an Eulerian frame or move in a Lagrangian frame")."""
 
 
 class TimeSpec(_Model):
@@ -271,6 +277,8 @@ class CaseSpec(_Model):
             raise ValueError("output.fields lists a field twice")
         if any(getattr(b, "hydrostatic", False) for b in self.geometry.fluid) and not any(self.body_force):
             raise ValueError("a hydrostatic fluid block needs a body force")
+        if self.discretisation.frame == "eulerian" and (self.free_surface or self.wall_force):
+            raise ValueError("free_surface and wall_force need moving particles (discretisation.frame = lagrangian)")
         if "free_surface" in self.output.fields and self.free_surface is None:
             raise ValueError("output field 'free_surface' needs free_surface to be set")
         return self

@@ -19,7 +19,7 @@ from .operators import probe
 from .output import Result
 from .presets import preset
 from .references import CAVITY_PROFILES, cavity_reference, couette_series, poiseuille_series
-from .solver import run
+from .solver import RunError, run
 from .spec import CaseSpec
 
 CHANNEL_TIMES = (0.01, 0.1, 0.5)
@@ -176,8 +176,13 @@ def write_report(out_dir: Path, resolutions=(10, 20, 40, 80), methods=("fpm", "s
         fig_ax[0].savefig(out_dir / f"fig{fig}_{case}_re{re:g}.png", dpi=100)
         plt.close(fig_ax[0])
     fig, axes = plt.subplots(1, 2, figsize=(10, 4.5))
+    failures = []
     for method, marker in zip(methods + ("cspm",), "os^"):
-        spec, result, row, errors = cavity_case(method, 40, out_dir / f"cavity_{method}")
+        try:
+            spec, result, row, errors = cavity_case(method, 40, out_dir / f"cavity_{method}")
+        except RunError as err:
+            failures.append(f"- cavity Re 1, {method.upper()}: the run stopped — {err}")
+            continue
         rows.append(row)
         for ax, (profile, (coord, value)) in zip(axes, cavity_profiles(result, spec).items()):
             ax.plot(coord, value, marker, ms=3, mfc="none", label=method.upper())
@@ -202,6 +207,8 @@ def write_report(out_dir: Path, resolutions=(10, 20, 40, 80), methods=("fpm", "s
     for r in rows:
         lines.append(f"| {r.case} | {r.method} | {r.resolution} | {r.t:g} | {100 * r.max_error:.3f} | "
                      f"{100 * r.rms_error:.3f} | {r.wall_s:.1f} |")
+    if failures:
+        lines += ["", "Runs that stopped:", "", *failures]
     lines += ["", "## Convergence (Poiseuille Re 0.1, t = 0.5 s)", "",
               "| method | " + " | ".join(map(str, resolutions)) + " | observed order |",
               "|---|" + "---|" * (len(resolutions) + 1)]
