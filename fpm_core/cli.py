@@ -116,15 +116,22 @@ def _cmd_validate(args) -> int:
     return 0
 
 
+def _cmd_report(args) -> int:
+    from .report import speed_vs_error
+
+    print(f"report written to {speed_vs_error(args.out)}")
+    return 0
+
+
 def _cmd_bench(args) -> int:
     from .bench import bench
 
     row = bench(args.case, args.method, args.resolution, args.steps, args.threads)
-    if not args.json:
-        print(f"{row['case']} {row['method']}: {row['particles']:,} particles, {row['steps']} steps on "
-              f"{row['threads']} thread(s): {row['wall_s']:.3f} s = {row['particle_steps_per_s'] / 1e6:.3f} M "
-              f"particle-steps/s (set-up {row['setup_s']:.2f} s, warm-up {row['warmup_s']:.2f} s)")
-    print(json.dumps(row) if args.json else "", end="\n" if args.json else "")
+    print(f"{row['case']} {row['method']}: {row['particles']:,} particles, {row['steps']} steps on "
+          f"{row['threads']} thread(s): {row['wall_s']:.3f} s = {row['particle_steps_per_s'] / 1e6:.3f} M "
+          f"particle-steps/s (set-up {row['setup_s']:.2f} s, warm-up {row['warmup_s']:.2f} s)")
+    if args.json:
+        print(json.dumps(row))
     return 0
 
 
@@ -158,6 +165,11 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("validate", help="run the paper's validation cases, write a Markdown report with plots")
     p.add_argument("--out", required=True, type=Path)
     p.set_defaults(func=_cmd_validate)
+
+    p = sub.add_parser("report", help="reports: speed-vs-error (every method x resolution against references)")
+    p.add_argument("kind", choices=["speed-vs-error"])
+    p.add_argument("--out", required=True, type=Path)
+    p.set_defaults(func=_cmd_report)
 
     p = sub.add_parser("bench", help="time full solver steps of a preset")
     p.add_argument("--case", required=True, choices=preset_names())
