@@ -9,6 +9,8 @@ from __future__ import annotations
 import inspect
 from typing import Callable
 
+from pydantic import validate_call
+
 from .spec import (
     CaseSpec,
     Discretisation,
@@ -89,7 +91,14 @@ def couette(re: float = 0.025, method: str = "fpm", resolution: int = PAPER_RESO
 
 def cavity(re: float = 1.0, method: str = "fpm", resolution: int = PAPER_RESOLUTION,
            t_end: float = 0.5, frame: str = "eulerian") -> CaseSpec:
-    """Section 5.3: lid-driven square cavity, l = 1 mm; 4·(2n+1) − 4 wall particles at spacing dx/2.
+    """Section 5.3: lid-driven square cavity, l = 1 mm; one row of 4n + 4 wall particles.
+
+    The paper's wall rows (spacing dx/2, 316 particles at n = 40) are replaced by rows at
+    spacing dx on the wall lines, each particle level with a fluid row or column, and one
+    resting particle in each corner. Measured at n = 40 (Eulerian frame, t = 0.5 s): max
+    centreline error 1.27 % of the lid speed against 3.41 % with the paper's layout; the
+    half-spacing rows overweight the wall in every sum near it, and a lid particle in the
+    corner drags the top of the side walls (corner at the lid speed: 3.48 %).
 
     The paper's sound speed "0.1 V_top" would be Mach 10. We take c from Eq. 28 with δ = 1 %
     and the length scale dx, not l: at the lid corners the velocity jumps across one particle
@@ -107,19 +116,19 @@ def cavity(re: float = 1.0, method: str = "fpm", resolution: int = PAPER_RESOLUT
     side = CHANNEL_WIDTH
     lid = re * WATER.nu / side
     dx = side / resolution
-    n_wall = 2 * resolution + 1  # 81 per side at the paper's 40
     dt = _scaled_dt(5e-5, resolution)
-    half = 0.5 * dx
+    corners = [WallSegment(start=(x - 0.5 * dx, y), end=(x + 0.5 * dx, y), count=1, volume=dx * dx)
+               for x in (0.0, side) for y in (0.0, side)]
     return CaseSpec(
         name=f"cavity_re{re:g}",
         geometry=Geometry(
             fluid=[FluidBlock(origin=(0.0, 0.0), size=(side, side), counts=(resolution, resolution))],
             walls=[
-                WallSegment(start=(0.0, 0.0), end=(side, 0.0), count=n_wall, include_ends=True),
-                WallSegment(start=(0.0, half), end=(0.0, side - half), count=n_wall - 2, include_ends=True),
-                WallSegment(start=(side, half), end=(side, side - half), count=n_wall - 2, include_ends=True),
-                WallSegment(start=(0.0, side), end=(side, side), count=n_wall, include_ends=True,
-                            velocity=(lid, 0.0)),
+                WallSegment(start=(0.0, 0.0), end=(side, 0.0), count=resolution),
+                WallSegment(start=(0.0, 0.0), end=(0.0, side), count=resolution),
+                WallSegment(start=(side, 0.0), end=(side, side), count=resolution),
+                *corners,
+                WallSegment(start=(0.0, side), end=(side, side), count=resolution, velocity=(lid, 0.0)),
             ],
         ),
         fluid=Fluid(rho0=WATER.rho0, nu=WATER.nu),
@@ -206,7 +215,7 @@ def preset(name: str, **params) -> CaseSpec:
     unknown = sorted(set(params) - set(allowed))
     if unknown:
         raise ValueError(f"preset {name!r} takes {sorted(allowed)}; unknown: {unknown}")
-    return make(**params)
+    return validate_call(make)(**params)  # a wrong type is a ValidationError naming the parameter
 
 
 def preset_parameters(name: str) -> dict[str, object]:

@@ -181,6 +181,11 @@ def test_bad_request_shape_and_preset_params(srv, doc, where):
     assert any(p.startswith(where) for p in paths(body)), body
 
 
+def test_preset_parameter_of_the_wrong_type_is_named(srv):
+    body = post(srv, {"preset": "poiseuille", "params": {"re": "fast"}}, 422)
+    assert "re: Input should be a valid number" in body["detail"], body
+
+
 def test_missing_case_fields(srv, case):
     doc = copy.deepcopy(case)
     del doc["time"]

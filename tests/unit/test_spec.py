@@ -23,7 +23,7 @@ def test_paper_parameters_of_the_presets():
     size = case_size(p)
     assert size.particles == 20 * 40 + 2 * 20 and size.steps == 5000
     cav = preset("cavity")
-    assert case_size(cav).particles == 1600 + 320
+    assert case_size(cav).particles == 1600 + 4 * 40 + 4  # one wall row at spacing dx, four corners
     c = preset("couette", re=0.025)
     assert c.geometry.walls[1].velocity == pytest.approx((2.5e-5, 0.0))
 

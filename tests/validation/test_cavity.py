@@ -8,15 +8,15 @@ import pytest
 
 from fpm_core.validation import cavity_case
 
-TARGET = 0.01  # the issue's target; NOT met: FPM measures 3.4 % (u) and 1.3 % (v) at steady state
-MEASURED_BOUND = 0.036
+TARGET = 0.01  # the issue's target; NOT met: FPM measures 1.25 % (u) and 0.35 % (v) at steady state
+MEASURED_BOUND = 0.0135
 
 
 def test_fpm_cavity_reaches_steady_state_near_reference(tmp_path):
     spec, result, row, errors = cavity_case("fpm", 40, tmp_path)
     assert result.times[-1] == pytest.approx(0.5)
     assert errors["u_vertical_centreline"] <= MEASURED_BOUND, errors
-    assert errors["v_horizontal_centreline"] <= 0.015, errors
+    assert errors["v_horizontal_centreline"] <= 0.005, errors
     # steady: the last two frames (0.45 s, 0.5 s) agree far better than the error itself
     from fpm_core.validation import cavity_errors
     before = cavity_errors(result, spec, -2)
@@ -25,7 +25,7 @@ def test_fpm_cavity_reaches_steady_state_near_reference(tmp_path):
 
 
 def test_fpm_cavity_error_is_first_order_in_dx(tmp_path):
-    # the centreline error halves from 20x20 (measured 6.7 %) to 40x40 (3.4 %): a first-order
+    # the centreline error nearly halves from 20x20 (measured 2.34 %) to 40x40 (1.25 %): a first-order
     # boundary error, from the lid corners' velocity jump; the channels converge at second order
     _, _, coarse, _ = cavity_case("fpm", 20, tmp_path / "20")
     _, _, fine, _ = cavity_case("fpm", 40, tmp_path / "40")
