@@ -11,6 +11,7 @@ from typing import Callable
 
 from pydantic import validate_call
 
+from .physics import sound_speed_estimate
 from .spec import (
     CaseSpec,
     Discretisation,
@@ -29,10 +30,12 @@ from .spec import (
     WallSegment,
     WaterHeight,
 )
+from .timestep import AUTO
 
 WATER = Fluid(rho0=1000.0, nu=1e-6)
 CHANNEL_WIDTH = 1e-3  # l, m (Sections 5.1-5.3)
 PAPER_RESOLUTION = 40
+H_OVER_DX = 1.1  # h / dx throughout Section 5
 PAPER_DT = 1e-4  # s, at 40 particles across (Sections 5.1-5.2)
 
 
@@ -66,7 +69,7 @@ def _channel(name, *, method, resolution, t_end, body_force, top_speed, peak_spe
         body_force=(body_force, 0.0),
         # r0 = dx/2, the initial fluid-wall gap: no force at rest, repulsion only on approach
         wall_force=RepulsiveForce(strength=(10.0 * peak_speed) ** 2, cutoff=0.5 * dx),
-        discretisation=Discretisation(method=method, h_over_dx=1.1),
+        discretisation=Discretisation(method=method, h_over_dx=H_OVER_DX),
         time=TimeSpec(t_end=t_end, dt=dt),
         output=OutputSpec(every=max(1, round(output_every / dt)), fields=["density", "pressure", "kind"]),
     )
@@ -116,7 +119,9 @@ def cavity(re: float = 1.0, method: str = "fpm", resolution: int = PAPER_RESOLUT
     side = CHANNEL_WIDTH
     lid = re * WATER.nu / side
     dx = side / resolution
-    dt = _scaled_dt(5e-5, resolution)
+    sound = SoundSpeedEstimate(density_variation=0.01, velocity_scale=lid, length_scale=dx)
+    c = sound_speed_estimate(sound.density_variation, lid, dx, WATER.nu, 0.0)
+    dt = min(_scaled_dt(5e-5, resolution), AUTO["acoustic"] * H_OVER_DX * dx / c)
     corners = [WallSegment(start=(x - 0.5 * dx, y), end=(x + 0.5 * dx, y), count=1, volume=dx * dx)
                for x in (0.0, side) for y in (0.0, side)]
     return CaseSpec(
@@ -132,9 +137,9 @@ def cavity(re: float = 1.0, method: str = "fpm", resolution: int = PAPER_RESOLUT
             ],
         ),
         fluid=Fluid(rho0=WATER.rho0, nu=WATER.nu),
-        eos=LinearEOS(sound_speed=SoundSpeedEstimate(density_variation=0.01, velocity_scale=lid, length_scale=dx)),
+        eos=LinearEOS(sound_speed=sound),
         wall_force=RepulsiveForce(strength=(10.0 * lid) ** 2, cutoff=0.5 * dx) if frame == "lagrangian" else None,
-        discretisation=Discretisation(method=method, h_over_dx=1.1, frame=frame),
+        discretisation=Discretisation(method=method, h_over_dx=H_OVER_DX, frame=frame),
         time=TimeSpec(t_end=t_end, dt=dt),
         output=OutputSpec(every=max(1, round(0.05 / dt)), fields=["density", "pressure", "kind"]),
     )
@@ -180,7 +185,7 @@ def dam_break(method: str = "fpm", resolution: int = 50, t_end: float = 5.2, hei
         body_force=(0.0, -GRAVITY),
         wall_force=RepulsiveForce(strength=5.0 * GRAVITY * height, cutoff=dx),
         free_surface=FreeSurface(),
-        discretisation=Discretisation(method=method, h_over_dx=1.1),
+        discretisation=Discretisation(method=method, h_over_dx=H_OVER_DX),
         time=TimeSpec(t_end=t_end, dt="auto"),
         output=OutputSpec(
             every=max(1, round(0.05 / (0.25 * 1.1 * dx / c0))),
