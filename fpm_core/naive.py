@@ -69,3 +69,20 @@ def _solve(a, b):
         return np.linalg.solve(a, b)
     except np.linalg.LinAlgError:
         return np.full(b.shape, np.nan)
+
+
+
+def quadratic_laplacian(x, volume, f, h, kernel="cubic_spline", periodic=None):
+    """Dense kernel-weighted quadratic least-squares fit of f about each particle (2D): its Laplacian there."""
+    x = np.asarray(x, dtype=np.float64)
+    d = displacements(x, periodic)
+    out = np.empty(len(x))
+    for i in range(len(x)):
+        r = np.linalg.norm(d[i], axis=1)
+        inside = r < SUPPORT * h
+        xi, eta = (d[i][inside] / h).T
+        basis = np.column_stack([np.ones_like(xi), xi, eta, xi * xi, xi * eta, eta * eta])
+        w = kernel_value(r[inside], h, 2, kernel) * volume[inside]
+        coef = np.linalg.solve(basis.T @ (w[:, None] * basis), basis.T @ (w * f[inside]))
+        out[i] = 2.0 * (coef[3] + coef[5]) / h**2
+    return out

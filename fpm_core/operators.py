@@ -370,3 +370,60 @@ def probe(x, volume, f, h, points, method: str = "fpm", kernel: str = "cubic_spl
                           np.concatenate([h, probe_h]), method, kernel, periodic)
     value, gradient = ops.apply(np.concatenate([f, zeros]))
     return value[n:], gradient[n:]
+
+
+
+QUADRATIC_MAX_CONDITION = 1e8
+
+
+@njit(cache=True, parallel=True)
+def _laplacian_weights(x, vol, h, length, start, index, kernel, count, weight):
+    """Per-pair weights of a direct Laplacian from the kernel-weighted quadratic fit about i (2D).
+
+    ∇²f_i = Σ_j λ_ij (f_j − f_i) is exact for every quadratic field: λ_ij = 2(e_ξξ + e_ηη)·M⁻¹
+    P_j W_ij ΔV_j / h² with P = [1, ξ, η, ξ², ξη, η²] (offsets in units of h) and M = Σ_j P_j
+    P_jᵀ W_ij ΔV_j, i's own sample included. Unlike the nested operator (Eq. 21) it sees the
+    grid-scale zig-zag (≈ −4/dx² per axis). Fills weight (P,) for the first ``count`` particles;
+    zero where M is singular or ill-conditioned (too few neighbours).
+    """
+    m = 6
+    nchunks = (count + _CHUNK - 1) // _CHUNK
+    for ch in prange(nchunks):
+        a, inv, work, p = np.empty((m, m)), np.empty((m, m)), np.empty((m, m)), np.empty(m)
+        for i in range(ch * _CHUNK, min(count, (ch + 1) * _CHUNK)):
+            lo, hi = start[i], start[i + 1]
+            inv_h = 1.0 / h[i]
+            norm = _normalisation(kernel, 2, h[i])
+            a[:, :] = 0.0
+            a[0, 0] = _w_and_dw(kernel, 2, 0.0, norm, inv_h)[0] * vol[i]
+            for k in range(lo, hi):
+                w = _quadratic_basis(i, index[k], x, length, inv_h, kernel, norm, vol, p)
+                for r in range(m):
+                    for c in range(m):
+                        a[r, c] += w * p[r] * p[c]
+            if _invert(a, m, inv, work) > QUADRATIC_MAX_CONDITION:
+                for k in range(lo, hi):
+                    weight[k] = 0.0
+                continue
+            scale = 2.0 * inv_h * inv_h
+            for k in range(lo, hi):
+                w = _quadratic_basis(i, index[k], x, length, inv_h, kernel, norm, vol, p)
+                acc = 0.0
+                for c in range(m):
+                    acc += (inv[3, c] + inv[5, c]) * p[c]
+                weight[k] = scale * acc * w
+
+
+@njit(cache=True, inline="always")
+def _quadratic_basis(i, j, x, length, inv_h, kernel, norm, vol, p):
+    """Fill p with [1, ξ, η, ξ², ξη, η²] of x_j − x_i (units of h); return W_ij ΔV_j."""
+    xi = x[j, 0] - x[i, 0]
+    eta = x[j, 1] - x[i, 1]
+    if length[0] > 0.0:
+        xi -= length[0] * np.floor(xi / length[0] + 0.5)
+    if length[1] > 0.0:
+        eta -= length[1] * np.floor(eta / length[1] + 0.5)
+    xi *= inv_h
+    eta *= inv_h
+    p[0], p[1], p[2], p[3], p[4], p[5] = 1.0, xi, eta, xi * xi, xi * eta, eta * eta
+    return _w_and_dw(kernel, 2, np.sqrt(xi * xi + eta * eta), norm, inv_h)[0] * vol[j]

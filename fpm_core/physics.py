@@ -230,3 +230,16 @@ def shepard_density(start, index, weight, rho, self_weight, fluid_count, out):
                 num += rho[j] * weight[k]
                 den += weight[k]
         out[i] = num / den
+
+
+
+@njit(cache=True, parallel=True)
+def direct_viscous(rho, v, start, index, laplacian_weight, mu, fluid_count, out):
+    """Dv_i/Dt += (μ/ρ_i) ∇²v_i with the direct quadratic-fit Laplacian (the blended part of the viscous term)."""
+    dim = v.shape[1]
+    for i in prange(fluid_count):
+        for a in range(dim):
+            acc = 0.0
+            for k in range(start[i], start[i + 1]):
+                acc += laplacian_weight[k] * (v[index[k], a] - v[i, a])
+            out[i, a] += mu / rho[i] * acc

@@ -18,11 +18,12 @@ import numpy as np
 from . import __version__
 from .kernels import SUPPORT, kernel_id, kernel_value
 from .neighbours import Box, _build
-from .operators import DEFAULT_MAX_CONDITION, _gradient_weights, _gradients, method_id
+from .operators import DEFAULT_MAX_CONDITION, _gradient_weights, _gradients, _laplacian_weights, method_id
 from .output import Result, ResultWriter
 from .physics import (
     artificial_viscosity,
     continuity,
+    direct_viscous,
     convection,
     density_diffusion,
     momentum,
@@ -130,6 +131,8 @@ class FlowSolver:
         self.fields1 = np.empty((n, 4 if self.eulerian else 3))  # v^x, v^y, p (, ρ)
         self.grad1 = np.empty((n, self.fields1.shape[1], 2))
         viscous = self.mu > 0.0
+        direct = spec.stabilisers.direct_viscosity
+        self.blend = 0.0 if direct is None else direct.blend
         self.eps = np.empty((n if viscous else 0, 3))
         self.grad_eps = np.empty((n if viscous else 0, 3, 2))
 
@@ -139,6 +142,7 @@ class FlowSolver:
             self.start, self.index = _build(x, self.search_radius, self.box.lo, self.box.length)
             self.weight = np.empty(self.index.size)
             self.grad_weight = np.empty((self.index.size, 2))
+            self.laplacian_weight = np.empty(self.index.size if self.blend > 0.0 else 0)
             self._moved[:] = 0.0
             self.rebuilds += 1
 
@@ -167,6 +171,9 @@ class FlowSolver:
             _gradient_weights(x, self.volume, self.h, self.box.length, self.start, self.index, self.kernel,
                               self.method, DEFAULT_MAX_CONDITION, self.weight, self.grad_weight, self.condition,
                               self.status, self.coverage)
+            if self.blend > 0.0:
+                _laplacian_weights(x, self.volume, self.h, self.box.length, self.start, self.index, self.kernel, nf,
+                                   self.laplacian_weight)
         start, index = self.start, self.index
         self.p[:nf] = self.pressure(rho[:nf])
         if spec.free_surface is not None:  # the dynamic condition p = p(ρ0) on the free surface
@@ -186,10 +193,12 @@ class FlowSolver:
         if stab.delta_sph is not None:
             density_diffusion(x, self.box.length, start, index, rho, self.volume, self.h, self.kernel, self.c,
                               stab.delta_sph.delta, nf, self.drho)
-        if self.mu > 0.0:
+        if self.mu > 0.0 and self.blend < 1.0:  # the nested term (Eq. 21)
             strain_rate(grad_v, self.eps)
             _gradients(self.eps, start, index, self.grad_weight, self.grad_eps)
-        momentum(rho, grad_p, self.grad_eps, self.mu, self.body_force, nf, self.dv)
+        momentum(rho, grad_p, self.grad_eps, (1.0 - self.blend) * self.mu, self.body_force, nf, self.dv)
+        if self.blend > 0.0:
+            direct_viscous(rho, v, start, index, self.laplacian_weight, self.blend * self.mu, nf, self.dv)
         if spec.wall_force is not None:
             wf = spec.wall_force
             repulsive_force(x, self.box.length, start, index, nf, wf.strength, wf.cutoff, wf.n1, wf.n2, self.dv)
