@@ -1,27 +1,164 @@
 """The speed-vs-error study: every method × resolution on the viscous cases, against references.
 
-Writes ``results.csv``, ``summary.md`` (table + observed convergence orders) and
-``pareto.png`` (error against wall time, log-log, one line per method) into the output dir.
+Writes ``results.csv`` (rewritten after every run, so a stopped study keeps the rows of the
+runs that finished), ``summary.md`` (table + observed convergence orders) and ``pareto.png``
+(error against wall time, log-log, one line per method) into the output dir, and each run's
+files under ``runs/<case>_<method>_<resolution>/``.
+
+:class:`StudySpec` describes a study as data (what the job service accepts);
+:func:`study_size` counts its runs and particle-steps without running anything.
 """
 
 from __future__ import annotations
 
 import csv
 import math
+import os
 import platform
-from dataclasses import asdict, dataclass
+import time
+from dataclasses import asdict, dataclass, fields
 from pathlib import Path
+from typing import Annotated, Any, Callable, Literal
 
 import numpy as np
+from pydantic import AfterValidator, BaseModel, ConfigDict, Field, field_validator
 
 from .references import cavity_reference
-from .solver import RunError
-from .validation import cavity_case, cavity_profiles, channel_case
+from .solver import Progress, RunError, case_size
+from .validation import cavity_case, cavity_profiles, cavity_spec, channel_case, channel_spec
 
 CASES = (("poiseuille", 0.1), ("couette", 0.1), ("cavity", 1.0))
 METHODS = ("fpm", "cspm", "sph")
 CHANNEL_RESOLUTIONS = (10, 20, 40, 80)
 CAVITY_RESOLUTIONS = (10, 20, 40)
+MIN_RESOLUTION, MAX_RESOLUTION = 4, 160
+MAX_RESOLUTIONS = 16
+"""At most this many resolutions per list in a :class:`StudySpec`."""
+
+RESULT_FILES = ("summary.md", "results.csv", "pareto.png")
+
+_RE = dict(CASES)
+
+
+def _even(n: int) -> int:
+    if n % 2:
+        raise ValueError("a channel resolution must be even (particles across the channel)")
+    return n
+
+
+Resolution = Annotated[int, Field(ge=MIN_RESOLUTION, le=MAX_RESOLUTION)]
+
+
+class StudySpec(BaseModel):
+    """One speed-vs-error study: ``cases`` × ``methods`` × resolutions (channel cases use
+    ``channel_resolutions``, the cavity ``cavity_resolutions``). Each case runs at its Reynolds
+    number in :data:`CASES` and to t = 0.5 s. The defaults are the full study of
+    ``fpmflow report speed-vs-error``."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    cases: list[Literal["poiseuille", "couette", "cavity"]] = Field(
+        default_factory=lambda: [c for c, _ in CASES], min_length=1, max_length=len(CASES),
+        description="cases to run (Re: poiseuille 0.1, couette 0.1, cavity 1)")
+    methods: list[Literal["fpm", "cspm", "sph"]] = Field(
+        default_factory=lambda: list(METHODS), min_length=1, max_length=len(METHODS),
+        description="approximation methods to compare")
+    channel_resolutions: list[Annotated[Resolution, AfterValidator(_even)]] = Field(
+        default_factory=lambda: list(CHANNEL_RESOLUTIONS), min_length=1, max_length=MAX_RESOLUTIONS,
+        description=f"particles across the channel (even, {MIN_RESOLUTION}..{MAX_RESOLUTION}) for poiseuille/couette")
+    cavity_resolutions: list[Resolution] = Field(
+        default_factory=lambda: list(CAVITY_RESOLUTIONS), min_length=1, max_length=MAX_RESOLUTIONS,
+        description=f"particles across the cavity ({MIN_RESOLUTION}..{MAX_RESOLUTION})")
+
+    @field_validator("cases", "methods", "channel_resolutions", "cavity_resolutions")
+    @classmethod
+    def _unique(cls, values: list) -> list:
+        seen = set()
+        for v in values:
+            if v in seen:
+                raise ValueError(f"{v!r} is listed twice")
+            seen.add(v)
+        return values
+
+    def case_list(self) -> list[tuple[str, float]]:
+        """``(case, Re)`` pairs, as :func:`speed_vs_error` takes them."""
+        return [(c, _RE[c]) for c in self.cases]
+
+
+@dataclass(frozen=True)
+class RunSize:
+    case: str
+    re: float
+    method: str
+    resolution: int
+    particles: int
+    steps: int
+    t_end: float
+
+    @property
+    def label(self) -> str:
+        return f"{self.case} {self.method} {self.resolution}"
+
+    @property
+    def particle_steps(self) -> int:
+        return self.particles * self.steps
+
+
+@dataclass(frozen=True)
+class StudySize:
+    runs: int
+    particle_steps: int  # sum over the runs of particles × time steps
+    particles: int  # of the largest run
+    steps: int  # of the longest run
+    items: tuple[RunSize, ...]
+
+
+def _plan(cases, methods, channel_resolutions, cavity_resolutions) -> list[RunSize]:
+    out = []
+    for case, re in cases:
+        cavity = case == "cavity"
+        for method in methods:
+            for n in (cavity_resolutions if cavity else channel_resolutions):
+                spec = cavity_spec(method, n, re=re) if cavity else channel_spec(case, re, method, n)
+                size = case_size(spec)
+                out.append(RunSize(case, re, method, int(n), int(size.particles), int(size.steps),
+                                   float(spec.time.t_end)))
+    return out
+
+
+def study_size(spec: StudySpec) -> StudySize:
+    """Runs, particle-steps and the largest run of a study, counted with ``case_size`` (no solver run)."""
+    items = _plan(spec.case_list(), spec.methods, spec.channel_resolutions, spec.cavity_resolutions)
+    return StudySize(runs=len(items), particle_steps=sum(r.particle_steps for r in items),
+                     particles=max(r.particles for r in items), steps=max(r.steps for r in items),
+                     items=tuple(items))
+
+
+@dataclass(frozen=True)
+class StudyProgress:
+    """What the progress callback of :func:`speed_vs_error` receives: once when a run starts
+    (``run`` and ``row`` None), with the solver's :class:`~fpm_core.Progress` of the current
+    run as ``run`` while it runs, and once when it has finished (``row`` set, ``runs_done``
+    counting it). ``eta_s`` weighs the runs by their particle-steps."""
+
+    runs_done: int
+    runs_total: int
+    label: str  # the current (or just finished) run, e.g. "poiseuille fpm 20"
+    wall_s: float  # since the study started
+    eta_s: float | None
+    run: Progress | None = None
+    row: "StudyRow | None" = None
+
+    def __str__(self) -> str:
+        if self.row is not None:
+            return f"{self.label}: {self.row}"
+        where = f" step {self.run.step}/{self.run.n_steps}" if self.run is not None else ""
+        return f"{self.label}: run {self.runs_done + 1} of {self.runs_total}{where}"
+
+
+def _print_finished(p: StudyProgress) -> None:
+    if p.row is not None:
+        print(p)
 
 
 @dataclass(frozen=True)
@@ -45,15 +182,17 @@ def _cavity_rms(result, spec) -> float:
     return float(np.sqrt(np.mean(np.concatenate(squares))))
 
 
-def measure(case: str, re: float, method: str, resolution: int, work: Path) -> StudyRow:
-    """One study point; a run that stops is a row with NaN errors and the reason."""
+def measure(case: str, re: float, method: str, resolution: int, work: Path,
+            progress: Callable[[Progress], None] | None = None) -> StudyRow:
+    """One study point; a run that stops is a row with NaN errors and the reason. An exception
+    raised by ``progress`` (the solver's callback) stops the run and is let out."""
     out = work / f"{case}_{method}_{resolution}"
     try:
         if case == "cavity":
-            spec, result, row, _ = cavity_case(method, resolution, out, re=re)
+            spec, result, row, _ = cavity_case(method, resolution, out, re=re, progress=progress)
             return StudyRow(case, method, resolution, row.particles, row.steps, row.wall_s, row.max_error,
                             _cavity_rms(result, spec))
-        _, _, rows = channel_case(case, re, method, resolution, out)
+        _, _, rows = channel_case(case, re, method, resolution, out, progress=progress)
         last = rows[-1]
         return StudyRow(case, method, resolution, last.particles, last.steps, last.wall_s, last.max_error,
                         last.rms_error)
@@ -70,23 +209,63 @@ def observed_order(rows: list[StudyRow]) -> float:
 
 
 def speed_vs_error(out_dir, cases=CASES, methods=METHODS, channel_resolutions=CHANNEL_RESOLUTIONS,
-                   cavity_resolutions=CAVITY_RESOLUTIONS, progress=print) -> Path:
+                   cavity_resolutions=CAVITY_RESOLUTIONS,
+                   progress: Callable[[StudyProgress], Any] | None = None) -> Path:
+    """Run the study into ``out_dir``; returns the path of ``summary.md``.
+
+    ``progress`` gets :class:`StudyProgress` objects (default: print a line per finished run).
+    An exception it raises stops the study (at the current run's next step batch) and is let
+    out; ``results.csv`` then holds the runs that finished.
+    """
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
+    progress = _print_finished if progress is None else progress
+    plan = _plan(cases, methods, channel_resolutions, cavity_resolutions)
+    total = sum(r.particle_steps for r in plan) or 1
+    start = time.perf_counter()
+    done_work = 0
     rows: list[StudyRow] = []
-    for case, re in cases:
-        resolutions = cavity_resolutions if case == "cavity" else channel_resolutions
-        for method in methods:
-            for n in resolutions:
-                rows.append(measure(case, re, method, n, out_dir / "runs"))
-                progress(f"{case} {method} {n}: {rows[-1]}")
-    with open(out_dir / "results.csv", "w", newline="") as fh:
-        writer = csv.DictWriter(fh, fieldnames=list(asdict(rows[0])))
+
+    def emit(item: RunSize, run: Progress | None = None, row: StudyRow | None = None) -> None:
+        wall = time.perf_counter() - start
+        work = done_work + (item.particle_steps * run.step / run.n_steps if run is not None and run.n_steps else 0)
+        eta = wall * (total - work) / work if work > 0 else None
+        progress(StudyProgress(len(rows), len(plan), item.label, wall, eta, run, row))
+
+    for item in plan:
+        emit(item)
+        row = measure(item.case, item.re, item.method, item.resolution, out_dir / "runs",
+                      progress=lambda p, item=item: emit(item, run=p))
+        rows.append(row)
+        done_work += item.particle_steps
+        _write_csv(rows, out_dir / "results.csv")
+        emit(item, row=row)
+    if not rows:
+        _write_csv(rows, out_dir / "results.csv")
+    _plot(rows, cases, methods, out_dir / "pareto.png")
+    _write_atomic(out_dir / "summary.md", _markdown(rows, cases, methods).encode())
+    return out_dir / "summary.md"
+
+
+def run_study(spec: StudySpec, out_dir, progress: Callable[[StudyProgress], Any] | None = None) -> Path:
+    """:func:`speed_vs_error` of a :class:`StudySpec`."""
+    return speed_vs_error(out_dir, spec.case_list(), spec.methods, spec.channel_resolutions,
+                          spec.cavity_resolutions, progress)
+
+
+def _write_atomic(path: Path, data: bytes) -> None:
+    tmp = path.with_name(f".{path.name}.part")
+    tmp.write_bytes(data)
+    os.replace(tmp, path)
+
+
+def _write_csv(rows: list[StudyRow], path: Path) -> None:
+    tmp = path.with_name(f".{path.name}.part")
+    with open(tmp, "w", newline="") as fh:
+        writer = csv.DictWriter(fh, fieldnames=[f.name for f in fields(StudyRow)])
         writer.writeheader()
         writer.writerows(asdict(r) for r in rows)
-    _plot(rows, cases, methods, out_dir / "pareto.png")
-    (out_dir / "summary.md").write_text(_markdown(rows, cases, methods))
-    return out_dir / "summary.md"
+    os.replace(tmp, path)
 
 
 def _markdown(rows, cases, methods) -> str:
@@ -133,5 +312,7 @@ def _plot(rows, cases, methods, path: Path) -> None:
         ax.grid(True, which="both", alpha=0.3)
         ax.legend()
     fig.tight_layout()
-    fig.savefig(path, dpi=100)
+    tmp = path.with_name(f".{path.name}.part")
+    fig.savefig(tmp, dpi=100, format="png")
     plt.close(fig)
+    os.replace(tmp, path)

@@ -105,17 +105,24 @@ def cavity_errors(result: Result, spec: CaseSpec, i: int = -1) -> dict[str, floa
     return errors
 
 
-def run_measured(spec: CaseSpec, out_dir: Path) -> tuple[Result, float]:
+def run_measured(spec: CaseSpec, out_dir: Path, progress=None) -> tuple[Result, float]:
     start = time.perf_counter()
-    result = run(spec, out_dir)
+    result = run(spec, out_dir, progress=progress)
     return result, time.perf_counter() - start
 
 
-def channel_case(case: str, re: float, method: str, resolution: int, out_dir: Path, t_end: float = 0.5):
-    """Run a Poiseuille/Couette case and measure it at 0.01, 0.1 and 0.5 s."""
+def channel_spec(case: str, re: float, method: str, resolution: int, t_end: float = 0.5) -> CaseSpec:
+    """The Poiseuille/Couette spec :func:`channel_case` runs (no VTU frames)."""
     spec = preset(case, re=re, method=method, resolution=resolution, t_end=t_end)
-    spec = spec.model_copy(update={"output": spec.output.model_copy(update={"vtu": False})})
-    result, wall = run_measured(spec, out_dir)
+    return spec.model_copy(update={"output": spec.output.model_copy(update={"vtu": False})})
+
+
+def channel_case(case: str, re: float, method: str, resolution: int, out_dir: Path, t_end: float = 0.5,
+                 progress=None):
+    """Run a Poiseuille/Couette case and measure it at 0.01, 0.1 and 0.5 s (``progress``: the
+    solver's callback, see :func:`fpm_core.run`)."""
+    spec = channel_spec(case, re, method, resolution, t_end)
+    result, wall = run_measured(spec, out_dir, progress)
     times = [t for t in CHANNEL_TIMES if t <= t_end + 1e-12]
     n_steps = int(result.metadata["n_steps"])
     rows = [ProfileError(f"{case} Re {re:g}", method, resolution, t, e_max, e_rms, wall,
@@ -124,14 +131,20 @@ def channel_case(case: str, re: float, method: str, resolution: int, out_dir: Pa
     return spec, result, rows
 
 
-def cavity_case(method: str, resolution: int, out_dir: Path, re: float = 1.0, t_end: float | None = None):
+def cavity_spec(method: str, resolution: int, re: float = 1.0, t_end: float | None = None) -> CaseSpec:
+    """The cavity spec :func:`cavity_case` runs (no VTU frames, with the volume field)."""
     params = {"re": re, "method": method, "resolution": resolution}
     if t_end is not None:
         params["t_end"] = t_end
     spec = preset("cavity", **params)
-    spec = spec.model_copy(update={"output": spec.output.model_copy(
+    return spec.model_copy(update={"output": spec.output.model_copy(
         update={"vtu": False, "fields": ["density", "pressure", "kind", "volume"]})})
-    result, wall = run_measured(spec, out_dir)
+
+
+def cavity_case(method: str, resolution: int, out_dir: Path, re: float = 1.0, t_end: float | None = None,
+                progress=None):
+    spec = cavity_spec(method, resolution, re, t_end)
+    result, wall = run_measured(spec, out_dir, progress)
     errors = cavity_errors(result, spec)
     row = ProfileError(f"cavity Re {re:g}", method, resolution, float(result.times[-1]), max(errors.values()),
                        float("nan"), wall, int(result.metadata["particles"]), int(result.metadata["n_steps"]))
