@@ -146,6 +146,8 @@ class StudyProgress:
     label: str  # the current (or just finished) run, e.g. "poiseuille fpm 20"
     wall_s: float  # since the study started
     eta_s: float | None
+    t: float  # simulated time of the current run (0 before it starts, t_end once it has finished)
+    t_end: float  # end time of the current run
     run: Progress | None = None
     row: "StudyRow | None" = None
 
@@ -230,7 +232,8 @@ def speed_vs_error(out_dir, cases=CASES, methods=METHODS, channel_resolutions=CH
         wall = time.perf_counter() - start
         work = done_work + (item.particle_steps * run.step / run.n_steps if run is not None and run.n_steps else 0)
         eta = wall * (total - work) / work if work > 0 else None
-        progress(StudyProgress(len(rows), len(plan), item.label, wall, eta, run, row))
+        t = run.t if run is not None else (item.t_end if row is not None else 0.0)
+        progress(StudyProgress(len(rows), len(plan), item.label, wall, eta, t, item.t_end, run, row))
 
     for item in plan:
         emit(item)
