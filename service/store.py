@@ -25,7 +25,10 @@ QUEUED, RUNNING, SUCCEEDED, FAILED, CANCELLED = "queued", "running", "succeeded"
 STATES = (QUEUED, RUNNING, SUCCEEDED, FAILED, CANCELLED)
 TERMINAL = frozenset((SUCCEEDED, FAILED, CANCELLED))
 
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2
+"""1: the jobs table. 2: + ``kind`` ('case' | 'study'; version-1 rows become 'case')."""
+
+KINDS = ("case", "study")
 
 _SCHEMA = f"""
 CREATE TABLE IF NOT EXISTS jobs (
@@ -54,7 +57,8 @@ CREATE TABLE IF NOT EXISTS jobs (
     error               TEXT,
     worker_id           TEXT,
     worker_pid          INTEGER,
-    attempts            INTEGER NOT NULL DEFAULT 0
+    attempts            INTEGER NOT NULL DEFAULT 0,
+    kind                TEXT NOT NULL DEFAULT 'case' CHECK (kind IN {KINDS!r})
 );
 CREATE INDEX IF NOT EXISTS jobs_by_state ON jobs (state, seq);
 CREATE INDEX IF NOT EXISTS jobs_by_worker ON jobs (worker_id) WHERE state = 'running';
@@ -89,6 +93,7 @@ class JobRecord:
     worker_id: str | None
     worker_pid: int | None
     attempts: int
+    kind: str = "case"  # what spec_json holds: a CaseSpec ("case") or a StudySpec ("study")
 
     @property
     def terminal(self) -> bool:
@@ -189,7 +194,11 @@ class Store:
             raise StoreError(f"{self.path} has schema version {version}; this fpmflow knows up to {SCHEMA_VERSION}")
         # Idempotent DDL; only the web process runs it, before any worker starts.
         conn.executescript(_SCHEMA)
-        conn.execute(f"PRAGMA user_version={SCHEMA_VERSION}")
+        with self._write() as c:
+            columns = {row["name"] for row in c.execute("PRAGMA table_info(jobs)")}
+            if "kind" not in columns:  # a version-1 database: every job in it is a case
+                c.execute(f"ALTER TABLE jobs ADD COLUMN kind TEXT NOT NULL DEFAULT 'case' CHECK (kind IN {KINDS!r})")
+            c.execute(f"PRAGMA user_version={SCHEMA_VERSION}")
 
     # -- reads ---------------------------------------------------------------------------
     def get(self, job_id: str) -> JobRecord | None:
@@ -237,6 +246,7 @@ class Store:
         idempotency_key: str | None = None,
         request_hash: str | None = None,
         max_queued: int | None = None,
+        kind: str = "case",
     ) -> tuple[JobRecord, bool]:
         """Insert a queued job; with an idempotency key seen before, return that job instead.
 
@@ -255,10 +265,10 @@ class Store:
                 if n >= max_queued:
                     raise QueueFull(n)
             c.execute(
-                "INSERT INTO jobs (id, state, name, source_json, spec_json, idempotency_key, request_hash,"
+                "INSERT INTO jobs (id, state, kind, name, source_json, spec_json, idempotency_key, request_hash,"
                 " particles, n_steps, planned_frames, t_end, created_at, updated_at)"
-                " VALUES (?, 'queued', ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
-                (job_id, name, json.dumps(source, sort_keys=True), spec_json, idempotency_key, request_hash,
+                " VALUES (?, 'queued', ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+                (job_id, kind, name, json.dumps(source, sort_keys=True), spec_json, idempotency_key, request_hash,
                  particles, n_steps, planned_frames, t_end, now, now),
             )
             job = _record(c.execute("SELECT * FROM jobs WHERE id = ?", (job_id,)).fetchone())
