@@ -67,6 +67,7 @@ def job_view(job: JobRecord) -> dict[str, Any]:
         "error": job.error,
         "cancel_requested": job.cancel_requested_at is not None,
         "attempts": job.attempts,
+        "kind": job.kind,
         "source": job.source,
         "links": {"self": base, "events": f"{base}/events", "cancel": f"{base}/cancel",
                   "results": f"{base}/results", "spec": f"{base}/spec"},
@@ -101,10 +102,12 @@ def create_app(settings: Settings | None = None,
 
             from .worker import import_function
 
-            try:  # fail at start-up, not in every worker
-                import_function(settings.job_function)
-            except Exception as exc:
-                raise RuntimeError(f"FPMFLOW_JOB_FUNCTION={settings.job_function!r}: {exc}") from exc
+            for env, path in (("FPMFLOW_JOB_FUNCTION", settings.job_function),
+                              ("FPMFLOW_STUDY_FUNCTION", settings.study_function)):
+                try:  # fail at start-up, not in every worker
+                    import_function(path)
+                except Exception as exc:
+                    raise RuntimeError(f"{env}={path!r}: {exc}") from exc
 
             executor = executor_factory(settings, store)
             await run_in_threadpool(executor.start)
@@ -250,9 +253,9 @@ def create_app(settings: Settings | None = None,
         job_id = uuid.uuid4().hex
         try:
             job, created = await run_in_threadpool(
-                store.create, job_id=job_id, name=resolved.spec.name, source=resolved.source,
+                store.create, job_id=job_id, name=resolved.name, source=resolved.source,
                 spec_json=resolved.spec.model_dump_json(), particles=resolved.particles, n_steps=resolved.steps,
-                planned_frames=resolved.frames, t_end=float(resolved.spec.time.t_end),
+                planned_frames=resolved.frames, t_end=resolved.t_end, kind=resolved.kind,
                 idempotency_key=key, request_hash=resolved.request_hash, max_queued=settings.max_queued)
         except IdempotencyMismatch as exc:
             raise ProblemError(422, "idempotency-key-reused",
@@ -263,8 +266,8 @@ def create_app(settings: Settings | None = None,
                                headers={"Retry-After": "30"})
         if created:
             executor().submit(job)
-            log.info("job %s queued (%s, %d particles, %d steps)", job.id, job.name, resolved.particles,
-                     resolved.steps)
+            log.info("job %s queued (%s, %d particles, %d %s)", job.id, job.name, resolved.particles,
+                     resolved.steps, "runs" if resolved.kind == "study" else "steps")
         headers = {"Location": f"/v1/jobs/{job.id}"}
         if not created:
             headers["Idempotent-Replayed"] = "true"
@@ -382,6 +385,11 @@ def create_app(settings: Settings | None = None,
         d = jdir(job)
         base = f"/v1/jobs/{job.id}/results"
         items: list[dict[str, Any]] = []
+        if job.kind == "study":
+            for name, info in artifacts.study_files(d).items():
+                items.append({"name": name, "size": info.size, "media_type": artifacts.STUDY_FILES[name],
+                              "href": f"{base}/{name}", "ready": job.terminal})
+            return {"job_id": job.id, "state": job.state, "frames": 0, "artifacts": items}
         h5 = artifacts.hdf5_file(d)
         if h5 is not None:
             items.append({"name": artifacts.HDF5_NAME, "size": h5.size, "media_type": "application/x-hdf5",
@@ -495,6 +503,27 @@ def create_app(settings: Settings | None = None,
         await run_in_threadpool(artifacts.build_zip, d, tmp)
         return _file(request, artifacts.regular_file(tmp), "application/zip", filename,
                      background=BackgroundTask(tmp.unlink, missing_ok=True))
+
+    @app.get("/v1/jobs/{job_id}/results/{name}", tags=["results"], response_class=FileResponse,
+             responses={200: {"content": {"text/markdown": {}, "text/csv": {}, "image/png": {}}},
+                        206: {"description": "partial content"},
+                        409: {"model": Problem, "content": {PROBLEM_JSON: {}},
+                              "description": "the study is still running"}},
+             description="A study job's report: `summary.md`, `results.csv` or `pareto.png` (once the job has "
+                         "ended; a stopped study has the results.csv of its finished runs). Range supported.")
+    def get_study_file(job_id: str, name: str, request: Request) -> Response:
+        job = get_job(job_id)
+        if job.kind != "study" or name not in artifacts.STUDY_FILES:
+            raise _not_found(f"job {job_id} has no artifact {name!r}")
+        if not job.terminal:
+            raise ProblemError(409, "results-not-ready", f"job {job_id} is {job.state}; {name} is available when "
+                               "the study has ended")
+        info = artifacts.study_file(jdir(job), name)
+        if info is None:
+            raise _not_found(f"job {job_id} has no {name}" + (" (the study did not finish)"
+                                                              if job.state != "succeeded" else ""))
+        stem, _, ext = name.rpartition(".")
+        return _file(request, info, artifacts.STUDY_FILES[name], f"{job.name}-{job.id[:8]}-{stem}.{ext}")
 
     # -- OpenAPI: document the request body we parse by hand -----------------------------------
     def openapi() -> dict[str, Any]:

@@ -1,8 +1,9 @@
 """A job's result files: what exists, what is complete, and the ParaView bundle (vtu.zip).
 
 Only names this module builds are ever opened: ``results.vtkhdf``, ``results.pvd`` and
-``frames/<k>.vtu`` for the integers ``k`` found by listing ``frames/``. No part of a request
-path is joined to a filesystem path, and symlinks are never followed.
+``frames/<k>.vtu`` for the integers ``k`` found by listing ``frames/``, and for a study job
+the names in :data:`STUDY_FILES`. No part of a request path is joined to a filesystem path,
+and symlinks are never followed.
 """
 
 from __future__ import annotations
@@ -25,6 +26,12 @@ FRAMES_DIR = "frames"
 ZIP_NAME = "vtu.zip"
 FRAME_FILE = re.compile(r"^([0-9]{1,9})\.vtu$")
 JOB_ID = re.compile(r"^[0-9a-f]{32}$")
+
+STUDY_FILES: dict[str, str] = {  # a study job's report files -> media type (fpm_core.report.RESULT_FILES)
+    "summary.md": "text/markdown; charset=utf-8",
+    "results.csv": "text/csv; charset=utf-8",
+    "pareto.png": "image/png",
+}
 
 
 @dataclass(frozen=True)
@@ -56,6 +63,21 @@ def hdf5_file(jdir: Path) -> FileInfo | None:
 
 def pvd_file(jdir: Path) -> FileInfo | None:
     return regular_file(jdir / PVD_NAME)
+
+
+def study_files(jdir: Path) -> dict[str, FileInfo]:
+    """The report files of a study job that exist (regular files), in STUDY_FILES order."""
+    out = {}
+    for name in STUDY_FILES:  # the module's own names; never the request's string
+        info = regular_file(jdir / name)
+        if info is not None:
+            out[name] = info
+    return out
+
+
+def study_file(jdir: Path, name: str) -> FileInfo | None:
+    """One report file of a study job, if ``name`` is one of STUDY_FILES and it exists."""
+    return study_files(jdir).get(name)
 
 
 def _vtu_complete(info: FileInfo) -> bool:

@@ -1,4 +1,5 @@
-"""From a request body to a validated, size-checked :class:`fpm_core.CaseSpec`.
+"""From a request body to a validated, size-checked :class:`fpm_core.CaseSpec` (or, for a
+study job, a :class:`fpm_core.report.StudySpec`).
 
 Nothing here runs a solver: ``fpm_core.case_size`` is a cheap count. Every rejection is a
 :class:`~service.problems.ProblemError` (4xx) raised before a job record exists.
@@ -15,24 +16,27 @@ from typing import Any
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 import fpm_core
+from fpm_core.report import StudySpec, study_size
 
 from .problems import ProblemError, field_error, pydantic_errors
 from .settings import Settings
 
 
 class JobCreate(BaseModel):
-    """Body of ``POST /v1/jobs``: a full case, or a preset name with its parameters."""
+    """Body of ``POST /v1/jobs``: a full case, a preset name with its parameters, or a
+    speed-vs-error study (every case × method × resolution, with a report)."""
 
     model_config = ConfigDict(extra="forbid")
 
     case: fpm_core.CaseSpec | None = Field(None, description="a complete case specification")
     preset: str | None = Field(None, min_length=1, max_length=64, description="a preset name, see GET /v1/presets")
     params: dict[str, Any] | None = Field(None, description="keyword parameters of the preset, e.g. {\"re\": 0.1}")
+    study: StudySpec | None = Field(None, description="a speed-vs-error study: results.csv, summary.md, pareto.png")
 
     @model_validator(mode="after")
     def _one_of(self) -> "JobCreate":
-        if (self.case is None) == (self.preset is None):
-            raise ValueError('give exactly one of "case" or "preset"')
+        if sum(x is not None for x in (self.case, self.preset, self.study)) != 1:
+            raise ValueError('give exactly one of "case", "preset" or "study"')
         if self.params is not None and self.preset is None:
             raise ValueError('"params" goes with "preset"')
         return self
@@ -40,12 +44,15 @@ class JobCreate(BaseModel):
 
 @dataclass(frozen=True)
 class ResolvedCase:
-    spec: Any  # fpm_core.CaseSpec
+    spec: Any  # fpm_core.CaseSpec, or fpm_core.report.StudySpec for kind "study"
     source: dict[str, Any]
-    particles: int
-    steps: int
-    frames: int
+    particles: int  # a study: of its largest run
+    steps: int  # a study: its number of runs (the job's n_steps)
+    frames: int | None
     request_hash: str
+    kind: str = "case"
+    name: str = ""
+    t_end: float | None = None
 
 
 class _NonFinite(ValueError):
@@ -112,6 +119,8 @@ def resolve(document: Any, settings: Settings) -> ResolvedCase:
     except ValidationError as exc:
         raise _validation_problem(pydantic_errors(exc.errors(include_url=False), document))
 
+    if req.study is not None:
+        return _resolve_study(req.study, document, settings)
     if req.case is not None:
         spec, prefix = req.case, ["case"]
         source: dict[str, Any] = {"case": spec.name}
@@ -165,7 +174,47 @@ def resolve(document: Any, settings: Settings) -> ResolvedCase:
                            size={"particles": particles, "steps": steps, "frames": frames})
 
     return ResolvedCase(spec=spec, source=source, particles=particles, steps=steps, frames=frames,
-                        request_hash=request_hash(document))
+                        request_hash=request_hash(document), name=spec.name, t_end=float(spec.time.t_end))
+
+
+def _resolve_study(study: StudySpec, document: Any, settings: Settings) -> ResolvedCase:
+    """Size a study with ``case_size`` on each run's preset and check it against the limits:
+    the study's own (runs, particle-steps) and the per-case ones (particles, steps) for every run."""
+    try:
+        size = study_size(study)
+    except (ValueError, OverflowError, ZeroDivisionError, ArithmeticError) as exc:
+        raise _validation_problem([field_error(["study"], f"cannot size this study: {exc}", "value_error")])
+    over: list[dict[str, Any]] = []
+    for what, value, limit, env in (
+        ("runs", size.runs, settings.max_study_runs, "FPMFLOW_MAX_STUDY_RUNS"),
+        ("particle-steps (sum over the runs of particles x time steps)", size.particle_steps,
+         settings.max_study_particle_steps, "FPMFLOW_MAX_STUDY_PARTICLE_STEPS"),
+    ):
+        if value > limit:
+            over.append(field_error(["study"], f"study {what} {value} exceed this service's limit of {limit} ({env})",
+                                    "limit_exceeded"))
+    seen: set[tuple[str, int, str]] = set()
+    for item in size.items:
+        field = "cavity_resolutions" if item.case == "cavity" else "channel_resolutions"
+        index = getattr(study, field).index(item.resolution)
+        for what, value, limit, env in (
+            ("particle count", item.particles, settings.max_particles, "FPMFLOW_MAX_PARTICLES"),
+            ("time steps", item.steps, settings.max_steps, "FPMFLOW_MAX_STEPS"),
+        ):
+            if value > limit and (field, index, what) not in seen:
+                seen.add((field, index, what))
+                over.append(field_error(["study", field, index],
+                                        f"run {item.label}: {what} {value} exceeds this service's limit of {limit} "
+                                        f"({env})", "limit_exceeded"))
+    if over:
+        raise ProblemError(422, "limit-exceeded", "; ".join(e["message"] for e in over), errors=over,
+                           limits={"runs": settings.max_study_runs, "particle_steps": settings.max_study_particle_steps,
+                                   "particles": settings.max_particles, "steps": settings.max_steps},
+                           size={"runs": size.runs, "particle_steps": size.particle_steps,
+                                 "particles": size.particles, "steps": size.steps})
+    return ResolvedCase(spec=study, source={"study": study.model_dump(mode="json")}, particles=size.particles,
+                        steps=size.runs, frames=None, request_hash=request_hash(document), kind="study",
+                        name="study_" + "_".join(study.cases), t_end=max(i.t_end for i in size.items))
 
 
 def _json_type(value: Any) -> str:

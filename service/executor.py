@@ -177,6 +177,7 @@ class LocalProcessExecutor(Executor):
         cfg = WorkerConfig(
             worker_id=worker_id, db_path=str(self.settings.db_path), jobs_dir=str(self.settings.jobs_dir),
             workers_lock=str(self._workers_lock_path), job_function=self.settings.job_function,
+            study_function=self.settings.study_function,
             progress_interval_s=self.settings.progress_interval_s, poll_interval_s=self.settings.poll_interval_s,
             parent_pid=os.getpid(), log_level=self.settings.log_level,
             numba_threads=self._numba_threads(),

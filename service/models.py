@@ -22,20 +22,22 @@ class JobView(BaseModel):
     name: str
     state: JobState
     progress: float = Field(ge=0, le=1)
-    step: int
-    n_steps: int | None
-    t: float
+    step: int = Field(description="time steps done (a study: runs done)")
+    n_steps: int | None = Field(description="time steps of the case (a study: its runs)")
+    t: float = Field(description="simulated time, s (a study: of the run in progress)")
     t_end: float | None
     eta_s: float | None = Field(description="estimated seconds to go (running jobs)")
     frames: int = Field(description="output frames written")
-    particles: int | None
+    particles: int | None = Field(description="particles of the case (a study: of its largest run)")
     created_at: str
     started_at: str | None
     finished_at: str | None
     error: str | None = Field(description="why the job failed or was cancelled")
     cancel_requested: bool
     attempts: int = Field(description="times a worker started this job (0 or 1)")
-    source: dict[str, Any] = Field(description='{"preset": name, "params": {...}} or {"case": name}')
+    kind: Literal["case", "study"] = Field("case", description="a case (preset or full case) or a study job")
+    source: dict[str, Any] = Field(description='{"preset": name, "params": {...}}, {"case": name} or '
+                                               '{"study": StudySpec}')
     links: JobLinks
 
 

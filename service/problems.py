@@ -23,7 +23,8 @@ PROBLEM_TYPES: dict[str, tuple[str, str]] = {
     "validation-error": ("Invalid request",
                          "One or more fields are invalid; `errors` lists each field's path and the reason."),
     "limit-exceeded": ("Case exceeds a service limit",
-                       "The case asks for more particles, steps or output frames than this service allows; "
+                       "The case asks for more particles, steps or output frames than this service allows, or "
+                       "a study for more runs or particle-steps (or a run beyond the per-case limits); "
                        "`errors` says which limit (the FPMFLOW_MAX_* settings)."),
     "body-too-large": ("Request body too large", "The request body is larger than FPMFLOW_MAX_BODY_BYTES."),
     "not-found": ("Not found", "There is no such resource."),

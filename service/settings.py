@@ -32,10 +32,16 @@ class Settings(BaseSettings):
     max_frames: int = Field(2_000, ge=1, description="output frames of one case")
     max_body_bytes: int = Field(1_048_576, ge=1024, description="largest request body")
     max_queued: int = Field(10_000, ge=1, description="queued jobs beyond which submissions get 503")
+    max_study_runs: int = Field(100, ge=1, description="runs (case x method x resolution) of one study job")
+    max_study_particle_steps: int = Field(10_000_000_000, ge=1,
+                                          description="sum over a study's runs of particles x time steps")
 
     # Execution.
     job_function: str = Field("service.jobs:run_case",
                               description="'module:function' a worker calls as f(spec, out_dir, progress)")
+    study_function: str = Field("service.jobs:run_study",
+                                description="'module:function' a worker calls for a study job as "
+                                            "f(study_spec, out_dir, progress)")
     numba_threads: int | None = Field(None, ge=1, le=1024,
                                       description="NUMBA_NUM_THREADS of each worker (default: cores // workers)")
     progress_interval_s: float = Field(0.25, gt=0, le=60, description="least time between progress writes")

@@ -42,6 +42,7 @@ class WorkerConfig:
     parent_pid: int
     log_level: str = "info"
     numba_threads: int | None = None
+    study_function: str = "service.jobs:run_study"
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -105,6 +106,9 @@ class Reporter:
         p = self.last
         if p is None:
             return "before the first step"
+        where = getattr(p, "where", None)  # a study's progress says which run it is in
+        if isinstance(where, str):
+            return where
         n = getattr(p, "n_steps", None)
         return f"at step {getattr(p, 'step', '?')}{f' of {n}' if n else ''} (t = {_num(getattr(p, 't', 0), 0):.6g} s)"
 
@@ -140,8 +144,10 @@ class Reporter:
         )
         if answer == "cancel":
             frames = self.frames() or 0
-            self._stop(JobCancelled, CANCELLED,
-                       f"cancelled by request {self._where()}; {frames} frame{'s' if frames != 1 else ''} kept")
+            kept = getattr(p, "kept", None)
+            if not isinstance(kept, str):
+                kept = f"{frames} frame{'s' if frames != 1 else ''} kept"
+            self._stop(JobCancelled, CANCELLED, f"cancelled by request {self._where()}; {kept}")
         if answer == "lost":  # someone else ended the job (e.g. a restarted service): just stop
             self.lost = True
             self._stop(JobInterrupted, FAILED, "the job is no longer assigned to this worker")
@@ -152,8 +158,19 @@ def _describe(exc: BaseException) -> str:
     return f"{type(exc).__name__}: {text}" if text else type(exc).__name__
 
 
-def run_one(store: Store, job: JobRecord, cfg: WorkerConfig, func: Callable[..., Any], stop_event: Any) -> str:
+def _load_spec(job: JobRecord) -> Any:
+    if job.kind == "study":
+        from fpm_core.report import StudySpec
+
+        return StudySpec.model_validate_json(job.spec_json)
     import fpm_core
+
+    return fpm_core.CaseSpec.model_validate_json(job.spec_json)
+
+
+def run_one(store: Store, job: JobRecord, cfg: WorkerConfig, func: Callable[..., Any] | dict[str, Callable[..., Any]],
+            stop_event: Any) -> str:
+    """Run one claimed job; ``func`` is the job function, or one per job kind (``{"case": f, "study": g}``)."""
 
     reporter = Reporter(store, job, cfg, stop_event)
     state, error = SUCCEEDED, None
@@ -161,8 +178,9 @@ def run_one(store: Store, job: JobRecord, cfg: WorkerConfig, func: Callable[...,
     log.info("job %s (%s): started", job.id, job.name)
     try:
         out_dir.mkdir(parents=True, exist_ok=True)
-        spec = fpm_core.CaseSpec.model_validate_json(job.spec_json)
-        func(spec, out_dir, reporter)
+        spec = _load_spec(job)
+        run = func[job.kind] if isinstance(func, dict) else func
+        run(spec, out_dir, reporter)
     except JobStopped:
         pass
     except Exception as exc:  # the solver failed (RunError) or the job function is broken
@@ -190,7 +208,7 @@ def worker_main(cfg_dict: dict[str, Any], stop_event: Any, wake_event: Any) -> N
         os.environ["NUMBA_NUM_THREADS"] = str(cfg.numba_threads)
     lock = FileLock(cfg.workers_lock).acquire(shared=True, timeout_s=10.0)
     store = Store(cfg.db_path)
-    func = import_function(cfg.job_function)
+    func = {"case": import_function(cfg.job_function), "study": import_function(cfg.study_function)}
     log.info("ready")
     try:
         while not (stop_event.is_set() or _TERMINATE.is_set()) and os.getppid() == cfg.parent_pid:
