@@ -60,6 +60,27 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--json", action="store_true", help="print the job as JSON")
     s.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
 
+    s = sub.add_parser("study", help="submit a speed-vs-error study (case x method x resolution); prints the job id",
+                       description="Options left out take the service's defaults (the full study). "
+                                   "--resolution sets the resolutions of the chosen channel cases "
+                                   "(poiseuille, couette) and of the cavity alike; --channel-resolution and "
+                                   "--cavity-resolution set one list.")
+    s.add_argument("--case", dest="cases", action="extend", nargs="+", choices=["poiseuille", "couette", "cavity"],
+                   metavar="CASE", help="poiseuille, couette, cavity (repeatable)")
+    s.add_argument("--method", dest="methods", action="extend", nargs="+", choices=["fpm", "cspm", "sph"],
+                   metavar="METHOD", help="fpm, cspm, sph (repeatable)")
+    s.add_argument("--resolution", dest="resolutions", action="extend", nargs="+", type=int, metavar="N",
+                   help="particles across, for every chosen case (repeatable)")
+    s.add_argument("--channel-resolution", dest="channel_resolutions", action="extend", nargs="+", type=int,
+                   metavar="N", help="particles across the channel (poiseuille, couette; even)")
+    s.add_argument("--cavity-resolution", dest="cavity_resolutions", action="extend", nargs="+", type=int,
+                   metavar="N", help="particles across the cavity")
+    s.add_argument("--wait", action="store_true", help="wait for the job, with a progress bar")
+    s.add_argument("--download", metavar="DIR", help="after --wait, download summary.md, results.csv, pareto.png")
+    s.add_argument("--idempotency-key", help="the same key and body never start a second job")
+    s.add_argument("--json", action="store_true", help="print the job as JSON")
+    s.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
+
     s = sub.add_parser("status", help="show a job")
     s.add_argument("id")
     s.add_argument("--json", action="store_true")
@@ -99,16 +120,43 @@ def build_parser() -> argparse.ArgumentParser:
 
 def _finish(client: Client, job: Job, download: str | None) -> int:
     print(f"{job.id} {job.state}" + (f": {job.error}" if job.error else ""), file=sys.stderr)
-    if download and job.frames or download and job.succeeded:
+    if download and job.kind == "study":
+        if job.done:
+            path = client.download(job.id, download)
+            print(f"results in {path} (summary.md, results.csv, pareto.png)", file=sys.stderr)
+    elif download and job.frames or download and job.succeeded:
         path = client.download(job.id, download)
         print(f"results in {path} (open {path / 'results.pvd'} or results.vtkhdf in ParaView)", file=sys.stderr)
     return 0 if job.succeeded else 1
 
 
+def study_body(args: argparse.Namespace) -> dict[str, Any]:
+    """The StudySpec fields the ``study`` options give (the rest: the service's defaults)."""
+    study: dict[str, Any] = {}
+    if args.cases:
+        study["cases"] = args.cases
+    if args.methods:
+        study["methods"] = args.methods
+    if args.resolutions:
+        cases = args.cases or ["poiseuille", "couette", "cavity"]
+        if {"poiseuille", "couette"} & set(cases):
+            study["channel_resolutions"] = args.resolutions
+        if "cavity" in cases:
+            study["cavity_resolutions"] = args.resolutions
+    if args.channel_resolutions:
+        study["channel_resolutions"] = args.channel_resolutions
+    if args.cavity_resolutions:
+        study["cavity_resolutions"] = args.cavity_resolutions
+    return study
+
+
 def run(args: argparse.Namespace) -> int:
     with Client(args.url, timeout=args.timeout) as c:
-        if args.command == "submit":
-            job = c.submit(args.spec, dict(args.param) or None, idempotency_key=args.idempotency_key)
+        if args.command in ("submit", "study"):
+            if args.command == "study":
+                job = c.submit_study(study_body(args), idempotency_key=args.idempotency_key)
+            else:
+                job = c.submit(args.spec, dict(args.param) or None, idempotency_key=args.idempotency_key)
             if args.json and not args.wait:
                 _print_json(job.raw)
             else:

@@ -18,6 +18,8 @@ from .progress import ProgressBar
 
 DEFAULT_URL = "http://127.0.0.1:8000"
 TERMINAL = frozenset({"succeeded", "failed", "cancelled"})
+STUDY_FILES = ("summary.md", "results.csv", "pareto.png")
+"""What a study job produces (``GET /v1/jobs/{id}/results/{name}``)."""
 
 
 @dataclass(frozen=True)
@@ -41,6 +43,7 @@ class Job:
     error: str | None = None
     cancel_requested: bool = False
     attempts: int = 0
+    kind: str = "case"
     source: dict[str, Any] = field(default_factory=dict)
     links: dict[str, str] = field(default_factory=dict)
     raw: dict[str, Any] = field(default_factory=dict, repr=False, compare=False)
@@ -101,7 +104,7 @@ def _request_body(case_or_preset: Any, params: Mapping[str, Any] | None) -> dict
     if not isinstance(obj, Mapping):
         raise TypeError(f"submit() takes a preset name, a JSON file, a dict or a CaseSpec, not {type(obj).__name__}")
     body = dict(obj)
-    if not ({"case", "preset"} & body.keys() and body.keys() <= {"case", "preset", "params"}):
+    if not ({"case", "preset", "study"} & body.keys() and body.keys() <= {"case", "preset", "params", "study"}):
         body = {"case": body}  # a bare CaseSpec
     if params:
         if "preset" not in body:
@@ -178,6 +181,17 @@ class Client:
         """Queue a job: ``submit("poiseuille", {"re": 0.1})``, ``submit("case.json")``,
         ``submit({"preset": ...})``, ``submit(case_dict)`` or ``submit(case_spec)``."""
         body = _request_body(case_or_preset, params)
+        key = idempotency_key or uuid.uuid4().hex
+        r = self._request("POST", "/v1/jobs", json=body, headers={"Idempotency-Key": key})
+        return Job.from_json(r.json())
+
+    def submit_study(self, study: Mapping[str, Any] | None = None, *, idempotency_key: str | None = None,
+                     **fields: Any) -> Job:
+        """Queue a speed-vs-error study job: ``submit_study({"cases": ["poiseuille"], "methods":
+        ["fpm", "sph"], "channel_resolutions": [10, 20]})`` or the same as keywords; fields left
+        out take the service's defaults (the full study). Its results are ``summary.md``,
+        ``results.csv`` and ``pareto.png`` (:meth:`download`)."""
+        body = {"study": {**dict(study or {}), **fields}}
         key = idempotency_key or uuid.uuid4().hex
         r = self._request("POST", "/v1/jobs", json=body, headers={"Idempotency-Key": key})
         return Job.from_json(r.json())
@@ -326,7 +340,8 @@ class Client:
     def download(self, job_id: str, dest: str | os.PathLike[str], *, hdf5: bool = True, vtu: bool = True,
                  partial: bool = False) -> Path:
         """Download a finished job's results into the directory ``dest``:
-        ``results.vtkhdf``, and ``results.pvd`` + ``frames/*.vtu`` (from vtu.zip).
+        ``results.vtkhdf``, and ``results.pvd`` + ``frames/*.vtu`` (from vtu.zip); for a study
+        job ``summary.md``, ``results.csv`` and ``pareto.png``.
         ``partial=True`` takes what a running job has written so far (VTU frames only)."""
         dest = Path(dest)
         job = self.get(job_id)
@@ -336,6 +351,9 @@ class Client:
         dest.mkdir(parents=True, exist_ok=True)
         if hdf5 and job.done and "results.vtkhdf" in names:
             self.download_file(job_id, "results.vtkhdf", dest / "results.vtkhdf")
+        for name in STUDY_FILES:
+            if job.done and name in names:
+                self.download_file(job_id, name, dest / name)
         if vtu and "vtu.zip" in names:
             archive = self.download_file(job_id, "vtu.zip", dest / ".vtu.zip")
             try:
