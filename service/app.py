@@ -504,26 +504,33 @@ def create_app(settings: Settings | None = None,
         return _file(request, artifacts.regular_file(tmp), "application/zip", filename,
                      background=BackgroundTask(tmp.unlink, missing_ok=True))
 
-    @app.get("/v1/jobs/{job_id}/results/{name}", tags=["results"], response_class=FileResponse,
-             responses={200: {"content": {"text/markdown": {}, "text/csv": {}, "image/png": {}}},
-                        206: {"description": "partial content"},
-                        409: {"model": Problem, "content": {PROBLEM_JSON: {}},
-                              "description": "the study is still running"}},
-             description="A study job's report: `summary.md`, `results.csv` or `pareto.png` (once the job has "
-                         "ended; a stopped study has the results.csv of its finished runs). Range supported.")
-    def get_study_file(job_id: str, name: str, request: Request) -> Response:
-        job = get_job(job_id)
-        if job.kind != "study" or name not in artifacts.STUDY_FILES:
-            raise _not_found(f"job {job_id} has no artifact {name!r}")
-        if not job.terminal:
-            raise ProblemError(409, "results-not-ready", f"job {job_id} is {job.state}; {name} is available when "
-                               "the study has ended")
-        info = artifacts.study_file(jdir(job), name)
-        if info is None:
-            raise _not_found(f"job {job_id} has no {name}" + (" (the study did not finish)"
-                                                              if job.state != "succeeded" else ""))
-        stem, _, ext = name.rpartition(".")
-        return _file(request, info, artifacts.STUDY_FILES[name], f"{job.name}-{job.id[:8]}-{stem}.{ext}")
+    def study_file_route(name: str, media_type: str) -> None:
+        """``GET /v1/jobs/{id}/results/<name>`` for one report file of a study job (one route per
+        name, no path parameter: nothing else under results/ can reach this handler)."""
+
+        @app.get(f"/v1/jobs/{{job_id}}/results/{name}", tags=["results"], response_class=FileResponse,
+                 name=f"get_study_{name.replace('.', '_')}",
+                 responses={200: {"content": {media_type.split(";")[0]: {}}}, 206: {"description": "partial content"},
+                            409: {"model": Problem, "content": {PROBLEM_JSON: {}},
+                                  "description": "the study is still running"}},
+                 description=f"A study job's `{name}`, once the job has ended (a stopped study has the "
+                             "results.csv of its finished runs). Range supported.")
+        def get_study_file(job_id: str, request: Request) -> Response:
+            job = get_job(job_id)
+            if job.kind != "study":
+                raise _not_found(f"job {job_id} is not a study; it has no {name}")
+            if not job.terminal:
+                raise ProblemError(409, "results-not-ready", f"job {job_id} is {job.state}; {name} is available "
+                                   "when the study has ended")
+            info = artifacts.study_file(jdir(job), name)
+            if info is None:
+                raise _not_found(f"job {job_id} has no {name}" + (" (the study did not finish)"
+                                                                  if job.state != "succeeded" else ""))
+            stem, _, ext = name.rpartition(".")
+            return _file(request, info, media_type, f"{job.name}-{job.id[:8]}-{stem}.{ext}")
+
+    for _name, _media_type in artifacts.STUDY_FILES.items():
+        study_file_route(_name, _media_type)
 
     # -- OpenAPI: document the request body we parse by hand -----------------------------------
     def openapi() -> dict[str, Any]:
