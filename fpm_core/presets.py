@@ -44,7 +44,7 @@ def _scaled_dt(paper_dt: float, resolution: int) -> float:
     return paper_dt * min(1.0, (PAPER_RESOLUTION / resolution) ** 2)
 
 
-def _channel(name, *, method, resolution, t_end, body_force, top_speed, peak_speed, output_every):
+def _channel(name, *, method, resolution, t_end, viscous_blend, body_force, top_speed, peak_speed, output_every):
     """Plates at y = 0 and y = l, periodic along x over l/2 (Fig. 2), one wall row on each plate."""
     if resolution < 4 or resolution % 2:
         raise ValueError("resolution must be an even number >= 4 (particles across the channel)")
@@ -69,31 +69,35 @@ def _channel(name, *, method, resolution, t_end, body_force, top_speed, peak_spe
         body_force=(body_force, 0.0),
         # r0 = dx/2, the initial fluid-wall gap: no force at rest, repulsion only on approach
         wall_force=RepulsiveForce(strength=(10.0 * peak_speed) ** 2, cutoff=0.5 * dx),
-        discretisation=Discretisation(method=method, h_over_dx=H_OVER_DX),
+        discretisation=Discretisation(method=method, h_over_dx=H_OVER_DX, viscous_blend=viscous_blend),
         time=TimeSpec(t_end=t_end, dt=dt),
         output=OutputSpec(every=max(1, round(output_every / dt)), fields=["density", "pressure", "kind"]),
     )
 
 
 def poiseuille(re: float = 0.025, method: str = "fpm", resolution: int = PAPER_RESOLUTION,
-               t_end: float = 0.5) -> CaseSpec:
-    """Section 5.1: body-force-driven flow between fixed plates; F = 8νV0/l² with V0 = Re ν / l."""
+               t_end: float = 0.5, viscous_blend: float = 0.0) -> CaseSpec:
+    """Section 5.1: body-force-driven flow between fixed plates; F = 8νV0/l² with V0 = Re ν / l.
+
+    ``viscous_blend`` (every viscous preset): 0 is the paper's nested viscous term (Eq. 21);
+    1 the direct quadratic-fit Laplacian (see ``Discretisation.viscous_blend``).
+    """
     peak = re * WATER.nu / CHANNEL_WIDTH
     force = 8.0 * WATER.nu * peak / CHANNEL_WIDTH**2
     return _channel(f"poiseuille_re{re:g}", method=method, resolution=resolution, t_end=t_end,
-                    body_force=force, top_speed=0.0, peak_speed=peak, output_every=0.01)
+                    viscous_blend=viscous_blend, body_force=force, top_speed=0.0, peak_speed=peak, output_every=0.01)
 
 
 def couette(re: float = 0.025, method: str = "fpm", resolution: int = PAPER_RESOLUTION,
-            t_end: float = 0.5) -> CaseSpec:
+            t_end: float = 0.5, viscous_blend: float = 0.0) -> CaseSpec:
     """Section 5.2: the upper plate starts moving at V0 = Re ν / l at t = 0."""
     speed = re * WATER.nu / CHANNEL_WIDTH
     return _channel(f"couette_re{re:g}", method=method, resolution=resolution, t_end=t_end,
-                    body_force=0.0, top_speed=speed, peak_speed=speed, output_every=0.01)
+                    viscous_blend=viscous_blend, body_force=0.0, top_speed=speed, peak_speed=speed, output_every=0.01)
 
 
 def cavity(re: float = 1.0, method: str = "fpm", resolution: int = PAPER_RESOLUTION,
-           t_end: float = 0.5, frame: str = "eulerian") -> CaseSpec:
+           t_end: float = 0.5, frame: str = "eulerian", viscous_blend: float = 0.0) -> CaseSpec:
     """Section 5.3: lid-driven square cavity, l = 1 mm; one row of 4n + 4 wall particles.
 
     The paper's wall rows (spacing dx/2, 316 particles at n = 40) are replaced by rows at
@@ -139,7 +143,7 @@ def cavity(re: float = 1.0, method: str = "fpm", resolution: int = PAPER_RESOLUT
         fluid=Fluid(rho0=WATER.rho0, nu=WATER.nu),
         eos=LinearEOS(sound_speed=sound),
         wall_force=RepulsiveForce(strength=(10.0 * lid) ** 2, cutoff=0.5 * dx) if frame == "lagrangian" else None,
-        discretisation=Discretisation(method=method, h_over_dx=H_OVER_DX, frame=frame),
+        discretisation=Discretisation(method=method, h_over_dx=H_OVER_DX, frame=frame, viscous_blend=viscous_blend),
         time=TimeSpec(t_end=t_end, dt=dt),
         output=OutputSpec(every=max(1, round(0.05 / dt)), fields=["density", "pressure", "kind"]),
     )

@@ -131,8 +131,7 @@ class FlowSolver:
         self.fields1 = np.empty((n, 4 if self.eulerian else 3))  # v^x, v^y, p (, ρ)
         self.grad1 = np.empty((n, self.fields1.shape[1], 2))
         viscous = self.mu > 0.0
-        direct = spec.stabilisers.direct_viscosity
-        self.blend = 0.0 if direct is None else direct.blend
+        self.blend = spec.discretisation.viscous_blend
         self.eps = np.empty((n if viscous else 0, 3))
         self.grad_eps = np.empty((n if viscous else 0, 3, 2))
 

@@ -191,17 +191,6 @@ class ArtificialViscosity(_Model):
     alpha: PositiveFloat = Field(0.02, le=1.0)
 
 
-class DirectViscosity(_Model):
-    """Viscous term = (1 − blend)·nested (Eq. 21) + blend·μ∇²v from the quadratic-fit Laplacian.
-
-    The nested operator is blind to grid-scale zig-zag modes; the direct Laplacian damps them
-    at the physical rate ν k² and is exact on quadratic fields. Its ∇(∇·v)/3 part is dropped
-    (weakly compressible flow).
-    """
-
-    blend: float = Field(0.5, gt=0.0, le=1.0)
-
-
 class DensityReinitialisation(_Model):
     """Shepard filter every ``every`` steps: ρ_i = Σ_j ρ_j W_ij ΔV_j / Σ_j W_ij ΔV_j over fluid j."""
 
@@ -214,7 +203,6 @@ class Stabilisers(_Model):
     delta_sph: DeltaSPH | None = None
     artificial_viscosity: ArtificialViscosity | None = None
     density_reinitialisation: DensityReinitialisation | None = None
-    direct_viscosity: DirectViscosity | None = None
 
 
 class SurgeFront(_Model):
@@ -252,6 +240,11 @@ class Discretisation(_Model):
     frame: Literal["lagrangian", "eulerian"] = "lagrangian"
     """Particles move with the flow, or stay fixed with the convective terms added (Section 2.1:
     "These particles can be fixed in an Eulerian frame or move in a Lagrangian frame")."""
+    viscous_blend: float = Field(0.0, ge=0.0, le=1.0)
+    """Viscous term = (1 − b)·nested (Eq. 21, the paper's) + b·μ∇²v by the direct Laplacian of
+    the kernel-weighted quadratic fit: exact on quadratic fields, and it damps the grid-scale
+    zig-zag modes that the nested operator cannot see; its ∇(∇·v)/3 part is dropped (weakly
+    compressible flow)."""
 
 
 class TimeSpec(_Model):
@@ -293,8 +286,8 @@ class CaseSpec(_Model):
             raise ValueError("free_surface and wall_force need moving particles (discretisation.frame = lagrangian)")
         if "free_surface" in self.output.fields and self.free_surface is None:
             raise ValueError("output field 'free_surface' needs free_surface to be set")
-        if self.stabilisers.direct_viscosity is not None and self.fluid.nu == 0.0:
-            raise ValueError("stabilisers.direct_viscosity blends a viscous term: it needs ν > 0")
+        if self.discretisation.viscous_blend > 0.0 and self.fluid.nu == 0.0:
+            raise ValueError("discretisation.viscous_blend blends a viscous term: it needs ν > 0")
         return self
 
     def to_json(self) -> str:

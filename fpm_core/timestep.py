@@ -16,6 +16,9 @@ from .spec import CaseSpec, SoundSpeedEstimate
 
 AUTO = {"acoustic": 0.25, "viscous": 0.125, "body_force": 0.25}
 STABLE = {"acoustic": 0.5, "viscous": 0.4, "body_force": 0.5}
+STABLE_DIRECT_VISCOUS = 0.2
+"""The viscous limit with the direct Laplacian alone (viscous_blend = 1): it damps grid-scale
+modes, so it is stiffer than the nested operator (measured: stable at 0.2 h²/ν, not at 0.25)."""
 
 
 def sound_speed(spec: CaseSpec) -> float:
@@ -44,9 +47,13 @@ def time_step_limits(spec: CaseSpec, h: float, coeff=AUTO) -> TimeStepLimits:
     c = sound_speed(spec)
     force = math.hypot(*spec.body_force)
     nu = spec.fluid.nu
+    viscous = coeff["viscous"]
+    if coeff is STABLE:  # the blend's stiffness is the blend of the two operators' stiffnesses
+        blend = spec.discretisation.viscous_blend
+        viscous = 1.0 / ((1.0 - blend) / viscous + blend / STABLE_DIRECT_VISCOUS)
     return TimeStepLimits(
         acoustic=coeff["acoustic"] * h / c,
-        viscous=coeff["viscous"] * h * h / nu if nu > 0 else math.inf,
+        viscous=viscous * h * h / nu if nu > 0 else math.inf,
         body_force=coeff["body_force"] * math.sqrt(h / force) if force > 0 else math.inf,
     )
 

@@ -111,17 +111,18 @@ def run_measured(spec: CaseSpec, out_dir: Path, progress=None) -> tuple[Result, 
     return result, time.perf_counter() - start
 
 
-def channel_spec(case: str, re: float, method: str, resolution: int, t_end: float = 0.5) -> CaseSpec:
+def channel_spec(case: str, re: float, method: str, resolution: int, t_end: float = 0.5,
+                 viscous_blend: float = 0.0) -> CaseSpec:
     """The Poiseuille/Couette spec :func:`channel_case` runs (no VTU frames)."""
-    spec = preset(case, re=re, method=method, resolution=resolution, t_end=t_end)
+    spec = preset(case, re=re, method=method, resolution=resolution, t_end=t_end, viscous_blend=viscous_blend)
     return spec.model_copy(update={"output": spec.output.model_copy(update={"vtu": False})})
 
 
 def channel_case(case: str, re: float, method: str, resolution: int, out_dir: Path, t_end: float = 0.5,
-                 progress=None):
+                 progress=None, viscous_blend: float = 0.0):
     """Run a Poiseuille/Couette case and measure it at 0.01, 0.1 and 0.5 s (``progress``: the
     solver's callback, see :func:`fpm_core.run`)."""
-    spec = channel_spec(case, re, method, resolution, t_end)
+    spec = channel_spec(case, re, method, resolution, t_end, viscous_blend)
     result, wall = run_measured(spec, out_dir, progress)
     times = [t for t in CHANNEL_TIMES if t <= t_end + 1e-12]
     n_steps = int(result.metadata["n_steps"])
@@ -131,9 +132,10 @@ def channel_case(case: str, re: float, method: str, resolution: int, out_dir: Pa
     return spec, result, rows
 
 
-def cavity_spec(method: str, resolution: int, re: float = 1.0, t_end: float | None = None) -> CaseSpec:
+def cavity_spec(method: str, resolution: int, re: float = 1.0, t_end: float | None = None,
+                viscous_blend: float = 0.0) -> CaseSpec:
     """The cavity spec :func:`cavity_case` runs (no VTU frames, with the volume field)."""
-    params = {"re": re, "method": method, "resolution": resolution}
+    params = {"re": re, "method": method, "resolution": resolution, "viscous_blend": viscous_blend}
     if t_end is not None:
         params["t_end"] = t_end
     spec = preset("cavity", **params)
@@ -142,8 +144,8 @@ def cavity_spec(method: str, resolution: int, re: float = 1.0, t_end: float | No
 
 
 def cavity_case(method: str, resolution: int, out_dir: Path, re: float = 1.0, t_end: float | None = None,
-                progress=None):
-    spec = cavity_spec(method, resolution, re, t_end)
+                progress=None, viscous_blend: float = 0.0):
+    spec = cavity_spec(method, resolution, re, t_end, viscous_blend)
     result, wall = run_measured(spec, out_dir, progress)
     errors = cavity_errors(result, spec)
     row = ProfileError(f"cavity Re {re:g}", method, resolution, float(result.times[-1]), max(errors.values()),

@@ -1,4 +1,4 @@
-"""The direct quadratic-fit Laplacian behind stabilisers.direct_viscosity.
+"""The direct quadratic-fit Laplacian behind discretisation.viscous_blend.
 
 The nested viscous operator of Eq. 21 (gradient of a gradient) has a zero symbol at k dx = π,
 so the paper's scheme does not damp grid-scale zig-zag modes. The direct Laplacian is exact on

@@ -38,7 +38,7 @@ def test_unknown_fields_and_inapplicable_settings_are_rejected():
     with pytest.raises(ValidationError, match="no walls"):
         CaseSpec.model_validate(tree)
     tree = preset("dam_break").model_dump(mode="json")  # inviscid
-    tree["stabilisers"]["direct_viscosity"] = {"blend": 0.5}
+    tree["discretisation"]["viscous_blend"] = 0.5
     with pytest.raises(ValidationError, match="needs ν > 0"):
         CaseSpec.model_validate(tree)
 

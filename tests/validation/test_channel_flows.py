@@ -27,6 +27,16 @@ def test_fpm_profiles_match_series(case, re, tmp_path):
     assert rows[-1].max_error <= TARGET
 
 
+@pytest.mark.parametrize("case,re", [("poiseuille", 0.1), ("couette", 0.1)])
+def test_fpm_with_the_direct_laplacian_meets_the_target_at_every_time(case, re, tmp_path):
+    # discretisation.viscous_blend = 1: the direct quadratic-fit Laplacian instead of the nested
+    # operator, whose one-sided strain rate at the wall is first order. Measured at 40 across:
+    # Poiseuille 0.015 / 0.025 / 0.002 %, Couette COUETTE_B1 (nested: 0.32 / 0.28 / 0.28 % and 0.65 / 0.07 / 0.005 %)
+    _, _, rows = channel_case(case, re, "fpm", 40, tmp_path, viscous_blend=1.0)
+    for row in rows:
+        assert row.max_error <= TARGET / 3, f"{case} t = {row.t}: {100 * row.max_error:.3f} %"
+
+
 def test_sph_is_much_less_accurate_than_fpm(tmp_path):
     # Fig. 3: the paper's SPH comparison; SPH measured 2.0 %, 6.2 %, 8.9 % at Re 0.025
     _, _, fpm = channel_case("poiseuille", 0.025, "fpm", 40, tmp_path / "fpm")
