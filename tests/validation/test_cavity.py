@@ -8,7 +8,7 @@ import pytest
 
 from fpm_core.validation import cavity_case
 
-TARGET = 0.01  # the target; NOT met: FPM measures 1.25 % (u) and 0.35 % (v) at steady state
+TARGET = 0.01  # the target: met with the direct Laplacian (0.24 %), NOT with the paper's nested term (1.25 %)
 MEASURED_BOUND = 0.0135
 
 
@@ -31,3 +31,10 @@ def test_fpm_cavity_error_is_first_order_in_dx(tmp_path):
     _, _, fine, _ = cavity_case("fpm", 40, tmp_path / "40")
     ratio = coarse.max_error / fine.max_error
     assert 1.6 < ratio < 2.6, (coarse.max_error, fine.max_error)
+
+
+def test_fpm_cavity_with_the_direct_laplacian_meets_the_target(tmp_path):
+    # discretisation.viscous_blend = 1: measured 0.235 % (u) and 0.085 % (v) of the lid speed at 40x40
+    _, _, _, errors = cavity_case("fpm", 40, tmp_path, viscous_blend=1.0)
+    assert errors["u_vertical_centreline"] <= TARGET / 3, errors
+    assert errors["v_horizontal_centreline"] <= TARGET / 3, errors
