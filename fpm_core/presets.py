@@ -97,7 +97,7 @@ def couette(re: float = 0.025, method: str = "fpm", resolution: int = PAPER_RESO
 
 
 def cavity(re: float = 1.0, method: str = "fpm", resolution: int = PAPER_RESOLUTION,
-           t_end: float = 0.5, frame: str = "eulerian", viscous_blend: float = 0.0) -> CaseSpec:
+           t_end: float = 0.5, frame: str = "eulerian", viscous_blend: float | None = None) -> CaseSpec:
     """Section 5.3: lid-driven square cavity, l = 1 mm; one row of 4n + 4 wall particles.
 
     The paper's wall rows (spacing dx/2, 316 particles at n = 40) are replaced by rows at
@@ -112,6 +112,10 @@ def cavity(re: float = 1.0, method: str = "fpm", resolution: int = PAPER_RESOLUT
     spacing, and with c = 10 V_top (δ = 1 % on l) the corner particles compress by 50 % and the
     run stops (measured). At the paper's resolution this gives c = 0.063 m/s, M = 0.016.
 
+    ``viscous_blend``: default 0 (the paper's nested viscous term) up to Re 1 and 0.5 above:
+    with the nested term alone the top fluid row at Re 100 develops a growing zig-zag (the
+    operator cannot see it) and the run stops near t = 0.01 s (measured at 32² and 64²).
+
     ``frame="eulerian"`` (default) keeps the particles fixed and adds the convective terms:
     with moving particles the recirculation disorders them near the lid corners, and the
     nested viscous operator, blind to grid-scale modes, lets the noise grow until the run
@@ -120,6 +124,8 @@ def cavity(re: float = 1.0, method: str = "fpm", resolution: int = PAPER_RESOLUT
     """
     if resolution < 4:
         raise ValueError("resolution must be >= 4 (particles across the cavity)")
+    if viscous_blend is None:
+        viscous_blend = 0.0 if re <= 1.0 else 0.5
     side = CHANNEL_WIDTH
     lid = re * WATER.nu / side
     dx = side / resolution

@@ -79,14 +79,15 @@ def _cavity(spec: CaseSpec) -> tuple[float, float, float]:
     return side, lid, round(lid * side / spec.fluid.nu, 6)
 
 
-def cavity_profiles(result: Result, spec: CaseSpec, i: int = -1) -> dict[str, tuple[np.ndarray, np.ndarray]]:
-    """Our centreline profiles at frame i, probed with FPM at the reference coordinates."""
+def cavity_profiles(result: Result, spec: CaseSpec, i: int = -1,
+                    reference=cavity_reference) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """Our centreline profiles at frame i, probed with FPM at the reference's coordinates."""
     side, lid, re = _cavity(spec)
     frame = result.frame(i)
     h = spec.discretisation.h_over_dx * side / spec.geometry.fluid[0].counts[0]
     out = {}
     for component, profile in enumerate(CAVITY_PROFILES):
-        coord, _ = cavity_reference(re, profile)
+        coord, _ = reference(re, profile)
         inner = (coord > 0.0) & (coord < 1.0)
         c = coord[inner]
         pts = np.column_stack([np.full_like(c, 0.5), c]) if component == 0 else np.column_stack([c, np.full_like(c, 0.5)])
@@ -95,12 +96,13 @@ def cavity_profiles(result: Result, spec: CaseSpec, i: int = -1) -> dict[str, tu
     return out
 
 
-def cavity_errors(result: Result, spec: CaseSpec, i: int = -1) -> dict[str, float]:
-    """Max deviation (fraction of the lid speed) of each centreline profile from the FD reference."""
+def cavity_errors(result: Result, spec: CaseSpec, i: int = -1, reference=cavity_reference) -> dict[str, float]:
+    """Max deviation (fraction of the lid speed) of each centreline profile from the reference
+    (the converged FD solution, or e.g. :func:`~fpm_core.references.ghia_reference`)."""
     re = _cavity(spec)[2]
     errors = {}
-    for profile, (coord, ours) in cavity_profiles(result, spec, i).items():
-        ref_c, ref_v = cavity_reference(re, profile)
+    for profile, (coord, ours) in cavity_profiles(result, spec, i, reference).items():
+        ref_c, ref_v = reference(re, profile)
         errors[profile] = float(np.max(np.abs(ours - np.interp(coord, ref_c, ref_v))))
     return errors
 
@@ -133,7 +135,7 @@ def channel_case(case: str, re: float, method: str, resolution: int, out_dir: Pa
 
 
 def cavity_spec(method: str, resolution: int, re: float = 1.0, t_end: float | None = None,
-                viscous_blend: float = 0.0) -> CaseSpec:
+                viscous_blend: float | None = None) -> CaseSpec:
     """The cavity spec :func:`cavity_case` runs (no VTU frames, with the volume field)."""
     params = {"re": re, "method": method, "resolution": resolution, "viscous_blend": viscous_blend}
     if t_end is not None:
@@ -144,7 +146,7 @@ def cavity_spec(method: str, resolution: int, re: float = 1.0, t_end: float | No
 
 
 def cavity_case(method: str, resolution: int, out_dir: Path, re: float = 1.0, t_end: float | None = None,
-                progress=None, viscous_blend: float = 0.0):
+                progress=None, viscous_blend: float | None = None):
     spec = cavity_spec(method, resolution, re, t_end, viscous_blend)
     result, wall = run_measured(spec, out_dir, progress)
     errors = cavity_errors(result, spec)

@@ -1,0 +1,42 @@
+"""The lid-driven cavity at Re 100 (issue 4): centreline profiles against the converged
+finite-difference solution (reference_data/cavity_fd_reference.csv, Re 100) and Ghia et al.
+(1982) (ghia1982_cavity.csv, whose own error is up to 0.9 % of the lid speed at Re 100).
+
+Errors are the max centreline deviation in lid speeds. The preset blends the direct Laplacian
+into the viscous term above Re 1 (viscous_blend = 0.5); the paper's nested term alone fails.
+"""
+
+import numpy as np
+import pytest
+
+from fpm_core import RunError
+from fpm_core.references import ghia_reference
+from fpm_core.validation import cavity_case, cavity_errors
+
+TARGET = 0.03  # the issue's target, at 64x64 or finer
+
+
+def test_nested_viscous_term_alone_lets_the_lid_row_zig_zag_grow(tmp_path):
+    # measured: the run stops at t = 0.0115 s (32²) when a top-row particle reaches |ρ/ρ0 − 1| = 0.5
+    with pytest.raises(RunError, match=r"rho/rho0") as stop:
+        cavity_case("fpm", 32, tmp_path, re=100.0, t_end=0.05, viscous_blend=0.0)
+    assert stop.value.t < 0.03
+
+
+def test_re100_at_32_runs_and_is_within_target(tmp_path):
+    # measured at t = 0.1 s: 1.15 % (u), 1.35 % (v); density deviation 3.8 % (M = 0.1)
+    spec, result, _, errors = cavity_case("fpm", 32, tmp_path, re=100.0, t_end=0.1)
+    assert spec.discretisation.viscous_blend == 0.5
+    assert max(errors.values()) < TARGET, errors
+    assert np.isfinite(result.frame(-1)["velocity"]).all()
+    assert result.diagnostics["max_density_deviation"].max() < 0.08
+
+
+@pytest.mark.slow
+def test_re100_at_64_against_the_converged_reference_and_ghia(tmp_path):
+    # measured at t = 0.3 s: 0.42 % (u), 0.33 % (v) against the FD reference; 0.31 % at 0.1 s
+    spec, result, _, errors = cavity_case("fpm", 64, tmp_path, re=100.0, t_end=0.3)
+    assert max(errors.values()) < TARGET / 3, errors
+    ghia = cavity_errors(result, spec, reference=ghia_reference)
+    assert max(ghia.values()) < 0.015, ghia  # Ghia's own error is up to 0.009
+    assert result.diagnostics["max_density_deviation"].max() < 0.08
