@@ -42,17 +42,24 @@ def test_couette_50000_steps_without_drift(tmp_path):
         assert _inside_channel(result.frame(i), 1e-3)
 
 
-def test_poiseuille_from_a_disordered_start(tmp_path):
-    # ±25 % of dx random displacements: the near-wall particles start inside the LJ cutoff and
-    # are kicked, and the nested viscous operator does not damp the grid-scale noise that follows.
-    # Measured (FPM, 40 across): 1500 % of the peak at 0.01 s, 171 % at 0.1 s, 8.7 % at 0.5 s.
-    spec = _spec({"geometry.fluid.0.jitter": 0.25, "output.vtu": False}, fpm_core.preset("poiseuille", re=0.025))
+@pytest.mark.parametrize("blend, bounds, density_bound", [
+    # the paper's nested term: measured 1500 % of the peak at 0.01 s, 171 % at 0.1 s, 8.7 % at 0.5 s,
+    # density deviation 12.6 %: nothing damps the grid-scale noise the kicks leave behind
+    (0.0, (20.0, 2.0, 0.10), 0.15),
+    # the direct Laplacian damps it: measured 131 % / 15.8 % / 3.4 %, density deviation 3.9 %
+    (1.0, (1.6, 0.2, 0.04), 0.05),
+])
+def test_poiseuille_from_a_disordered_start(blend, bounds, density_bound, tmp_path):
+    # ±25 % of dx random displacements: the near-wall particles start inside the LJ cutoff and are kicked
+    spec = _spec({"geometry.fluid.0.jitter": 0.25, "output.vtu": False},
+                 fpm_core.preset("poiseuille", re=0.025, viscous_blend=blend))
     result = fpm_core.run(spec, tmp_path)
     errors = channel_errors(result, spec)
     frame = result.frame(-1)
     assert np.all(np.isfinite(frame["velocity"])) and _inside_channel(frame, 1e-3)
-    assert errors[-1][1] < 0.10, errors  # it recovers, but far from the 0.3 % of the ordered start
-    assert result.diagnostics["max_density_deviation"].max() < 0.15  # measured 12.6 %
+    for (t, err, _), bound in zip(errors, bounds):
+        assert err < bound, (t, errors)  # it recovers, but far from the 0.3 % of the ordered start
+    assert result.diagnostics["max_density_deviation"].max() < density_bound
 
 
 def droplet(radius_particles=8, t_end=0.05):
