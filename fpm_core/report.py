@@ -28,7 +28,10 @@ from .solver import Progress, RunError, case_size
 from .validation import cavity_case, cavity_profiles, cavity_spec, channel_case, channel_spec
 
 CASES = (("poiseuille", 0.1), ("couette", 0.1), ("cavity", 1.0))
-METHODS = ("fpm", "cspm", "sph")
+SCHEMES = {"fpm": ("fpm", 0.0), "fpm-dl": ("fpm", 1.0), "cspm": ("cspm", 0.0), "sph": ("sph", 0.0)}
+"""Study method name -> (discretisation.method, discretisation.viscous_blend); "fpm-dl" is FPM
+with the direct quadratic-fit Laplacian instead of the nested viscous term."""
+METHODS = tuple(SCHEMES)
 CHANNEL_RESOLUTIONS = (10, 20, 40, 80)
 CAVITY_RESOLUTIONS = (10, 20, 40)
 MIN_RESOLUTION, MAX_RESOLUTION = 4, 160
@@ -60,9 +63,9 @@ class StudySpec(BaseModel):
     cases: list[Literal["poiseuille", "couette", "cavity"]] = Field(
         default_factory=lambda: [c for c, _ in CASES], min_length=1, max_length=len(CASES),
         description="cases to run (Re: poiseuille 0.1, couette 0.1, cavity 1)")
-    methods: list[Literal["fpm", "cspm", "sph"]] = Field(
+    methods: list[Literal["fpm", "fpm-dl", "cspm", "sph"]] = Field(
         default_factory=lambda: list(METHODS), min_length=1, max_length=len(METHODS),
-        description="approximation methods to compare")
+        description='approximation methods to compare ("fpm-dl": FPM with the direct Laplacian)')
     channel_resolutions: list[Annotated[Resolution, AfterValidator(_even)]] = Field(
         default_factory=lambda: list(CHANNEL_RESOLUTIONS), min_length=1, max_length=MAX_RESOLUTIONS,
         description=f"particles across the channel (even, {MIN_RESOLUTION}..{MAX_RESOLUTION}) for poiseuille/couette")
@@ -118,8 +121,10 @@ def _plan(cases, methods, channel_resolutions, cavity_resolutions) -> list[RunSi
     for case, re in cases:
         cavity = case == "cavity"
         for method in methods:
+            base, blend = SCHEMES[method]
             for n in (cavity_resolutions if cavity else channel_resolutions):
-                spec = cavity_spec(method, n, re=re) if cavity else channel_spec(case, re, method, n)
+                spec = (cavity_spec(base, n, re=re, viscous_blend=blend) if cavity
+                        else channel_spec(case, re, base, n, viscous_blend=blend))
                 size = case_size(spec)
                 out.append(RunSize(case, re, method, int(n), int(size.particles), int(size.steps),
                                    float(spec.time.t_end)))
@@ -189,12 +194,13 @@ def measure(case: str, re: float, method: str, resolution: int, work: Path,
     """One study point; a run that stops is a row with NaN errors and the reason. An exception
     raised by ``progress`` (the solver's callback) stops the run and is let out."""
     out = work / f"{case}_{method}_{resolution}"
+    base, blend = SCHEMES[method]
     try:
         if case == "cavity":
-            spec, result, row, _ = cavity_case(method, resolution, out, re=re, progress=progress)
+            spec, result, row, _ = cavity_case(base, resolution, out, re=re, progress=progress, viscous_blend=blend)
             return StudyRow(case, method, resolution, row.particles, row.steps, row.wall_s, row.max_error,
                             _cavity_rms(result, spec))
-        _, _, rows = channel_case(case, re, method, resolution, out, progress=progress)
+        _, _, rows = channel_case(case, re, base, resolution, out, progress=progress, viscous_blend=blend)
         last = rows[-1]
         return StudyRow(case, method, resolution, last.particles, last.steps, last.wall_s, last.max_error,
                         last.rms_error)
@@ -300,7 +306,7 @@ def _plot(rows, cases, methods, path: Path) -> None:
 
     fig, axes = plt.subplots(1, len(cases), figsize=(5 * len(cases), 4.2))
     for ax, (case, _) in zip(np.atleast_1d(axes), cases):
-        for method, marker in zip(methods, "os^"):
+        for method, marker in zip(methods, "oDs^"):
             pts = [(r.wall_s, r.max_error, r.resolution) for r in rows
                    if r.case == case and r.method == method and np.isfinite(r.max_error)]
             if not pts:

@@ -67,8 +67,8 @@ def build_parser() -> argparse.ArgumentParser:
                                    "--cavity-resolution set one list.")
     s.add_argument("--case", dest="cases", action="extend", nargs="+", choices=["poiseuille", "couette", "cavity"],
                    metavar="CASE", help="poiseuille, couette, cavity (repeatable)")
-    s.add_argument("--method", dest="methods", action="extend", nargs="+", choices=["fpm", "cspm", "sph"],
-                   metavar="METHOD", help="fpm, cspm, sph (repeatable)")
+    s.add_argument("--method", dest="methods", action="extend", nargs="+", choices=["fpm", "fpm-dl", "cspm", "sph"],
+                   metavar="METHOD", help="fpm, fpm-dl, cspm, sph (repeatable)")
     s.add_argument("--resolution", dest="resolutions", action="extend", nargs="+", type=int, metavar="N",
                    help="particles across, for every chosen case (repeatable)")
     s.add_argument("--channel-resolution", dest="channel_resolutions", action="extend", nargs="+", type=int,

@@ -31,7 +31,7 @@ def test_defaults_are_the_module_defaults():
 
 def test_study_size_counts_runs_and_particle_steps_with_case_size():
     size = study_size(StudySpec())
-    assert size.runs == 2 * 3 * 4 + 3 * 3 == len(size.items)
+    assert size.runs == 2 * 4 * 4 + 4 * 3 == len(size.items)
     spec = preset("poiseuille", re=0.1, resolution=80)
     big = case_size(spec)
     assert size.particles == big.particles and size.steps == big.steps

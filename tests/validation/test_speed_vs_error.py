@@ -6,13 +6,14 @@ from fpm_core.report import speed_vs_error
 
 
 def test_small_study(tmp_path):
-    summary = speed_vs_error(tmp_path, cases=(("poiseuille", 0.1), ("cavity", 1.0)), methods=("fpm", "sph"),
+    summary = speed_vs_error(tmp_path, cases=(("poiseuille", 0.1), ("cavity", 1.0)), methods=("fpm", "fpm-dl", "sph"),
                              channel_resolutions=(10, 20), cavity_resolutions=(10,), progress=lambda *_: None)
     rows = list(csv.DictReader(open(tmp_path / "results.csv")))
-    assert len(rows) == 2 * 2 + 2
+    assert len(rows) == 3 * 2 + 3
     assert (tmp_path / "pareto.png").stat().st_size > 10_000
     text = summary.read_text()
     assert "Observed order" in text and "| poiseuille | fpm | 20 |" in text
     pois = {(r["method"], int(r["resolution"])): float(r["max_error"]) for r in rows if r["case"] == "poiseuille"}
     assert pois[("fpm", 20)] < pois[("fpm", 10)] / 3  # second order: measured 4.5 % -> 1.1 %
     assert pois[("sph", 20)] > pois[("fpm", 20)]
+    assert pois[("fpm-dl", 20)] < pois[("fpm", 20)] / 3  # the direct Laplacian: exact on the parabola
