@@ -166,13 +166,13 @@ def test_study_bad_bodies_are_422_with_paths(shared_server: Server, body, path):
 
 def test_study_over_the_default_limits_is_422_limit_exceeded(shared_server: Server):
     before = job_count(shared_server)
-    every = list(range(10, 170, 10))  # 3 cases x 3 methods x 16 resolutions: 144 runs, 7e10 particle-steps
+    every = list(range(10, 170, 10))  # 3 cases x 4 methods x 16 resolutions: 192 runs, 7e10 particle-steps
     r = shared_server.client.post("/v1/jobs", json={"study": {"channel_resolutions": every,
                                                               "cavity_resolutions": every}})
     assert r.status_code == 422, r.text
     p = r.json()
     assert p["type"] == "/problems/limit-exceeded"
-    assert p["size"]["runs"] == 144 and p["size"]["particle_steps"] > p["limits"]["particle_steps"]
+    assert p["size"]["runs"] == 192 and p["size"]["particle_steps"] > p["limits"]["particle_steps"]
     assert p["limits"]["runs"] == 100 and {e["path"] for e in p["errors"]} == {"study"}
     assert "FPMFLOW_MAX_STUDY_RUNS" in p["detail"] and "FPMFLOW_MAX_STUDY_PARTICLE_STEPS" in p["detail"]
     assert job_count(shared_server) == before
