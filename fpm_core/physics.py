@@ -37,6 +37,14 @@ def pressure_tait(rho, rho0, c, gamma):
     return out
 
 
+@njit(cache=True)
+def tensile_clamp(p, p_min, count):
+    """No tension: p_i = max(p_i, p(ρ0)) for the first ``count`` particles (Tait: p ≥ 0)."""
+    for i in range(count):
+        if p[i] < p_min:
+            p[i] = p_min
+
+
 def sound_speed_estimate(density_variation, velocity_scale, length_scale, nu, force):
     """Eq. 28 (Morris et al. 1997): c = sqrt(max(V²/δ, νV/(δL), FL/δ)) in m/s."""
     d, v, length = density_variation, velocity_scale, length_scale
@@ -117,6 +125,31 @@ def momentum(rho, grad_p, grad_eps, mu, body_force, fluid_count, out):
                     div += grad_eps[i, _tri(a, b, dim), b]
                 acc += mu * inv_rho * div
             out[i, a] = acc
+
+
+@njit(cache=True, parallel=True)
+def sph_symmetric_pressure_gradient(x, length, start, index, p, rho, volume, h, kernel, fluid_count, out):
+    """Monaghan (1994): ∇p_i/ρ_i = Σ_j m_j (p_i/ρ_i² + p_j/ρ_j²) ∇_i W_ij, written as ∇p_i into ``out``."""
+    dim = x.shape[1]
+    for i in prange(fluid_count):
+        a = _normalisation(kernel, dim, h[i])
+        inv_h = 1.0 / h[i]
+        pi = p[i] / (rho[i] * rho[i])
+        for q in range(dim):
+            out[i, q] = 0.0
+        for k in range(start[i], start[i + 1]):
+            j = index[k]
+            r2 = 0.0
+            for q in range(dim):
+                d = _minimum_image(x[i, q] - x[j, q], length[q])
+                r2 += d * d
+            if r2 == 0.0:
+                continue
+            r = math.sqrt(r2)
+            dw = _w_and_dw(kernel, dim, r * inv_h, a, inv_h)[1]
+            f = rho[i] * rho[j] * volume[j] * (pi + p[j] / (rho[j] * rho[j])) * dw / r
+            for q in range(dim):
+                out[i, q] += f * _minimum_image(x[i, q] - x[j, q], length[q])
 
 
 @njit(cache=True, parallel=True)
@@ -230,3 +263,38 @@ def shepard_density(start, index, weight, rho, self_weight, fluid_count, out):
                 num += rho[j] * weight[k]
                 den += weight[k]
         out[i] = num / den
+
+
+@njit(cache=True, parallel=True)
+def particle_shift(x, v, length, start, index, volume, h, kernel, spacing, strength, dt, movable, fluid_count, out):
+    """Lind et al. (2012) shifting: δr_i = −A h |v_i| dt Σ_j (1 + 0.2 (W_ij/W(Δx))^4) ∇_i W_ij ΔV_j (Skillen et al. 2013).
+
+    Only particles flagged ``movable`` are shifted (the others get δr = 0): near a free
+    surface the concentration gradient points out of the fluid and would spread the surface.
+    """
+    dim = x.shape[1]
+    for i in prange(fluid_count):
+        for q in range(dim):
+            out[i, q] = 0.0
+        if not movable[i]:
+            continue
+        a = _normalisation(kernel, dim, h[i])
+        inv_h = 1.0 / h[i]
+        w_ref = _w_and_dw(kernel, dim, spacing * inv_h, a, inv_h)[0]
+        speed = 0.0
+        for q in range(dim):
+            speed += v[i, q] * v[i, q]
+        coeff = strength * h[i] * math.sqrt(speed) * dt
+        for k in range(start[i], start[i + 1]):
+            j = index[k]
+            r2 = 0.0
+            for q in range(dim):
+                d = _minimum_image(x[i, q] - x[j, q], length[q])
+                r2 += d * d
+            if r2 == 0.0:
+                continue
+            r = math.sqrt(r2)
+            w, dw = _w_and_dw(kernel, dim, r * inv_h, a, inv_h)
+            scale = (1.0 + 0.2 * (w / w_ref) ** 4) * dw / r * volume[j]
+            for q in range(dim):
+                out[i, q] -= coeff * scale * _minimum_image(x[i, q] - x[j, q], length[q])

@@ -26,11 +26,14 @@ from .physics import (
     convection,
     density_diffusion,
     momentum,
+    particle_shift,
     pressure_linear,
     pressure_tait,
     repulsive_force,
     shepard_density,
+    sph_symmetric_pressure_gradient,
     strain_rate,
+    tensile_clamp,
     wall_pressure,
 )
 from .scene import FLUID, Scene, build_scene, fluid_count, nominal_spacing
@@ -169,6 +172,8 @@ class FlowSolver:
                               self.status, self.coverage)
         start, index = self.start, self.index
         self.p[:nf] = self.pressure(rho[:nf])
+        if spec.stabilisers.tensile_clamp:
+            tensile_clamp(self.p, self.p_ref, nf)
         if spec.free_surface is not None:  # the dynamic condition p = p(ρ0) on the free surface
             self.surface = self.coverage[:nf] < spec.free_surface.threshold
             self.p[:nf][self.surface] = self.p_ref
@@ -181,11 +186,16 @@ class FlowSolver:
             self.fields1[:, 3] = rho
         _gradients(self.fields1, start, index, self.grad_weight, self.grad1)
         grad_v, grad_p = self.grad1[:, :2], self.grad1[:, 2]
+        if spec.discretisation.sph_pressure == "symmetric":
+            sph_symmetric_pressure_gradient(x, self.box.length, start, index, self.p, rho, self.volume, self.h,
+                                            self.kernel, nf, grad_p)
         continuity(rho, grad_v, nf, self.drho)
         stab = spec.stabilisers
         if stab.delta_sph is not None:
             density_diffusion(x, self.box.length, start, index, rho, self.volume, self.h, self.kernel, self.c,
                               stab.delta_sph.delta, nf, self.drho)
+        if spec.free_surface is not None:  # ρ stays at the ρ0 of p = p(ρ0) on the surface
+            self.drho[self.surface] = 0.0
         if self.mu > 0.0:
             strain_rate(grad_v, self.eps)
             _gradients(self.eps, start, index, self.grad_weight, self.grad_eps)
@@ -199,6 +209,18 @@ class FlowSolver:
         if self.eulerian:
             convection(v, self.grad1, nf, self.drho, self.dv)
         return self.drho, self.dv
+
+    def shift(self, v_half) -> None:
+        """Particle shifting of the interior (spec.stabilisers.particle_shifting), velocity carried by δr·∇v."""
+        nf = self.nf
+        movable = ~self.surface if self.spec.free_surface is not None else np.ones(nf, dtype=bool)
+        dr = np.empty((nf, 2))
+        particle_shift(self.x, v_half, self.box.length, self.start, self.index, self.volume, self.h, self.kernel,
+                       self.scene.spacing, self.spec.stabilisers.particle_shifting.strength, self.dt, movable, nf,
+                       dr)
+        v_half += np.einsum("iba,ia->ib", self.grad1[:nf, :2], dr)
+        self.x[:nf] += dr
+        self._moved += dr
 
     def reinitialise_density(self) -> None:
         """Shepard filter of the half-step density (uses the weights of the last derivatives call)."""
@@ -235,6 +257,8 @@ class FlowSolver:
         if not self.eulerian:
             self._moved += dt * v_half
             self.x[:nf] += dt * v_half
+            if self.spec.stabilisers.particle_shifting is not None:
+                self.shift(v_half)
             self.x = self.box.wrap(self.x)
         self.step_index += 1
         self.t = self.step_index * dt
@@ -261,6 +285,8 @@ class FlowSolver:
     def frame_pressure(self, rho) -> np.ndarray:
         p = self.p.copy()
         p[: self.nf] = self.pressure(rho[: self.nf])
+        if self.spec.stabilisers.tensile_clamp:
+            tensile_clamp(p, self.p_ref, self.nf)
         if self.spec.free_surface is not None:
             p[: self.nf][self.surface] = self.p_ref
         return p

@@ -197,12 +197,24 @@ class DensityReinitialisation(_Model):
     every: PositiveInt = 30
 
 
+class ParticleShifting(_Model):
+    """Lind et al. (2012) shifting, δr = −A h |v| dt ∇C (Skillen et al. 2013), interior particles only.
+
+    The velocity is carried to the new position with the first-order Taylor term δr·∇v.
+    """
+
+    strength: PositiveFloat = Field(2.0, le=10.0, description="A (Skillen et al. use 2)")
+
+
 class Stabilisers(_Model):
     """Literature stabilisers, each off unless a scene switches it on (their cost is measured)."""
 
     delta_sph: DeltaSPH | None = None
     artificial_viscosity: ArtificialViscosity | None = None
     density_reinitialisation: DensityReinitialisation | None = None
+    particle_shifting: ParticleShifting | None = None
+    tensile_clamp: bool = False
+    """p ≥ p(ρ0) (0 for Tait): no tension, the usual cure of clumping where a breaking front stretches."""
 
 
 class SurgeFront(_Model):
@@ -237,6 +249,9 @@ class Discretisation(_Model):
     method: Literal["fpm", "cspm", "sph"] = "fpm"
     kernel: Literal["cubic_spline", "wendland_c2"] = "cubic_spline"
     h_over_dx: PositiveFloat = Field(1.1, le=3.0)
+    sph_pressure: Literal["difference", "symmetric"] = "difference"
+    """SPH only: ∇p as Σ_j (p_j − p_i) ∇W ΔV_j (Eq. 14, difference form) or Monaghan's (1994)
+    momentum-conserving Σ_j m_j (p_i/ρ_i² + p_j/ρ_j²) ∇W (the SPH of Table 1 and Fig. 9)."""
     frame: Literal["lagrangian", "eulerian"] = "lagrangian"
     """Particles move with the flow, or stay fixed with the convective terms added (Section 2.1:
     "These particles can be fixed in an Eulerian frame or move in a Lagrangian frame")."""
@@ -279,6 +294,8 @@ class CaseSpec(_Model):
             raise ValueError("a hydrostatic fluid block needs a body force")
         if self.discretisation.frame == "eulerian" and (self.free_surface or self.wall_force):
             raise ValueError("free_surface and wall_force need moving particles (discretisation.frame = lagrangian)")
+        if self.discretisation.sph_pressure != "difference" and self.discretisation.method != "sph":
+            raise ValueError("discretisation.sph_pressure applies to method 'sph' only")
         if "free_surface" in self.output.fields and self.free_surface is None:
             raise ValueError("output field 'free_surface' needs free_surface to be set")
         return self

@@ -87,3 +87,38 @@ def test_sound_speed_from_density_variation():
     est = spec.model_copy(update={"eos": spec.eos.model_copy(update={"sound_speed": SoundSpeedEstimate(
         density_variation=0.01, velocity_scale=2.5e-5, length_scale=1e-3)})})
     assert sound_speed(est) == pytest.approx(math.sqrt(max(2.5e-5**2, 1e-6 * 2.5e-5 / 1e-3, 2e-4 * 1e-3) / 0.01))
+
+
+def test_tensile_clamp_removes_tension_only():
+    p = np.array([-5.0, 0.0, 7.0, -3.0])
+    physics.tensile_clamp(p, 0.0, 3)  # the fourth (a wall particle) is left alone
+    np.testing.assert_array_equal(p, [0.0, 0.0, 7.0, -3.0])
+
+
+def _lattice(n, dx):
+    g = (np.arange(n) + 0.5) * dx
+    return np.array([(a, b) for a in g for b in g])
+
+
+def test_particle_shift_is_zero_on_a_lattice_and_restores_a_displaced_particle():
+    from fpm_core.neighbours import find_neighbours
+
+    dx, n = 1.0, 9
+    x = _lattice(n, dx)
+    centre = n * n // 2
+    h = np.full(len(x), 1.1 * dx)
+    v = np.ones_like(x)  # |v| = √2: the shift scales with A h |v| dt
+    movable = np.zeros(len(x), dtype=bool)
+    movable[centre] = True
+    out = np.empty_like(x)
+    for offset, sign in ((0.0, 0.0), (0.2, -1.0)):
+        y = x.copy()
+        y[centre, 0] += offset
+        nb = find_neighbours(y, 2.0 * h)
+        physics.particle_shift(y, v, np.zeros(2), nb.start, nb.index, np.full(len(x), dx * dx), h, 0, dx, 2.0,
+                               0.01, movable, len(x), out)
+        assert np.all(out[~movable] == 0.0)
+        if sign == 0.0:
+            assert np.abs(out[centre]).max() < 1e-15  # symmetric support: no shift
+        else:
+            assert out[centre, 0] < 0.0 and abs(out[centre, 1]) < 1e-15  # pushed back towards its site
