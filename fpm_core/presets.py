@@ -10,7 +10,9 @@ import inspect
 from typing import Callable
 
 from .spec import (
+    ArtificialViscosity,
     CaseSpec,
+    DeltaSPH,
     Discretisation,
     Fluid,
     FreeSurface,
@@ -21,6 +23,7 @@ from .spec import (
     OutputSpec,
     RepulsiveForce,
     SoundSpeedEstimate,
+    Stabilisers,
     SurgeFront,
     TaitEOS,
     TimeSpec,
@@ -145,6 +148,12 @@ def dam_break(method: str = "fpm", resolution: int = 50, t_end: float = 5.2, hei
     (at dx/2, 3dx/2, 5dx/2 behind the wall line): a single row would leave the kernel support
     of the near-wall fluid cut, so the free-surface detector would flag the bed itself.
     Measures: surge front and water height at the back wall over H0, against t* = t/√(H0/g).
+
+    Stabilisers (measured, docs/validation.md): without any the run stops near t* = 0.64; with
+    δ-SPH (δ = 0.1), Monaghan's artificial viscosity on approach (α = 0.2) and the tensile clamp
+    p ≥ 0 it runs past the far-wall impact to t* = 8 (α = 0.05 stops at t* = 2.8, α = 0.1 at
+    3.8). SPH uses Monaghan's (1994) symmetric pressure term, as the SPH the paper compares with;
+    the difference form stops at t* = 0.8.
     """
     if resolution < 4:
         raise ValueError("resolution must be >= 4 (particles across the water column)")
@@ -171,7 +180,10 @@ def dam_break(method: str = "fpm", resolution: int = 50, t_end: float = 5.2, hei
         body_force=(0.0, -GRAVITY),
         wall_force=RepulsiveForce(strength=5.0 * GRAVITY * height, cutoff=dx),
         free_surface=FreeSurface(),
-        discretisation=Discretisation(method=method, h_over_dx=1.1),
+        stabilisers=Stabilisers(delta_sph=DeltaSPH(delta=0.1), artificial_viscosity=ArtificialViscosity(alpha=0.2),
+                                tensile_clamp=True),
+        discretisation=Discretisation(method=method, h_over_dx=1.1,
+                                      sph_pressure="symmetric" if method == "sph" else "difference"),
         time=TimeSpec(t_end=t_end, dt="auto"),
         output=OutputSpec(
             every=max(1, round(0.05 / (0.25 * 1.1 * dx / c0))),
