@@ -18,7 +18,14 @@ import numpy as np
 from .operators import probe
 from .output import Result
 from .presets import preset
-from .references import CAVITY_PROFILES, cavity_reference, couette_series, poiseuille_series
+from .references import (
+    CAVITY_PROFILES,
+    cavity_reference,
+    couette_series,
+    dam_break_reference,
+    dam_break_table1,
+    poiseuille_series,
+)
 from .solver import RunError, run
 from .spec import CaseSpec
 
@@ -136,6 +143,91 @@ def cavity_case(method: str, resolution: int, out_dir: Path, re: float = 1.0, t_
     row = ProfileError(f"cavity Re {re:g}", method, resolution, float(result.times[-1]), max(errors.values()),
                        float("nan"), wall, int(result.metadata["particles"]), int(result.metadata["n_steps"]))
     return spec, result, row, errors
+
+
+DAM_BREAK_FIG9_TIMES = (1.45, 2.0)
+FRONT_REFERENCES = ("MM1952_n2eq2_a1.125in", "MM1952_n2eq2_a2.25in", "KO1996_via_pysph", "KO1996_via_dualsphysics")
+"""Front histories compared with ours: Martin & Moyce (1952) and Koshizuka & Oka (1996) experiments."""
+
+
+def dam_break_case(method: str, out_dir: Path, t_star_end: float = 3.3, **params):
+    """Run the dam-break preset to t* = t_star_end (t* = t √(g/H0)); returns (spec, result, error or None).
+
+    A run that stops (RunError) still returns its result: every frame up to the failure is kept.
+    """
+    base = preset("dam_break", method=method, **params)
+    scale = base.output.measures[-1].scale  # √(H0/g)
+    spec = base.model_copy(update={"time": base.time.model_copy(update={"t_end": t_star_end * scale})})
+    try:
+        result, _ = run_measured(spec, out_dir)
+        error = None
+    except RunError as err:
+        result, error = Result.open(out_dir), err
+    return spec, result, error
+
+
+def dam_break_table(result: Result, times=None) -> dict[str, np.ndarray]:
+    """SR and HT (over H0) at the Table 1 times t*, interpolated between frames; NaN after a stop."""
+    times = dam_break_table1().times if times is None else np.asarray(times)
+    d = result.diagnostics
+    t_star = d["t_star"]
+    inside = times <= t_star[-1] + 1e-9
+    out = {"t_star": times}
+    for key, name in (("SR", "surge_front"), ("HT", "water_height")):
+        out[key] = np.where(inside, np.interp(times, t_star, d[name]), np.nan)
+    return out
+
+
+def dam_break_front_history(result: Result) -> dict[str, float]:
+    """RMS difference of our front Z = SR from each reference series, in Martin & Moyce's variables.
+
+    Martin & Moyce and Koshizuka & Oka plot Z = x/a against T = t √(2g/a), a the column width;
+    our column is square (a = H0), so Z = SR and T = √2 t*. Their columns are twice as high as
+    wide (n² = 2): the comparison is of shape, not a like-for-like validation.
+    """
+    series = dam_break_reference()
+    d = result.diagnostics
+    t_mm = np.sqrt(2.0) * d["t_star"]
+    out = {}
+    for name in FRONT_REFERENCES:
+        ref = series[name, "front"]
+        use = (ref.t_norm > 0.0) & (ref.t_norm <= t_mm[-1])
+        ours = np.interp(ref.t_norm[use], t_mm, d["surge_front"])
+        out[name] = float(np.sqrt(np.mean((ours - ref.value[use]) ** 2)))
+    return out
+
+
+def write_fig9(results: dict[str, Result], path: Path, times=DAM_BREAK_FIG9_TIMES) -> Path:
+    """Fig. 9: particles coloured by pressure at t* = 1.45 and 2.0, one column per method."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(len(times), len(results), figsize=(5.5 * len(results), 2.6 * len(times)),
+                             squeeze=False)
+    for col, (method, result) in enumerate(results.items()):
+        t_star = result.diagnostics["t_star"]
+        for row, t in enumerate(times):
+            ax = axes[row, col]
+            i = int(np.argmin(np.abs(t_star - t)))
+            frame = result.frame(i)
+            fluid = frame["kind"] == 0
+            x = frame["position"]
+            ax.scatter(x[~fluid, 0], x[~fluid, 1], s=0.5, c="0.6")
+            sc = ax.scatter(x[fluid, 0], x[fluid, 1], s=2, c=frame["pressure"][fluid] / 1e3, cmap="jet",
+                            vmin=0.0, vmax=250.0)
+            late = "" if abs(t_star[i] - t) < 0.05 else " (run stopped earlier)"
+            ax.set_title(f"{method.upper()}  t* = {t_star[i]:.2f}{late}", fontsize=9)
+            ax.set_aspect("equal")
+            ax.set_xlim(-2, 127)
+            ax.set_ylim(-2, 30)
+    fig.colorbar(sc, ax=axes, label="p (kPa)", shrink=0.8)
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
 
 
 def write_report(out_dir: Path, resolutions=(10, 20, 40, 80), methods=("fpm", "sph")) -> Path:
