@@ -122,3 +122,20 @@ def test_particle_shift_is_zero_on_a_lattice_and_restores_a_displaced_particle()
             assert np.abs(out[centre]).max() < 1e-15  # symmetric support: no shift
         else:
             assert out[centre, 0] < 0.0 and abs(out[centre, 1]) < 1e-15  # pushed back towards its site
+
+
+def test_sph_symmetric_pressure_gradient_monaghan_1994():
+    # two particles at equal pressure repel along the line of centres, equal and opposite (momentum conserved)
+    x = np.array([[0.0, 0.0], [0.8, 0.0]])
+    start = np.array([0, 1, 2])
+    index = np.array([1, 0], dtype=np.int32)
+    p = np.array([5.0, 5.0])
+    rho = np.array([1000.0, 1000.0])
+    vol = np.array([1.0, 1.0])
+    out = np.zeros((2, 2))
+    physics.sph_symmetric_pressure_gradient(x, np.zeros(2), start, index, p, rho, vol, np.ones(2), 0, 2, out)
+    dw = 15.0 / (7.0 * math.pi) * (-2.0 * 0.8 + 1.5 * 0.64)  # cubic spline W'(r = 0.8), h = 1 (2D)
+    grad_w = -dw  # ∇_0 W_01 = W' (x_0 − x_1)/r, along +x
+    expected = 1000.0 * (1000.0 * 1.0) * (2.0 * 5.0 / 1000.0**2) * grad_w
+    assert out[0, 0] == pytest.approx(expected) and out[1, 0] == pytest.approx(-expected)
+    assert expected > 0 and np.all(out[:, 1] == 0.0)  # −∇p_0/ρ points away from particle 1: repulsion

@@ -7,6 +7,7 @@ import pytest
 from pydantic import ValidationError
 
 from fpm_core import CaseSpec, case_size, preset, preset_names
+from fpm_core.spec import Stabilisers
 
 
 def test_presets_round_trip_through_json():
@@ -46,6 +47,8 @@ def test_unknown_fields_and_inapplicable_settings_are_rejected():
     (("output", "fields"), ["density", "density"], "twice"),
     (("output", "fields"), ["vorticity"], "Input should be"),
     (("discretisation", "method"), "mps", "Input should be"),
+    (("discretisation", "sph_pressure"), "symmetric", "applies to method 'sph' only"),
+    (("stabilisers", "particle_shifting"), {"strength": 0.0}, "greater than 0"),
 ])
 def test_bad_values_name_the_field(path, value, message):
     tree = preset("poiseuille").model_dump(mode="json")
@@ -62,3 +65,14 @@ def test_preset_rejects_unknown_names_and_parameters():
         preset("dam")
     with pytest.raises(ValueError, match="unknown: \\['reynolds'\\]"):
         preset("poiseuille", reynolds=1)
+
+
+def test_stabilisers_are_off_unless_a_preset_switches_them_on():
+    for name in ("poiseuille", "couette", "cavity"):
+        assert preset(name).stabilisers == Stabilisers()
+    off = Stabilisers()
+    assert (off.delta_sph, off.artificial_viscosity, off.particle_shifting, off.tensile_clamp) == (None, None, None, False)
+    dam = preset("dam_break")
+    assert dam.stabilisers.delta_sph.delta == 0.1 and dam.stabilisers.artificial_viscosity.alpha == 0.2
+    assert dam.stabilisers.tensile_clamp and dam.stabilisers.particle_shifting is None
+    assert preset("dam_break", method="sph").discretisation.sph_pressure == "symmetric"
