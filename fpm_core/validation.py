@@ -178,8 +178,10 @@ def dam_break_table(result: Result, times=None) -> dict[str, np.ndarray]:
     return out
 
 
-def dam_break_front_history(result: Result) -> dict[str, float]:
+def dam_break_front_history(result: Result, max_front: float = 4.5) -> dict[str, float]:
     """RMS difference of our front Z = SR from each reference series, in Martin & Moyce's variables.
+
+    Only reference points with Z ≤ ``max_front`` count: the preset's tank ends at 5 H0.
 
     Martin & Moyce and Koshizuka & Oka plot Z = x/a against T = t √(2g/a), a the column width;
     our column is square (a = H0), so Z = SR and T = √2 t*. Their columns are twice as high as
@@ -191,7 +193,7 @@ def dam_break_front_history(result: Result) -> dict[str, float]:
     out = {}
     for name in FRONT_REFERENCES:
         ref = series[name, "front"]
-        use = (ref.t_norm > 0.0) & (ref.t_norm <= t_mm[-1])
+        use = (ref.t_norm > 0.0) & (ref.t_norm <= t_mm[-1]) & (ref.value <= max_front)
         ours = np.interp(ref.t_norm[use], t_mm, d["surge_front"])
         out[name] = float(np.sqrt(np.mean((ours - ref.value[use]) ** 2)))
     return out
@@ -204,8 +206,8 @@ def write_fig9(results: dict[str, Result], path: Path, times=DAM_BREAK_FIG9_TIME
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(len(times), len(results), figsize=(5.5 * len(results), 2.6 * len(times)),
-                             squeeze=False)
+    fig, axes = plt.subplots(len(times), len(results), figsize=(6.0 * len(results), 1.2 + 1.7 * len(times)),
+                             squeeze=False, layout="constrained")
     for col, (method, result) in enumerate(results.items()):
         t_star = result.diagnostics["t_star"]
         for row, t in enumerate(times):
@@ -222,7 +224,8 @@ def write_fig9(results: dict[str, Result], path: Path, times=DAM_BREAK_FIG9_TIME
             ax.set_aspect("equal")
             ax.set_xlim(-2, 127)
             ax.set_ylim(-2, 30)
-    fig.colorbar(sc, ax=axes, label="p (kPa)", shrink=0.8)
+    fig.colorbar(sc, ax=axes, label="p (kPa)", shrink=0.9)
+    fig.suptitle("Fig. 9: dam collapse, particles coloured by pressure (grey: wall particles)", fontsize=10)
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=110)

@@ -88,3 +88,116 @@ def test_two_particles_and_one_particle(tmp_path):
     result = fpm_core.run(spec, tmp_path)
     assert np.all(np.isfinite(result.frame(-1)["velocity"]))
     assert result.diagnostics["fallback_count"][-1] == 2
+
+
+# -- dam break (Section 5.4), preset defaults: FPM 50×50, δ-SPH 0.1, AV α = 0.2, tensile clamp ----------
+
+DAM_DX = 0.5  # m: H0 = 25 m over 50 particles
+TANK_LENGTH = 125.0
+
+
+def _dam_break(tmp_path, t_star_end=8.0, **updates):
+    from fpm_core.solver import RunError
+
+    base = fpm_core.preset("dam_break", t_end=t_star_end * (25.0 / 9.81) ** 0.5,
+                           **({"sound_speed_factor": updates.pop("sound_speed_factor")}
+                              if "sound_speed_factor" in updates else {}))
+    spec = _spec(updates, base)
+    try:
+        fpm_core.run(spec, tmp_path)
+        error = None
+    except RunError as err:
+        error = err
+    return spec, fpm_core.Result.open(tmp_path), error
+
+
+def _energy(result):
+    """Kinetic + potential energy per frame (J per m of depth), fluid particles only."""
+    mass = 1000.0 * DAM_DX**2
+    out = []
+    for i in range(result.n_frames):
+        frame = result.frame(i)
+        y = frame["position"][frame["kind"] == 0, 1]
+        out.append(result.diagnostics["kinetic_energy"][i] + mass * 9.81 * y.sum())
+    return np.array(out)
+
+
+def _inside_tank(frame):
+    x = frame["position"][frame["kind"] == 0]
+    return x[:, 0].min() > 0.0 and x[:, 0].max() < TANK_LENGTH and x[:, 1].min() > 0.0
+
+
+def _check_finished(result, max_deviation, energy_growth):
+    frame = result.frame(-1)
+    assert np.all(np.isfinite(frame["velocity"])) and np.all(np.isfinite(frame["density"]))
+    assert all(_inside_tank(result.frame(i)) for i in range(0, result.n_frames, 10)) and _inside_tank(frame)
+    assert result.diagnostics["max_density_deviation"].max() < max_deviation
+    energy = _energy(result)
+    assert energy.max() / energy[0] < 1.0 + energy_growth  # the stabilisers dissipate; nothing is created
+    return energy
+
+
+def _check_stopped(result, error, t_star, tol=0.3):
+    # the solver's diagnosis: step, time, reason and particles, the offending state as the last frame,
+    # every earlier frame kept
+    assert error.t / (25.0 / 9.81) ** 0.5 == pytest.approx(t_star, abs=tol), error
+    assert result.metadata["status"] == "failed" and str(error) in result.metadata["error"]
+    assert result.steps[-1] == error.step and result.n_frames > 10
+    assert np.all(np.isfinite(result.frame(-2)["velocity"]))
+
+
+@pytest.mark.slow
+def test_dam_break_past_the_far_wall_impact_to_t_star_8(tmp_path):
+    # measured: runs to t* = 8 (the front hits the far wall at t* ≈ 3.4, the overturning wave falls
+    # back and reflects off the back wall); max |ρ/ρ0 − 1| 0.193, max speed 48.7 m/s, energy ≤ 1.003 E0,
+    # 13.8 % of it left at the end. 135 s on one core.
+    _, result, error = _dam_break(tmp_path)
+    assert error is None, error
+    assert result.diagnostics["t_star"][-1] == pytest.approx(8.0, abs=1e-3)
+    energy = _check_finished(result, max_deviation=0.25, energy_growth=0.01)
+    assert 0.05 < energy[-1] / energy[0] < 0.3
+
+
+@pytest.mark.slow
+def test_dam_break_from_a_25_percent_perturbed_start(tmp_path):
+    # measured: runs to t* = 8; max |ρ/ρ0 − 1| 0.159, max speed 22.9 m/s, energy ≤ 1.013 E0 (the
+    # perturbed start is not in hydrostatic balance: the first steps convert its excess into motion)
+    _, result, error = _dam_break(tmp_path, **{"geometry.fluid.0.jitter": 0.25})
+    assert error is None, error
+    _check_finished(result, max_deviation=0.25, energy_growth=0.03)
+
+
+@pytest.mark.slow
+def test_dam_break_stiffer_fluid_c0_20_sqrt_gh(tmp_path):
+    # measured: stops at t* = 6.13 (step 22283): a surface particle next to the bed at x = 112 m is
+    # launched upwards at 84 m/s by the pressure of its wall neighbours (Adami extrapolation from
+    # compressed fluid; with c0 twice as large the same density noise means 4× the pressure) and leaves
+    # the domain. Until then: max |ρ/ρ0 − 1| 0.205, energy ≤ 1.001 E0.
+    _, result, error = _dam_break(tmp_path, sound_speed_factor=20.0)
+    assert error is not None and "left the domain" in error.reason
+    _check_stopped(result, error, t_star=6.13)
+    assert result.diagnostics["max_density_deviation"][:-1].max() < 0.3
+
+
+@pytest.mark.slow
+def test_dam_break_time_step_at_0_9_of_the_stability_limit(tmp_path):
+    # dt = 0.9 × 0.5 h/c = 1.58e-3 s (1.8× the auto step). Measured: stops at t* = 6.58 (step 6649):
+    # an interior particle at the bed expands to ρ/ρ0 = 0.47 — with the tensile clamp nothing pulls an
+    # expanding particle back. Until then max speed 38.5 m/s, energy ≤ 1.003 E0.
+    from fpm_core.timestep import STABLE, time_step_limits
+
+    spec = fpm_core.preset("dam_break")
+    dt = 0.9 * time_step_limits(spec, 1.1 * DAM_DX, STABLE).smallest[1]
+    _, result, error = _dam_break(tmp_path, **{"time.dt": dt})
+    assert result.metadata["dt"] == pytest.approx(1.58e-3, rel=0.01)
+    assert error is not None and "exceeds 0.5" in error.reason
+    _check_stopped(result, error, t_star=6.58)
+
+
+def test_dam_break_without_stabilisers_stops_with_a_diagnosis(tmp_path):
+    # measured: stops at t* = 0.687 (step 1249): two interior particles at the bed behind the front
+    # (x ≈ 29 m) swing to |ρ/ρ0 − 1| = 0.54, speeds reach 150 m/s; 23 frames kept, the last one the
+    # offending state. ~10 s.
+    _, result, error = _dam_break(tmp_path, t_star_end=1.0, stabilisers={})
+    assert error is not None and "exceeds 0.5" in error.reason
+    _check_stopped(result, error, t_star=0.687, tol=0.1)
