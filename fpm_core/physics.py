@@ -298,3 +298,48 @@ def particle_shift(x, v, length, start, index, volume, h, kernel, spacing, stren
             scale = (1.0 + 0.2 * (w / w_ref) ** 4) * dw / r * volume[j]
             for q in range(dim):
                 out[i, q] -= coeff * scale * _minimum_image(x[i, q] - x[j, q], length[q])
+
+
+@njit(cache=True, parallel=True)
+def free_surface_scan(x, length, start, index, volume, h, kernel, certain, fluid_count, surface):
+    """Marrone et al. (2010) second step: a candidate stays on the surface only if its umbrella is empty.
+
+    n_i = −Σ_j ∇_i W_ij ΔV_j / |·| (outward), x_T = x_i + h n_i. Any neighbour j (wall included) with
+    |x_ji| ≥ √2 h and |x_j − x_T| < h, or |x_ji| < √2 h and |n·(x_j − x_T)| + |τ·(x_j − x_T)| < h,
+    clears the flag. Candidates with coverage below ``certain`` (0.2 in the paper) are kept as they are.
+    """
+    for i in prange(fluid_count):
+        if not surface[i] or certain[i]:
+            continue
+        a = _normalisation(kernel, 2, h[i])
+        inv_h = 1.0 / h[i]
+        gx = 0.0
+        gy = 0.0
+        for k in range(start[i], start[i + 1]):
+            j = index[k]
+            dx = _minimum_image(x[i, 0] - x[j, 0], length[0])
+            dy = _minimum_image(x[i, 1] - x[j, 1], length[1])
+            r = math.sqrt(dx * dx + dy * dy)
+            if r == 0.0:
+                continue
+            dw = _w_and_dw(kernel, 2, r * inv_h, a, inv_h)[1]
+            gx += dw * dx / r * volume[j]
+            gy += dw * dy / r * volume[j]
+        norm = math.sqrt(gx * gx + gy * gy)
+        if norm == 0.0:
+            continue
+        nx, ny = -gx / norm, -gy / norm
+        hi = h[i]
+        tx, ty = x[i, 0] + hi * nx, x[i, 1] + hi * ny
+        for k in range(start[i], start[i + 1]):
+            j = index[k]
+            rx = _minimum_image(x[j, 0] - x[i, 0], length[0])
+            ry = _minimum_image(x[j, 1] - x[i, 1], length[1])
+            ex, ey = x[i, 0] + rx - tx, x[i, 1] + ry - ty
+            if rx * rx + ry * ry >= 2.0 * hi * hi:
+                inside = ex * ex + ey * ey < hi * hi
+            else:
+                inside = abs(nx * ex + ny * ey) + abs(-ny * ex + nx * ey) < hi
+            if inside:
+                surface[i] = False
+                break

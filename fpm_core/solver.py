@@ -25,6 +25,7 @@ from .physics import (
     continuity,
     convection,
     density_diffusion,
+    free_surface_scan,
     momentum,
     particle_shift,
     pressure_linear,
@@ -42,6 +43,8 @@ from .timestep import resolve_time_step, sound_speed
 
 MAX_DENSITY_DEVIATION = 0.5
 """|ρ/ρ0 − 1| beyond this stops the run: the weakly compressible model no longer holds."""
+SURE_SURFACE = 0.2
+"""Coverage below which a particle is on the free surface without the scan (Marrone et al. 2010)."""
 PROGRESS_INTERVAL_S = 0.25
 SKIN = 0.2
 """Verlet skin in units of h: neighbour lists are reused until a particle has moved SKIN·h/2."""
@@ -176,6 +179,9 @@ class FlowSolver:
             tensile_clamp(self.p, self.p_ref, nf)
         if spec.free_surface is not None:  # the dynamic condition p = p(ρ0) on the free surface
             self.surface = self.coverage[:nf] < spec.free_surface.threshold
+            if spec.free_surface.scan:
+                free_surface_scan(x, self.box.length, start, index, self.volume, self.h, self.kernel,
+                                  self.coverage[:nf] < SURE_SURFACE, nf, self.surface)
             self.p[:nf][self.surface] = self.p_ref
         if self.scene.count > nf:
             wall_pressure(x, self.box.length, start, index, self.weight, nf, self.p, rho, self.body_force,

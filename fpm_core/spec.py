@@ -177,6 +177,10 @@ class FreeSurface(_Model):
     """
 
     threshold: float = Field(0.75, gt=0.0, lt=1.0)
+    scan: bool = False
+    """Marrone et al. (2010) second step: keep a candidate (coverage ≥ 0.2) only if the umbrella
+    region h ahead of it along its outward normal holds no neighbour (2D). Without it, particles
+    in small interior voids of a disordered flow are flagged and get p = p(ρ0)."""
 
 
 class DeltaSPH(_Model):

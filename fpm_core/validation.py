@@ -27,7 +27,7 @@ from .references import (
     poiseuille_series,
 )
 from .solver import RunError, run
-from .spec import CaseSpec
+from .spec import CaseSpec, Stabilisers
 
 CHANNEL_TIMES = (0.01, 0.1, 0.5)
 
@@ -118,10 +118,14 @@ def run_measured(spec: CaseSpec, out_dir: Path) -> tuple[Result, float]:
     return result, time.perf_counter() - start
 
 
-def channel_case(case: str, re: float, method: str, resolution: int, out_dir: Path, t_end: float = 0.5):
-    """Run a Poiseuille/Couette case and measure it at 0.01, 0.1 and 0.5 s."""
+def channel_case(case: str, re: float, method: str, resolution: int, out_dir: Path, t_end: float = 0.5,
+                 stabilisers: Stabilisers | None = None):
+    """Run a Poiseuille/Couette case and measure it at 0.01, 0.1 and 0.5 s (optionally with stabilisers)."""
     spec = preset(case, re=re, method=method, resolution=resolution, t_end=t_end)
-    spec = spec.model_copy(update={"output": spec.output.model_copy(update={"vtu": False})})
+    update = {"output": spec.output.model_copy(update={"vtu": False})}
+    if stabilisers is not None:
+        update["stabilisers"] = stabilisers
+    spec = spec.model_copy(update=update)
     result, wall = run_measured(spec, out_dir)
     times = [t for t in CHANNEL_TIMES if t <= t_end + 1e-12]
     n_steps = int(result.metadata["n_steps"])

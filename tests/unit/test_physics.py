@@ -139,3 +139,28 @@ def test_sph_symmetric_pressure_gradient_monaghan_1994():
     expected = 1000.0 * (1000.0 * 1.0) * (2.0 * 5.0 / 1000.0**2) * grad_w
     assert out[0, 0] == pytest.approx(expected) and out[1, 0] == pytest.approx(-expected)
     assert expected > 0 and np.all(out[:, 1] == 0.0)  # −∇p_0/ρ points away from particle 1: repulsion
+
+
+def test_free_surface_scan_clears_a_void_and_keeps_the_outer_ring():
+    # Marrone et al. (2010): coverage alone flags the rim of a one- or two-particle interior void
+    # (measured 4 and 6 particles below 0.75); the umbrella scan clears them and keeps the outer ring
+    from fpm_core.neighbours import find_neighbours
+    from fpm_core.operators import _gradient_weights, method_id
+
+    dx, n = 1.0, 14
+    lattice = _lattice(n, dx)
+    for width, flagged in ((0.1, 4), (0.6, 6)):
+        hole = (np.abs(lattice[:, 0] - 6.5 - (width > 0.5) * 0.5) < width) & (np.abs(lattice[:, 1] - 6.5) < 0.1)
+        x = lattice[~hole]
+        count = len(x)
+        vol, h = np.full(count, dx * dx), np.full(count, 1.1 * dx)
+        nb = find_neighbours(x, 2.0 * h)
+        pairs = nb.index.size
+        cov, cond, status = np.empty(count), np.empty(count), np.empty(count, dtype=np.int8)
+        _gradient_weights(x, vol, h, np.zeros(2), nb.start, nb.index, 0, method_id("fpm"), 1e6, np.empty(pairs),
+                          np.empty((pairs, 2)), cond, status, cov)
+        surface = cov < 0.75
+        ring = np.isclose(x, 0.5).any(axis=1) | np.isclose(x, n - 0.5).any(axis=1)
+        assert (surface & ~ring).sum() == flagged and np.all(surface[ring])
+        physics.free_surface_scan(x, np.zeros(2), nb.start, nb.index, vol, h, 0, cov < 0.2, count, surface)
+        np.testing.assert_array_equal(surface, ring)

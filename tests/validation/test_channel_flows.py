@@ -55,3 +55,25 @@ def test_convergence_to_80_particles_fpm_and_sph(tmp_path):
     assert np.all(fpm_orders > 1.8), (fpm_orders, fpm_errors)
     sph_orders, sph_errors = _orders("sph", (10, 20, 40, 80), tmp_path)
     assert sph_errors[-1] > 5 * fpm_errors[-1]
+
+
+# What each stabiliser costs on a smooth case (issue 4): Poiseuille Re 0.1, FPM, 40 across, max error at
+# 0.01 / 0.1 / 0.5 s, measured. None costs anything measurable here: they scale with c h or |v| dt,
+# tiny at M = 0.1 (docs/validation.md).
+STABILISER_COST = {
+    "none": ({}, (0.324, 0.292, 0.279)),
+    "delta_sph": ({"delta_sph": {"delta": 0.1}}, (0.324, 0.292, 0.279)),
+    "artificial_viscosity": ({"artificial_viscosity": {"alpha": 0.2}}, (0.322, 0.288, 0.272)),
+    "particle_shifting": ({"particle_shifting": {"strength": 2.0}}, (0.323, 0.287, 0.278)),
+    "tensile_clamp": ({"tensile_clamp": True}, (0.324, 0.292, 0.279)),
+}
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", sorted(STABILISER_COST))
+def test_stabiliser_cost_on_poiseuille(name, tmp_path):
+    from fpm_core.spec import Stabilisers
+
+    options, measured = STABILISER_COST[name]
+    _, _, rows = channel_case("poiseuille", 0.1, "fpm", 40, tmp_path, stabilisers=Stabilisers(**options))
+    np.testing.assert_allclose([100 * r.max_error for r in rows], measured, atol=0.002)
