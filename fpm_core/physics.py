@@ -267,7 +267,7 @@ def shepard_density(start, index, weight, rho, self_weight, fluid_count, out):
 
 @njit(cache=True, parallel=True)
 def particle_shift(x, v, length, start, index, volume, h, kernel, spacing, strength, dt, movable, fluid_count, out):
-    """Lind et al. (2012) shifting: δr_i = −A h |v_i| dt Σ_j (1 + 0.2 (W_ij/W(Δx))^4) ∇_i W_ij ΔV_j (Skillen et al. 2013).
+    """Lind et al. (2012) shifting, δr_i = −A h |v_i| dt Σ_j (1 + 0.2 (W_ij/W(Δx))⁴) ∇_i W_ij ΔV_j (Skillen 2013).
 
     Only particles flagged ``movable`` are shifted (the others get δr = 0): near a free
     surface the concentration gradient points out of the fluid and would spread the surface.

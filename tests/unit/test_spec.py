@@ -71,7 +71,8 @@ def test_stabilisers_are_off_unless_a_preset_switches_them_on():
     for name in ("poiseuille", "couette", "cavity"):
         assert preset(name).stabilisers == Stabilisers()
     off = Stabilisers()
-    assert (off.delta_sph, off.artificial_viscosity, off.particle_shifting, off.tensile_clamp) == (None, None, None, False)
+    assert (off.delta_sph, off.artificial_viscosity, off.particle_shifting) == (None, None, None)
+    assert not off.tensile_clamp
     dam = preset("dam_break")
     assert dam.stabilisers.delta_sph.delta == 0.1 and dam.stabilisers.artificial_viscosity.alpha == 0.2
     assert dam.stabilisers.tensile_clamp and dam.stabilisers.particle_shifting is None
