@@ -97,3 +97,80 @@ def test_sound_speed_from_density_variation():
     est = spec.model_copy(update={"eos": spec.eos.model_copy(update={"sound_speed": SoundSpeedEstimate(
         density_variation=0.01, velocity_scale=2.5e-5, length_scale=1e-3)})})
     assert sound_speed(est) == pytest.approx(math.sqrt(max(2.5e-5**2, 1e-6 * 2.5e-5 / 1e-3, 2e-4 * 1e-3) / 0.01))
+
+
+def test_tensile_clamp_removes_tension_only():
+    p = np.array([-5.0, 0.0, 7.0, -3.0])
+    physics.tensile_clamp(p, 0.0, 3)  # the fourth (a wall particle) is left alone
+    np.testing.assert_array_equal(p, [0.0, 0.0, 7.0, -3.0])
+
+
+def _lattice(n, dx):
+    g = (np.arange(n) + 0.5) * dx
+    return np.array([(a, b) for a in g for b in g])
+
+
+def test_particle_shift_is_zero_on_a_lattice_and_restores_a_displaced_particle():
+    from fpm_core.neighbours import find_neighbours
+
+    dx, n = 1.0, 9
+    x = _lattice(n, dx)
+    centre = n * n // 2
+    h = np.full(len(x), 1.1 * dx)
+    v = np.ones_like(x)  # |v| = √2: the shift scales with A h |v| dt
+    movable = np.zeros(len(x), dtype=bool)
+    movable[centre] = True
+    out = np.empty_like(x)
+    for offset, sign in ((0.0, 0.0), (0.2, -1.0)):
+        y = x.copy()
+        y[centre, 0] += offset
+        nb = find_neighbours(y, 2.0 * h)
+        physics.particle_shift(y, v, np.zeros(2), nb.start, nb.index, np.full(len(x), dx * dx), h, 0, dx, 2.0,
+                               0.01, movable, len(x), out)
+        assert np.all(out[~movable] == 0.0)
+        if sign == 0.0:
+            assert np.abs(out[centre]).max() < 1e-15  # symmetric support: no shift
+        else:
+            assert out[centre, 0] < 0.0 and abs(out[centre, 1]) < 1e-15  # pushed back towards its site
+
+
+def test_sph_symmetric_pressure_gradient_monaghan_1994():
+    # two particles at equal pressure repel along the line of centres, equal and opposite (momentum conserved)
+    x = np.array([[0.0, 0.0], [0.8, 0.0]])
+    start = np.array([0, 1, 2])
+    index = np.array([1, 0], dtype=np.int32)
+    p = np.array([5.0, 5.0])
+    rho = np.array([1000.0, 1000.0])
+    vol = np.array([1.0, 1.0])
+    out = np.zeros((2, 2))
+    physics.sph_symmetric_pressure_gradient(x, np.zeros(2), start, index, p, rho, vol, np.ones(2), 0, 2, out)
+    dw = 15.0 / (7.0 * math.pi) * (-2.0 * 0.8 + 1.5 * 0.64)  # cubic spline W'(r = 0.8), h = 1 (2D)
+    grad_w = -dw  # ∇_0 W_01 = W' (x_0 − x_1)/r, along +x
+    expected = 1000.0 * (1000.0 * 1.0) * (2.0 * 5.0 / 1000.0**2) * grad_w
+    assert out[0, 0] == pytest.approx(expected) and out[1, 0] == pytest.approx(-expected)
+    assert expected > 0 and np.all(out[:, 1] == 0.0)  # −∇p_0/ρ points away from particle 1: repulsion
+
+
+def test_free_surface_scan_clears_a_void_and_keeps_the_outer_ring():
+    # Marrone et al. (2010): coverage alone flags the rim of a one- or two-particle interior void
+    # (measured 4 and 6 particles below 0.75); the umbrella scan clears them and keeps the outer ring
+    from fpm_core.neighbours import find_neighbours
+    from fpm_core.operators import _gradient_weights, method_id
+
+    dx, n = 1.0, 14
+    lattice = _lattice(n, dx)
+    for width, flagged in ((0.1, 4), (0.6, 6)):
+        hole = (np.abs(lattice[:, 0] - 6.5 - (width > 0.5) * 0.5) < width) & (np.abs(lattice[:, 1] - 6.5) < 0.1)
+        x = lattice[~hole]
+        count = len(x)
+        vol, h = np.full(count, dx * dx), np.full(count, 1.1 * dx)
+        nb = find_neighbours(x, 2.0 * h)
+        pairs = nb.index.size
+        cov, cond, status = np.empty(count), np.empty(count), np.empty(count, dtype=np.int8)
+        _gradient_weights(x, vol, h, np.zeros(2), nb.start, nb.index, 0, method_id("fpm"), 1e6, np.empty(pairs),
+                          np.empty((pairs, 2)), cond, status, cov)
+        surface = cov < 0.75
+        ring = np.isclose(x, 0.5).any(axis=1) | np.isclose(x, n - 0.5).any(axis=1)
+        assert (surface & ~ring).sum() == flagged and np.all(surface[ring])
+        physics.free_surface_scan(x, np.zeros(2), nb.start, nb.index, vol, h, 0, cov < 0.2, count, surface)
+        np.testing.assert_array_equal(surface, ring)
