@@ -199,55 +199,104 @@ def _min_eigenvalue(a, dim):
 
 
 @njit(cache=True, parallel=True)
-def _gradient_weights(x, vol, h, length, start, index, kernel, method, max_cond, weight, grad_weight, cond, status,
-                      coverage):
-    """Per-pair gradient weights of the chosen method, for solvers that need only gradients.
+def _gradient_weights_2d(x, vol, h, length, start, index, kernel, method, max_cond, weight, active, grad_weight, end,
+                         cond, status, coverage):
+    """Per-pair gradient weights of the chosen method in 2D, for solvers that need only gradients.
 
     With the difference form every method's gradient is ∇f_i = Σ_j g_ij (f_j − f_i), where
-    g_ij = C_i[1:] · φ_ij ΔV_j (o_i has no gradient part). Fills grad_weight (P, d) with g_ij,
-    weight (P,) with W_ij ΔV_j (for Shepard averages), cond, status (N,), and coverage (N,):
-    the smallest eigenvalue of the symmetrised moment block Σ_j (x_j − x_i) ⊗ ∇_i W_ij ΔV_j,
-    ≈ 1 inside the fluid and ≲ 0.5 where the support is cut (free surface; Marrone et al. 2010).
+    g_ij = C_i[1:] · φ_ij ΔV_j (o_i has no gradient part). Fills weight (P,) with W_ij ΔV_j
+    (for Shepard averages), cond, status (N,), and coverage (N,): the smallest eigenvalue of
+    the symmetrised moment block Σ_j (x_j − x_i) ⊗ ∇_i W_ij ΔV_j, ≈ 1 inside the fluid and
+    ≲ 0.5 where the support is cut (free surface; Marrone et al. 2010).
+
+    The Verlet list (start, index) has a skin: weight keeps its layout (0 beyond the support),
+    and the pairs inside the support are packed into active[start[i]:end[i]] with their g_ij
+    in grad_weight, in list order, so sums over them add the same terms in the same order as
+    sums over the whole list (about 12 instead of 20 pairs per particle on a lattice).
     """
-    n, dim = x.shape
-    m = dim + 1
+    n = x.shape[0]
+    lx, ly = length[0], length[1]
+    inv_lx = 1.0 / lx if lx > 0.0 else 0.0
+    inv_ly = 1.0 / ly if ly > 0.0 else 0.0
     nchunks = (n + _CHUNK - 1) // _CHUNK
     for ch in prange(nchunks):
-        a, s, inv, work = np.empty((m, m)), np.empty((m, m)), np.empty((m, m)), np.empty((m, m))
-        cmat, offset, dx = np.empty((m, m)), np.empty(m), np.empty(dim)
-        phi = np.empty((0, m))
+        a, s, inv, work = np.empty((3, 3)), np.empty((3, 3)), np.empty((3, 3)), np.empty((3, 3))
+        cmat, offset = np.empty((3, 3)), np.empty(3)
+        phi = np.empty((0, 3))
         for i in range(ch * _CHUNK, min(n, (ch + 1) * _CHUNK)):
             lo, hi = start[i], start[i + 1]
             if phi.shape[0] < hi - lo:
-                phi = np.empty((2 * (hi - lo), m))
-            _basis_and_moments(i, x, vol, h, length, start, index, kernel, phi, lo, a, dx)
-            coverage[i] = _min_eigenvalue(a, dim)
-            cond[i], status[i] = _factor(a, h[i], method, max_cond, True, cmat, offset, s, inv, work)
+                phi = np.empty((2 * (hi - lo), 3))
+            h_i = h[i]
+            inv_h = 1.0 / h_i
+            # the margin keeps every pair the kernel itself would count (q < 2 after rounding)
+            r2_cut = (SUPPORT * h_i) ** 2 * (1.0 + 1e-12)
+            norm = _normalisation(kernel, 2, h_i)
+            xi, yi = x[i, 0], x[i, 1]
+            a00 = _w_and_dw(kernel, 2, 0.0, norm, inv_h)[0] * vol[i]
+            a01 = a02 = a10 = a11 = a12 = a20 = a21 = a22 = 0.0
+            k_out = lo
             for k in range(lo, hi):
+                j = index[k]
+                dx = x[j, 0] - xi
+                dy = x[j, 1] - yi
+                if lx > 0.0:  # same folding as _basis_and_moments, bit for bit
+                    dx -= lx * np.floor(dx * inv_lx + 0.5)
+                if ly > 0.0:
+                    dy -= ly * np.floor(dy * inv_ly + 0.5)
+                r2 = dx * dx + dy * dy
+                if r2 > r2_cut:  # W = ∇W = 0: the pair adds nothing
+                    weight[k] = 0.0
+                    continue
+                r = np.sqrt(r2)
+                w, dw = _w_and_dw(kernel, 2, r * inv_h, norm, inv_h)
+                p0 = w * vol[j]
+                gv = -dw * vol[j] / r if r > 0.0 else 0.0
+                p1, p2 = gv * dx, gv * dy
+                weight[k] = p0
+                row = k_out - lo
+                phi[row, 0], phi[row, 1], phi[row, 2] = p0, p1, p2
+                active[k_out] = j
+                k_out += 1
+                a00 += p0
+                a01 += p0 * dx
+                a02 += p0 * dy
+                a10 += p1
+                a11 += p1 * dx
+                a12 += p1 * dy
+                a20 += p2
+                a21 += p2 * dx
+                a22 += p2 * dy
+            end[i] = k_out
+            a[0, 0], a[0, 1], a[0, 2] = a00, a01, a02
+            a[1, 0], a[1, 1], a[1, 2] = a10, a11, a12
+            a[2, 0], a[2, 1], a[2, 2] = a20, a21, a22
+            coverage[i] = _min_eigenvalue(a, 2)
+            cond[i], status[i] = _factor(a, h_i, method, max_cond, True, cmat, offset, s, inv, work)
+            c10, c11, c12 = cmat[1, 0], cmat[1, 1], cmat[1, 2]
+            c20, c21, c22 = cmat[2, 0], cmat[2, 1], cmat[2, 2]
+            for k in range(lo, k_out):
                 row = k - lo
-                weight[k] = phi[row, 0]
-                for q in range(dim):
-                    acc = 0.0
-                    for c in range(m):
-                        acc += cmat[1 + q, c] * phi[row, c]
-                    grad_weight[k, q] = acc
+                p0, p1, p2 = phi[row, 0], phi[row, 1], phi[row, 2]
+                grad_weight[k, 0] = c10 * p0 + c11 * p1 + c12 * p2
+                grad_weight[k, 1] = c20 * p0 + c21 * p1 + c22 * p2
 
 
 @njit(cache=True, parallel=True)
-def _gradients(f, start, index, grad_weight, out):
-    """out[i, q, :] = Σ_j g_ij (f_j[q] − f_i[q]) — the gradient of every column of f."""
-    n, nf = f.shape
-    dim = grad_weight.shape[1]
-    for i in prange(n):
+def _active_gradients(f, start, end, active, grad_weight, rows, out):
+    """out[i, q, :] = Σ_j g_ij (f_j[q] − f_i[q]) over active[start[i]:end[i]], for i < rows."""
+    nf = f.shape[1]
+    for i in prange(rows):
         for q in range(nf):
-            for a in range(dim):
-                out[i, q, a] = 0.0
-        for k in range(start[i], start[i + 1]):
-            j = index[k]
-            for q in range(nf):
-                df = f[j, q] - f[i, q]
-                for a in range(dim):
-                    out[i, q, a] += df * grad_weight[k, a]
+            gx = 0.0
+            gy = 0.0
+            fi = f[i, q]
+            for k in range(start[i], end[i]):
+                df = f[active[k], q] - fi
+                gx += df * grad_weight[k, 0]
+                gy += df * grad_weight[k, 1]
+            out[i, q, 0] = gx
+            out[i, q, 1] = gy
 
 
 @njit(cache=True, parallel=True)

@@ -18,7 +18,7 @@ import numpy as np
 from . import __version__
 from .kernels import SUPPORT, kernel_id, kernel_value
 from .neighbours import Box, _build
-from .operators import DEFAULT_MAX_CONDITION, _gradient_weights, _gradients, method_id
+from .operators import DEFAULT_MAX_CONDITION, _active_gradients, _gradient_weights_2d, method_id
 from .output import Result, ResultWriter
 from .physics import (
     artificial_viscosity,
@@ -131,13 +131,15 @@ class FlowSolver:
         self.grad1 = np.empty((n, self.fields1.shape[1], 2))
         viscous = self.mu > 0.0
         self.eps = np.empty((n if viscous else 0, 3))
-        self.grad_eps = np.empty((n if viscous else 0, 3, 2))
+        self.grad_eps = np.empty((nf if viscous else 0, 3, 2))
 
     def _neighbours(self, x):
         """The Verlet list: radius (2 + SKIN) h, rebuilt once a particle has moved SKIN·h/2."""
         if np.max(np.einsum("ij,ij->i", self._moved, self._moved), initial=0.0) > (0.5 * SKIN * self.h.min()) ** 2:
             self.start, self.index = _build(x, self.search_radius, self.box.lo, self.box.length)
             self.weight = np.empty(self.index.size)
+            self.active = np.empty(self.index.size, dtype=self.index.dtype)  # pairs inside the support
+            self.active_end = np.empty(self.scene.count, dtype=np.int64)
             self.grad_weight = np.empty((self.index.size, 2))
             self._moved[:] = 0.0
             self.rebuilds += 1
@@ -164,9 +166,9 @@ class FlowSolver:
             if not self.eulerian:
                 self.volume[:nf] = self.mass / rho[:nf]
             self._neighbours(x)
-            _gradient_weights(x, self.volume, self.h, self.box.length, self.start, self.index, self.kernel,
-                              self.method, DEFAULT_MAX_CONDITION, self.weight, self.grad_weight, self.condition,
-                              self.status, self.coverage)
+            _gradient_weights_2d(x, self.volume, self.h, self.box.length, self.start, self.index, self.kernel,
+                                 self.method, DEFAULT_MAX_CONDITION, self.weight, self.active, self.grad_weight,
+                                 self.active_end, self.condition, self.status, self.coverage)
         start, index = self.start, self.index
         self.p[:nf] = self.pressure(rho[:nf])
         if spec.free_surface is not None:  # the dynamic condition p = p(ρ0) on the free surface
@@ -179,7 +181,7 @@ class FlowSolver:
         self.fields1[:, 2] = self.p
         if self.eulerian:
             self.fields1[:, 3] = rho
-        _gradients(self.fields1, start, index, self.grad_weight, self.grad1)
+        _active_gradients(self.fields1, start, self.active_end, self.active, self.grad_weight, len(x), self.grad1)
         grad_v, grad_p = self.grad1[:, :2], self.grad1[:, 2]
         continuity(rho, grad_v, nf, self.drho)
         stab = spec.stabilisers
@@ -188,7 +190,7 @@ class FlowSolver:
                               stab.delta_sph.delta, nf, self.drho)
         if self.mu > 0.0:
             strain_rate(grad_v, self.eps)
-            _gradients(self.eps, start, index, self.grad_weight, self.grad_eps)
+            _active_gradients(self.eps, start, self.active_end, self.active, self.grad_weight, nf, self.grad_eps)
         momentum(rho, grad_p, self.grad_eps, self.mu, self.body_force, nf, self.dv)
         if spec.wall_force is not None:
             wf = spec.wall_force
