@@ -282,21 +282,19 @@ def _gradient_weights_2d(x, vol, h, length, start, index, kernel, method, max_co
                 grad_weight[k, 1] = c20 * p0 + c21 * p1 + c22 * p2
 
 
-@njit(cache=True, parallel=True)
-def _active_gradients(f, start, end, active, grad_weight, rows, out):
-    """out[i, q, :] = Σ_j g_ij (f_j[q] − f_i[q]) over active[start[i]:end[i]], for i < rows."""
-    nf = f.shape[1]
-    for i in prange(rows):
-        for q in range(nf):
-            gx = 0.0
-            gy = 0.0
-            fi = f[i, q]
-            for k in range(start[i], end[i]):
-                df = f[active[k], q] - fi
-                gx += df * grad_weight[k, 0]
-                gy += df * grad_weight[k, 1]
-            out[i, q, 0] = gx
-            out[i, q, 1] = gy
+@njit(cache=True, inline="always")
+def _gradient_at(i, f, start, end, active, grad_weight, out):
+    """out[i, q, :] = Σ_j g_ij (f_j[q] − f_i[q]) over active[start[i]:end[i]], every column q of f (2D)."""
+    for q in range(f.shape[1]):
+        gx = 0.0
+        gy = 0.0
+        fi = f[i, q]
+        for k in range(start[i], end[i]):
+            df = f[active[k], q] - fi
+            gx += df * grad_weight[k, 0]
+            gy += df * grad_weight[k, 1]
+        out[i, q, 0] = gx
+        out[i, q, 1] = gy
 
 
 @njit(cache=True, parallel=True)

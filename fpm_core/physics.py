@@ -43,15 +43,20 @@ def sound_speed_estimate(density_variation, velocity_scale, length_scale, nu, fo
     return math.sqrt(max(v * v / d, nu * v / (d * length), force * length / d))
 
 
+@njit(cache=True, inline="always")
+def _continuity_at(i, rho, grad_v):
+    """Eq. 20a at particle i: −ρ ∂v^β/∂x^β (``grad_v[i]`` rows from the first: ∇v^x, ∇v^y, …)."""
+    div = 0.0
+    for a in range(grad_v.shape[2]):
+        div += grad_v[i, a, a]
+    return -rho[i] * div
+
+
 @njit(cache=True, parallel=True)
 def continuity(rho, grad_v, fluid_count, out):
     """Eq. 20a: Dρ/Dt = −ρ ∂v^β/∂x^β, for the fluid particles (the first ``fluid_count``)."""
-    dim = grad_v.shape[1]
     for i in prange(fluid_count):
-        div = 0.0
-        for a in range(dim):
-            div += grad_v[i, a, a]
-        out[i] = -rho[i] * div
+        out[i] = _continuity_at(i, rho, grad_v)
 
 
 @njit(cache=True, parallel=True)
@@ -99,24 +104,30 @@ def _tri(a, b, dim):
     return lo * dim - lo * (lo - 1) // 2 + (hi - lo)
 
 
+@njit(cache=True, inline="always")
+def _momentum_at(i, rho, grad_p, grad_eps, mu, body_force, viscous, out):
+    """Eq. 20b at particle i into out[i] (``viscous``: add the ∂ε/∂x term from grad_eps[i])."""
+    dim = grad_p.shape[1]
+    inv_rho = 1.0 / rho[i]
+    for a in range(dim):
+        acc = -grad_p[i, a] * inv_rho + body_force[a]
+        if viscous:
+            div = 0.0
+            for b in range(dim):
+                div += grad_eps[i, _tri(a, b, dim), b]
+            acc += mu * inv_rho * div
+        out[i, a] = acc
+
+
 @njit(cache=True, parallel=True)
 def momentum(rho, grad_p, grad_eps, mu, body_force, fluid_count, out):
     """Eq. 20b: Dv^α/Dt = −(1/ρ) ∂p/∂x^α + (μ/ρ) ∂ε^{αβ}/∂x^β + F^α (body force per unit mass).
 
     ``grad_eps`` has zero rows when the scene is inviscid (no viscous pass was made).
     """
-    dim = grad_p.shape[1]
     viscous = mu > 0.0 and grad_eps.shape[0] > 0
     for i in prange(fluid_count):
-        inv_rho = 1.0 / rho[i]
-        for a in range(dim):
-            acc = -grad_p[i, a] * inv_rho + body_force[a]
-            if viscous:
-                div = 0.0
-                for b in range(dim):
-                    div += grad_eps[i, _tri(a, b, dim), b]
-                acc += mu * inv_rho * div
-            out[i, a] = acc
+        _momentum_at(i, rho, grad_p, grad_eps, mu, body_force, viscous, out)
 
 
 @njit(cache=True, parallel=True)

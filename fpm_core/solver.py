@@ -18,14 +18,13 @@ import numpy as np
 from . import __version__
 from .kernels import SUPPORT, kernel_id, kernel_value
 from .neighbours import Box, _build
-from .operators import DEFAULT_MAX_CONDITION, _active_gradients, _gradient_weights_2d, method_id
+from .operators import DEFAULT_MAX_CONDITION, _gradient_weights_2d, method_id
 from .output import Result, ResultWriter
+from .passes import _first_pass, _viscous_pass
 from .physics import (
     artificial_viscosity,
-    continuity,
     convection,
     density_diffusion,
-    momentum,
     pressure_linear,
     pressure_tait,
     repulsive_force,
@@ -181,17 +180,17 @@ class FlowSolver:
         self.fields1[:, 2] = self.p
         if self.eulerian:
             self.fields1[:, 3] = rho
-        _active_gradients(self.fields1, start, self.active_end, self.active, self.grad_weight, len(x), self.grad1)
-        grad_v, grad_p = self.grad1[:, :2], self.grad1[:, 2]
-        continuity(rho, grad_v, nf, self.drho)
+        viscous = self.mu > 0.0
+        _first_pass(self.fields1, start, self.active_end, self.active, self.grad_weight, rho, self.body_force, nf,
+                    not viscous, self.grad1, self.drho, self.dv)
         stab = spec.stabilisers
         if stab.delta_sph is not None:
             density_diffusion(x, self.box.length, start, index, rho, self.volume, self.h, self.kernel, self.c,
                               stab.delta_sph.delta, nf, self.drho)
-        if self.mu > 0.0:
-            strain_rate(grad_v, self.eps)
-            _active_gradients(self.eps, start, self.active_end, self.active, self.grad_weight, nf, self.grad_eps)
-        momentum(rho, grad_p, self.grad_eps, self.mu, self.body_force, nf, self.dv)
+        if viscous:
+            strain_rate(self.grad1[:, :2], self.eps)
+            _viscous_pass(self.eps, start, self.active_end, self.active, self.grad_weight, rho, self.grad1, self.mu,
+                          self.body_force, nf, self.grad_eps, self.dv)
         if spec.wall_force is not None:
             wf = spec.wall_force
             repulsive_force(x, self.box.length, start, index, nf, wf.strength, wf.cutoff, wf.n1, wf.n2, self.dv)

@@ -8,7 +8,7 @@ from hypothesis import strategies as st
 from fpm_core import naive
 from fpm_core.kernels import SUPPORT, kernel_id
 from fpm_core.neighbours import Box, _build
-from fpm_core.operators import DEFAULT_MAX_CONDITION, _active_gradients, _gradient_weights_2d, method_id
+from fpm_core.operators import DEFAULT_MAX_CONDITION, _gradient_at, _gradient_weights_2d, method_id
 
 
 def solver_gradients(x, vol, h, f, method, kernel, periodic, skin):
@@ -23,7 +23,8 @@ def solver_gradients(x, vol, h, f, method, kernel, periodic, skin):
     _gradient_weights_2d(x, vol, h, box.length, start, index, kernel_id(kernel), method_id(method),
                          DEFAULT_MAX_CONDITION, weight, active, grad_weight, end, cond, status, coverage)
     grad = np.empty((n, f.shape[1], 2))
-    _active_gradients(f, start, end, active, grad_weight, n, grad)
+    for i in range(n):
+        _gradient_at(i, f, start, end, active, grad_weight, grad)
     return grad, status, start, end, index, weight
 
 
