@@ -1,6 +1,15 @@
 """fpmflow's solver: the Finite Particle Method of Liu, Xie & Liu (2005) for weakly compressible flow."""
 
+import os
+
 __version__ = "0.1.0"
+
+# A solver step is a handful of short parallel regions. GNU OpenMP's default lets idle workers
+# spin between them, which on a shared machine steals the cores the other threads are waiting
+# for: a 0.4 ms region took 16 ms (median) with spinning and 0.7 ms passive (2 threads, 1e5
+# particles, two other jobs running). Must be set before Numba first loads libgomp; a value
+# in the environment wins.
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 from .kernels import kernel_derivative, kernel_value  # noqa: E402
 from .neighbours import Neighbours, find_neighbours  # noqa: E402
