@@ -31,3 +31,22 @@ def _viscous_pass(eps, start, end, active, grad_weight, rho, grad, mu, body_forc
     for i in prange(fluid_count):
         _gradient_at(i, eps, start, end, active, grad_weight, grad_eps)
         _momentum_at(i, rho, grad_p, grad_eps, mu, body_force, True, dv)
+
+
+@njit(cache=True)
+def _drift(x, moved, v_half, dt, lo, length):
+    """x += dt v and moved += dt v for the fluid rows, folded into the periodic box; returns max |moved|²."""
+    dim = x.shape[1]
+    worst = 0.0
+    for i in range(v_half.shape[0]):
+        m2 = 0.0
+        for a in range(dim):
+            step = dt * v_half[i, a]
+            moved[i, a] += step
+            m2 += moved[i, a] * moved[i, a]
+            xa = x[i, a] + step
+            if length[a] > 0.0:  # as Box.wrap
+                xa = lo[a] + np.mod(xa - lo[a], length[a])
+            x[i, a] = xa
+        worst = max(worst, m2)
+    return worst

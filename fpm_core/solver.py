@@ -20,7 +20,7 @@ from .kernels import SUPPORT, kernel_id, kernel_value
 from .neighbours import Box, _build
 from .operators import DEFAULT_MAX_CONDITION, _gradient_weights_2d, method_id
 from .output import Result, ResultWriter
-from .passes import _first_pass, _viscous_pass
+from .passes import _drift, _first_pass, _viscous_pass
 from .physics import (
     artificial_viscosity,
     convection,
@@ -123,7 +123,8 @@ class FlowSolver:
         self._self_kernel = np.array([kernel_value(0.0, h, 2, spec.discretisation.kernel)[0] for h in scene.h[:nf]]) \
             if spec.stabilisers.density_reinitialisation is not None else None
         self.search_radius = (SUPPORT + SKIN) * scene.h
-        self._moved = np.full((nf, 2), np.inf)  # displacement since the neighbour list was built
+        self._moved = np.zeros((nf, 2))  # displacement since the neighbour list was built
+        self._max_moved2 = np.inf  # its largest |·|²; inf: no list yet
         self.rebuilds = 0
         self.eulerian = spec.discretisation.frame == "eulerian"
         self.fields1 = np.empty((n, 4 if self.eulerian else 3))  # v^x, v^y, p (, ρ)
@@ -134,13 +135,14 @@ class FlowSolver:
 
     def _neighbours(self, x):
         """The Verlet list: radius (2 + SKIN) h, rebuilt once a particle has moved SKIN·h/2."""
-        if np.max(np.einsum("ij,ij->i", self._moved, self._moved), initial=0.0) > (0.5 * SKIN * self.h.min()) ** 2:
+        if self._max_moved2 > (0.5 * SKIN * self.h.min()) ** 2:
             self.start, self.index = _build(x, self.search_radius, self.box.lo, self.box.length)
             self.weight = np.empty(self.index.size)
             self.active = np.empty(self.index.size, dtype=self.index.dtype)  # pairs inside the support
             self.active_end = np.empty(self.scene.count, dtype=np.int64)
             self.grad_weight = np.empty((self.index.size, 2))
             self._moved[:] = 0.0
+            self._max_moved2 = 0.0
             self.rebuilds += 1
 
     # -- physics -----------------------------------------------------------------------------
@@ -234,9 +236,7 @@ class FlowSolver:
             rho_half[self.surface] = self.rho0  # the density that goes with p = p(ρ0)
         self._half = (rho_half, v_half)
         if not self.eulerian:
-            self._moved += dt * v_half
-            self.x[:nf] += dt * v_half
-            self.x = self.box.wrap(self.x)
+            self._max_moved2 = _drift(self.x, self._moved, v_half, dt, self.box.lo, self.box.length)
         self.step_index += 1
         self.t = self.step_index * dt
         reinit = self.spec.stabilisers.density_reinitialisation
