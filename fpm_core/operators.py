@@ -199,8 +199,8 @@ def _min_eigenvalue(a, dim):
 
 
 @njit(cache=True, parallel=True)
-def _gradient_weights_2d(x, vol, h, length, start, index, kernel, method, max_cond, weight, active, grad_weight, end,
-                         cond, status, coverage):
+def _gradient_weights_2d(x, vol, h, length, start, index, kernel, method, max_cond, weight_from, weight, active,
+                         grad_weight, end, cond, status, coverage):
     """Per-pair gradient weights of the chosen method in 2D, for solvers that need only gradients.
 
     With the difference form every method's gradient is ∇f_i = Σ_j g_ij (f_j − f_i), where
@@ -209,7 +209,9 @@ def _gradient_weights_2d(x, vol, h, length, start, index, kernel, method, max_co
     the symmetrised moment block Σ_j (x_j − x_i) ⊗ ∇_i W_ij ΔV_j, ≈ 1 inside the fluid and
     ≲ 0.5 where the support is cut (free surface; Marrone et al. 2010).
 
-    The Verlet list (start, index) has a skin: weight keeps its layout (0 beyond the support),
+    weight is written only for particles i >= weight_from (the solver needs it at the walls,
+    and in the fluid only for the Shepard filter). The Verlet list (start, index) has a
+    skin: weight keeps its layout (0 beyond the support),
     and the pairs inside the support are packed into active[start[i]:end[i]] with their g_ij
     in grad_weight, in list order, so sums over them add the same terms in the same order as
     sums over the whole list (about 12 instead of 20 pairs per particle on a lattice).
@@ -246,14 +248,16 @@ def _gradient_weights_2d(x, vol, h, length, start, index, kernel, method, max_co
                     dy -= ly * np.floor(dy * inv_ly + 0.5)
                 r2 = dx * dx + dy * dy
                 if r2 > r2_cut:  # W = ∇W = 0: the pair adds nothing
-                    weight[k] = 0.0
+                    if i >= weight_from:
+                        weight[k] = 0.0
                     continue
                 r = np.sqrt(r2)
                 w, dw = _w_and_dw(kernel, 2, r * inv_h, norm, inv_h)
                 p0 = w * vol[j]
                 gv = -dw * vol[j] / r if r > 0.0 else 0.0
                 p1, p2 = gv * dx, gv * dy
-                weight[k] = p0
+                if i >= weight_from:
+                    weight[k] = p0
                 row = k_out - lo
                 phi[row, 0], phi[row, 1], phi[row, 2] = p0, p1, p2
                 active[k_out] = j

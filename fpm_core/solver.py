@@ -123,6 +123,8 @@ class FlowSolver:
         self._self_kernel = np.array([kernel_value(0.0, h, 2, spec.discretisation.kernel)[0] for h in scene.h[:nf]]) \
             if spec.stabilisers.density_reinitialisation is not None else None
         self.search_radius = (SUPPORT + SKIN) * scene.h
+        # W_ij ΔV_j is needed at the walls (pressure) and, for the Shepard filter, in the fluid
+        self._weights_from = 0 if spec.stabilisers.density_reinitialisation is not None else nf
         self._moved = np.zeros((nf, 2))  # displacement since the neighbour list was built
         self._max_moved2 = np.inf  # its largest |·|²; inf: no list yet
         self.rebuilds = 0
@@ -168,7 +170,8 @@ class FlowSolver:
                 self.volume[:nf] = self.mass / rho[:nf]
             self._neighbours(x)
             _gradient_weights_2d(x, self.volume, self.h, self.box.length, self.start, self.index, self.kernel,
-                                 self.method, DEFAULT_MAX_CONDITION, self.weight, self.active, self.grad_weight,
+                                 self.method, DEFAULT_MAX_CONDITION, self._weights_from, self.weight, self.active,
+                                 self.grad_weight,
                                  self.active_end, self.condition, self.status, self.coverage)
         start, index = self.start, self.index
         self.p[:nf] = self.pressure(rho[:nf])

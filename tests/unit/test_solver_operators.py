@@ -21,7 +21,7 @@ def solver_gradients(x, vol, h, f, method, kernel, periodic, skin):
     weight, active, grad_weight = np.empty(p), np.empty(p, np.int32), np.empty((p, 2))
     end, cond, status, coverage = np.empty(n, np.int64), np.empty(n), np.empty(n, np.int8), np.empty(n)
     _gradient_weights_2d(x, vol, h, box.length, start, index, kernel_id(kernel), method_id(method),
-                         DEFAULT_MAX_CONDITION, weight, active, grad_weight, end, cond, status, coverage)
+                         DEFAULT_MAX_CONDITION, 0, weight, active, grad_weight, end, cond, status, coverage)
     grad = np.empty((n, f.shape[1], 2))
     for i in range(n):
         _gradient_at(i, f, start, end, active, grad_weight, grad)
