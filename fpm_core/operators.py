@@ -198,9 +198,21 @@ def _min_eigenvalue(a, dim):
     return min(a[1, 1], a[2, 2], a[3, 3])
 
 
+@njit(cache=True, inline="always")
+def _offset_2d(x, i, j, lx, ly, inv_lx, inv_ly):
+    """x_j − x_i with the minimum image (the folding of _basis_and_moments, bit for bit)."""
+    dx = x[j, 0] - x[i, 0]
+    dy = x[j, 1] - x[i, 1]
+    if lx > 0.0:
+        dx -= lx * np.floor(dx * inv_lx + 0.5)
+    if ly > 0.0:
+        dy -= ly * np.floor(dy * inv_ly + 0.5)
+    return dx, dy
+
+
 @njit(cache=True, parallel=True)
-def _gradient_weights_2d(x, vol, h, length, start, index, kernel, method, max_cond, weight_from, weight, active,
-                         grad_weight, end, cond, status, coverage):
+def _gradient_weights_2d(x, vol, h, length, start, index, kernel, method, max_cond, weight_from, operator_rows,
+                         weight, active, grad_weight, end, cond, status, coverage):
     """Per-pair gradient weights of the chosen method in 2D, for solvers that need only gradients.
 
     With the difference form every method's gradient is ∇f_i = Σ_j g_ij (f_j − f_i), where
@@ -209,8 +221,10 @@ def _gradient_weights_2d(x, vol, h, length, start, index, kernel, method, max_co
     the symmetrised moment block Σ_j (x_j − x_i) ⊗ ∇_i W_ij ΔV_j, ≈ 1 inside the fluid and
     ≲ 0.5 where the support is cut (free surface; Marrone et al. 2010).
 
-    weight is written only for particles i >= weight_from (the solver needs it at the walls,
-    and in the fluid only for the Shepard filter). The Verlet list (start, index) has a
+    Only what the solver uses is formed: weight for particles i >= weight_from (walls; the
+    fluid only for the Shepard filter), the operator (moments, C_i, g_ij, cond, status,
+    coverage) for i < operator_rows — the particles whose gradients are taken; the others
+    keep cond, status and coverage as they are and get no active pairs. The Verlet list (start, index) has a
     skin: weight keeps its layout (0 beyond the support),
     and the pairs inside the support are packed into active[start[i]:end[i]] with their g_ij
     in grad_weight, in list order, so sums over them add the same terms in the same order as
@@ -234,18 +248,21 @@ def _gradient_weights_2d(x, vol, h, length, start, index, kernel, method, max_co
             # the margin keeps every pair the kernel itself would count (q < 2 after rounding)
             r2_cut = (SUPPORT * h_i) ** 2 * (1.0 + 1e-12)
             norm = _normalisation(kernel, 2, h_i)
-            xi, yi = x[i, 0], x[i, 1]
+            if i >= operator_rows:  # weights only: no gradient is taken at this particle
+                for k in range(lo, hi):
+                    j = index[k]
+                    dx, dy = _offset_2d(x, i, j, lx, ly, inv_lx, inv_ly)
+                    r2 = dx * dx + dy * dy
+                    weight[k] = 0.0 if r2 > r2_cut else \
+                        _w_and_dw(kernel, 2, np.sqrt(r2) * inv_h, norm, inv_h)[0] * vol[j]
+                end[i] = lo
+                continue
             a00 = _w_and_dw(kernel, 2, 0.0, norm, inv_h)[0] * vol[i]
             a01 = a02 = a10 = a11 = a12 = a20 = a21 = a22 = 0.0
             k_out = lo
             for k in range(lo, hi):
                 j = index[k]
-                dx = x[j, 0] - xi
-                dy = x[j, 1] - yi
-                if lx > 0.0:  # same folding as _basis_and_moments, bit for bit
-                    dx -= lx * np.floor(dx * inv_lx + 0.5)
-                if ly > 0.0:
-                    dy -= ly * np.floor(dy * inv_ly + 0.5)
+                dx, dy = _offset_2d(x, i, j, lx, ly, inv_lx, inv_ly)
                 r2 = dx * dx + dy * dy
                 if r2 > r2_cut:  # W = ∇W = 0: the pair adds nothing
                     if i >= weight_from:

@@ -11,12 +11,12 @@ from .physics import _continuity_at, _momentum_at
 
 
 @njit(cache=True, parallel=True)
-def _first_pass(f, start, end, active, grad_weight, rho, body_force, fluid_count, inviscid, grad, drho, dv):
-    """∇ of every column of f (v^x, v^y, p, …) at every particle; Eq. 20a, and Eq. 20b if inviscid, for the fluid."""
-    n, dim = f.shape[0], grad.shape[2]
+def _first_pass(f, start, end, active, grad_weight, rho, body_force, fluid_count, rows, inviscid, grad, drho, dv):
+    """∇ of every column of f (v^x, v^y, p, …) at particles i < rows; Eq. 20a, and Eq. 20b if inviscid, for the fluid."""
+    dim = grad.shape[2]
     grad_p = grad[:, dim]
     no_eps = np.empty((0, 1, 1))
-    for i in prange(n):
+    for i in prange(rows):
         _gradient_at(i, f, start, end, active, grad_weight, grad)
         if i < fluid_count:
             drho[i] = _continuity_at(i, rho, grad)

@@ -125,6 +125,8 @@ class FlowSolver:
         self.search_radius = (SUPPORT + SKIN) * scene.h
         # W_ij ΔV_j is needed at the walls (pressure) and, for the Shepard filter, in the fluid
         self._weights_from = 0 if spec.stabilisers.density_reinitialisation is not None else nf
+        # gradients at the walls feed only the strain rate there (the nested viscous operator)
+        self._gradient_rows = n if self.mu > 0.0 else nf
         self._moved = np.zeros((nf, 2))  # displacement since the neighbour list was built
         self._max_moved2 = np.inf  # its largest |·|²; inf: no list yet
         self.rebuilds = 0
@@ -170,8 +172,8 @@ class FlowSolver:
                 self.volume[:nf] = self.mass / rho[:nf]
             self._neighbours(x)
             _gradient_weights_2d(x, self.volume, self.h, self.box.length, self.start, self.index, self.kernel,
-                                 self.method, DEFAULT_MAX_CONDITION, self._weights_from, self.weight, self.active,
-                                 self.grad_weight,
+                                 self.method, DEFAULT_MAX_CONDITION, self._weights_from, self._gradient_rows,
+                                 self.weight, self.active, self.grad_weight,
                                  self.active_end, self.condition, self.status, self.coverage)
         start, index = self.start, self.index
         self.p[:nf] = self.pressure(rho[:nf])
@@ -187,7 +189,7 @@ class FlowSolver:
             self.fields1[:, 3] = rho
         viscous = self.mu > 0.0
         _first_pass(self.fields1, start, self.active_end, self.active, self.grad_weight, rho, self.body_force, nf,
-                    not viscous, self.grad1, self.drho, self.dv)
+                    self._gradient_rows, not viscous, self.grad1, self.drho, self.dv)
         stab = spec.stabilisers
         if stab.delta_sph is not None:
             density_diffusion(x, self.box.length, start, index, rho, self.volume, self.h, self.kernel, self.c,
