@@ -210,6 +210,35 @@ def _offset_2d(x, i, j, lx, ly, inv_lx, inv_ly):
     return dx, dy
 
 
+@njit(cache=True, inline="always")
+def _fpm_gradient_rows_2d(a, hi, max_cond, cmat):
+    """Rows 1-2 of C = A⁻¹ (Eq. 10) by the adjugate of the h-scaled 3×3 matrix; returns its 1-norm condition.
+
+    The same scaling and condition as _factor's Gauss–Jordan path, equal to round-off;
+    inf if singular, and cmat is left untouched when the condition exceeds max_cond.
+    """
+    inv_h = 1.0 / hi
+    s00, s01, s02 = a[0, 0], a[0, 1] * inv_h, a[0, 2] * inv_h
+    s10, s11, s12 = a[1, 0] * hi, a[1, 1] * hi * inv_h, a[1, 2] * hi * inv_h
+    s20, s21, s22 = a[2, 0] * hi, a[2, 1] * hi * inv_h, a[2, 2] * hi * inv_h
+    norm = max(abs(s00) + abs(s10) + abs(s20), abs(s01) + abs(s11) + abs(s21), abs(s02) + abs(s12) + abs(s22))
+    m00, m01, m02 = s11 * s22 - s12 * s21, s02 * s21 - s01 * s22, s01 * s12 - s02 * s11
+    m10, m11, m12 = s12 * s20 - s10 * s22, s00 * s22 - s02 * s20, s02 * s10 - s00 * s12
+    m20, m21, m22 = s10 * s21 - s11 * s20, s01 * s20 - s00 * s21, s00 * s11 - s01 * s10
+    det = s00 * m00 + s01 * m10 + s02 * m20
+    if norm == 0.0 or det == 0.0 or not np.isfinite(det):
+        return np.inf
+    d = 1.0 / det
+    inv_norm = d * max(abs(m00) + abs(m10) + abs(m20), abs(m01) + abs(m11) + abs(m21),
+                       abs(m02) + abs(m12) + abs(m22))
+    cnd = norm * abs(inv_norm)
+    if cnd > max_cond:
+        return cnd
+    cmat[1, 0], cmat[1, 1], cmat[1, 2] = inv_h * m10 * d, inv_h * m11 * d * hi, inv_h * m12 * d * hi
+    cmat[2, 0], cmat[2, 1], cmat[2, 2] = inv_h * m20 * d, inv_h * m21 * d * hi, inv_h * m22 * d * hi
+    return cnd
+
+
 @njit(cache=True, parallel=True)
 def _gradient_weights_2d(x, vol, h, length, start, index, kernel, method, max_cond, weight_from, operator_rows,
                          weight, active, grad_weight, end, cond, status, coverage):
@@ -293,7 +322,13 @@ def _gradient_weights_2d(x, vol, h, length, start, index, kernel, method, max_co
             a[1, 0], a[1, 1], a[1, 2] = a10, a11, a12
             a[2, 0], a[2, 1], a[2, 2] = a20, a21, a22
             coverage[i] = _min_eigenvalue(a, 2)
-            cond[i], status[i] = _factor(a, h_i, method, max_cond, True, cmat, offset, s, inv, work)
+            cnd = _fpm_gradient_rows_2d(a, h_i, max_cond, cmat) if method == 2 else np.inf
+            if cnd <= max_cond:
+                cond[i], status[i] = cnd, AS_REQUESTED
+            else:  # SPH and CSPM, and FPM's fallbacks
+                cnd, st = _factor(a, h_i, min(method, 1), max_cond, True, cmat, offset, s, inv, work)
+                cond[i] = cnd
+                status[i] = CSPM_FALLBACK if method == 2 and st == AS_REQUESTED else st
             c10, c11, c12 = cmat[1, 0], cmat[1, 1], cmat[1, 2]
             c20, c21, c22 = cmat[2, 0], cmat[2, 1], cmat[2, 2]
             for k in range(lo, k_out):
