@@ -39,8 +39,12 @@ from .timestep import resolve_time_step, sound_speed
 MAX_DENSITY_DEVIATION = 0.5
 """|ρ/ρ0 − 1| beyond this stops the run: the weakly compressible model no longer holds."""
 PROGRESS_INTERVAL_S = 0.25
-SKIN = 0.2
-"""Verlet skin in units of h: neighbour lists are reused until a particle has moved SKIN·h/2."""
+SKIN = 0.3
+"""Verlet skin in units of h: neighbour lists are reused until a particle has moved SKIN·h/2.
+
+The pairs beyond the support are dropped every step, so a wider skin costs only the distance
+test of a few more candidates; in the dam break 0.3 instead of 0.2 makes a third fewer
+rebuilds and steps 10 % faster (measured); on a lattice at h = 1.1 dx it adds no pairs."""
 PARALLEL_MIN_PARTICLES = 20_000
 """Below this, one thread: launching a parallel region costs more than it saves (measured)."""
 
