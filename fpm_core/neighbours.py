@@ -131,48 +131,64 @@ def _axis_offsets(ncell, length, dim):
     return offs, nof
 
 
+@njit(cache=True, inline="always")
+def _neighbour_cell(c, nc, length, fold):
+    """Cell index along one axis, the periodic image shift of its particles, and whether it exists."""
+    if length > 0.0:
+        if fold:  # < 3 cells: the image is chosen per pair (minimum image)
+            return c % nc, 0.0, True
+        if c < 0:
+            return c + nc, -length, True
+        if c >= nc:
+            return c - nc, length, True
+        return c, 0.0, True
+    return c, 0.0, 0 <= c < nc
+
+
 @njit(cache=True, parallel=True)
-def _scan(x, radius, length, coord, cell_start, order, ncell, offs, nof, start, index, fill):
-    """Count (fill=False) or write (fill=True) the neighbours of every particle."""
+def _scan(x, xs, radius, length, coord, cell_start, order, ncell, offs, nof, start, index, fill):
+    """Count (fill=False) or write (fill=True) the neighbours of every particle.
+
+    xs holds the positions in cell order, so a cell's candidates are read contiguously; a
+    periodic neighbour cell shifts its candidates by ±length (the minimum image for every
+    pair inside the radius, which is below a cell), except on axes of fewer than 3 cells.
+    """
     n, dim = x.shape
+    fold = np.zeros(3, dtype=np.bool_)
+    for a in range(dim):
+        fold[a] = length[a] > 0.0 and ncell[a] < 3
     counts = np.zeros(n, dtype=np.int64)
     for i in prange(n):
         r2max = radius[i] * radius[i]
         k = start[i] if fill else 0
         c = 0
         for oz in range(nof[2]):
-            cz = coord[i, 2] + offs[2, oz]
-            if length[2] > 0.0:
-                cz %= ncell[2]
-            elif cz < 0 or cz >= ncell[2]:
+            cz, sz, okz = _neighbour_cell(coord[i, 2] + offs[2, oz], ncell[2], length[2], fold[2])
+            if not okz:
                 continue
             for oy in range(nof[1]):
-                cy = coord[i, 1] + offs[1, oy]
-                if length[1] > 0.0:
-                    cy %= ncell[1]
-                elif cy < 0 or cy >= ncell[1]:
+                cy, sy, oky = _neighbour_cell(coord[i, 1] + offs[1, oy], ncell[1], length[1], fold[1])
+                if not oky:
                     continue
                 for ox in range(nof[0]):
-                    cx = coord[i, 0] + offs[0, ox]
-                    if length[0] > 0.0:
-                        cx %= ncell[0]
-                    elif cx < 0 or cx >= ncell[0]:
+                    cx, sx, okx = _neighbour_cell(coord[i, 0] + offs[0, ox], ncell[0], length[0], fold[0])
+                    if not okx:
                         continue
                     cid = cx + ncell[0] * (cy + ncell[1] * cz)
                     for s in range(cell_start[cid], cell_start[cid + 1]):
-                        j = order[s]
-                        if j == i:
-                            continue
                         r2 = 0.0
                         for a in range(dim):
-                            d = x[j, a] - x[i, a]
-                            if length[a] > 0.0:
+                            shift = sx if a == 0 else (sy if a == 1 else sz)
+                            d = xs[s, a] + shift - x[i, a]
+                            if fold[a]:
                                 d -= length[a] * np.floor(d / length[a] + 0.5)
                             r2 += d * d
                         if r2 < r2max:
-                            if fill:
-                                index[k + c] = j
-                            c += 1
+                            j = order[s]
+                            if j != i:
+                                if fill:
+                                    index[k + c] = j
+                                c += 1
         counts[i] = c
     return counts
 
@@ -185,11 +201,12 @@ def _build(x, radius, lo_p, length):
     n = x.shape[0]
     empty = np.zeros(0, dtype=np.int32)
     start = np.zeros(n + 1, dtype=np.int64)
-    counts = _scan(x, radius, length, coord, cell_start, order, ncell, offs, nof, start, empty, False)
+    xs = x[order]
+    counts = _scan(x, xs, radius, length, coord, cell_start, order, ncell, offs, nof, start, empty, False)
     for i in range(n):
         start[i + 1] = start[i] + counts[i]
     index = np.empty(start[n], dtype=np.int32)
-    _scan(x, radius, length, coord, cell_start, order, ncell, offs, nof, start, index, True)
+    _scan(x, xs, radius, length, coord, cell_start, order, ncell, offs, nof, start, index, True)
     return start, index
 
 
