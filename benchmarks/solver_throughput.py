@@ -1,6 +1,6 @@
 """Full solver step throughput (issue 6): particle-steps per second of whole leapfrog steps.
 
-    python benchmarks/solver_throughput.py [--sizes 1e3 1e4 1e5 1e6] [--threads 1 2] [--repeat 3]
+    python benchmarks/solver_throughput.py [--sizes 1e3 1e4 1e5 1e6] [--threads 1 2] [--repeat 5] [--dam]
 
 Poiseuille preset (2D, h = 1.1 dx, viscous, periodic channel with wall rows) at the resolution
 giving about N particles; SPH, CSPM and FPM on the same particles. Each number is the best of
@@ -17,7 +17,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import resource
 import subprocess
 import sys
 import tempfile
@@ -45,8 +44,8 @@ def solver_for(case: str, method: str, resolution: int) -> FlowSolver:
 
 
 def steps_for(n: int) -> int:
-    """A few steps per timing: about 0.1-1 s each, and at least two."""
-    return int(min(200, max(2, 3e5 / n)))
+    """Steps per timing: 10^6 particle-steps (about 0.5 s), at least three."""
+    return int(min(1000, max(3, round(1e6 / n))))
 
 
 def time_steps(solver: FlowSolver, steps: int) -> float:
@@ -77,17 +76,25 @@ def throughput(sizes, threads, repeat):
     return rows
 
 
+def peak_rss() -> int:
+    """High-water RSS of this process in bytes (VmHWM: unlike ru_maxrss, not inherited across exec)."""
+    with open("/proc/self/status") as f:
+        for line in f:
+            if line.startswith("VmHWM:"):
+                return int(line.split()[1]) * 1024
+    raise RuntimeError("no VmHWM in /proc/self/status")
+
+
 def child_rss(n_target: int, threads: int) -> dict:
     """In this (fresh) process: RSS after compiling on a small case, then peak RSS at n_target."""
     numba.set_num_threads(threads)
     small = solver_for("poiseuille", "fpm", 40)
     small.step()
-    base = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
+    base = peak_rss()
     s = solver_for("poiseuille", "fpm", resolution_for(n_target))
     for _ in range(3):
         s.step()
-    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
-    return {"particles": s.scene.count, "base_bytes": base, "peak_bytes": peak}
+    return {"particles": s.scene.count, "base_bytes": base, "peak_bytes": peak_rss()}
 
 
 def child_first_step():
@@ -137,7 +144,7 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--sizes", type=float, nargs="+", default=[1e3, 1e4, 1e5, 1e6])
     ap.add_argument("--threads", type=int, nargs="+", default=[1, 2])
-    ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--repeat", type=int, default=5)
     ap.add_argument("--dam", action="store_true", help="also time the dam-break preset")
     ap.add_argument("--child-rss", type=float, help=argparse.SUPPRESS)
     ap.add_argument("--child-first-step", action="store_true", help=argparse.SUPPRESS)
@@ -150,8 +157,9 @@ def main():
         return
 
     print(f"Poiseuille, full steps, best of {args.repeat} (Mps/s = 10^6 particle-steps/s, ns/ps = ns per "
-          "particle-step):\n")
+          f"particle-step); load average before: {os.getloadavg()[0]:.1f}\n")
     print(table(throughput(args.sizes, args.threads, args.repeat)))
+    print(f"\nload average after: {os.getloadavg()[0]:.1f}")
     rss = json.loads(run_child(["--child-rss", str(max(args.sizes)), "--threads", str(max(args.threads))])[1])
     n = rss["particles"]
     print(f"\nPeak RSS, FPM, {n:,} particles, {max(args.threads)} threads: {rss['peak_bytes'] / 2**20:.0f} MiB = "
