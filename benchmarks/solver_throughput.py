@@ -8,8 +8,9 @@ giving about N particles; SPH, CSPM and FPM on the same particles. Each number i
 each repeat, so the FPM/SPH ratio compares numbers measured side by side. Then, each in a
 fresh process: peak RSS per particle at the largest size (FPM), and the start-up time to
 the end of the first step with an empty Numba cache (cold) and with the cache filled (warm).
-``--dam`` adds the dam-break preset (50×50, FPM, one thread): mean step time over 1000 steps,
-neighbour rebuilds included, and the wall time of 5 s simulated that it implies.
+``--dam`` adds the dam-break preset (50×50, FPM, one thread): mean time of a step and its state
+check over 1000 steps, neighbour rebuilds included, and the wall time of 5 s simulated that it
+implies (without frame output).
 """
 
 from __future__ import annotations
@@ -118,10 +119,15 @@ def start_times(repeat: int) -> dict:
 
 
 def dam_break(steps: int = 1000) -> dict:
+    """Step and state check, as in the run loop (frames not included)."""
     numba.set_num_threads(1)
     s = solver_for("dam_break", "fpm", 50)
     s.step()
-    wall = time_steps(s, steps)
+    t0 = time.perf_counter()
+    for _ in range(steps):
+        s.step()
+        s.check()
+    wall = time.perf_counter() - t0
     spec = preset("dam_break", method="fpm", resolution=50, t_end=5.0)
     n_steps = case_size(spec).steps
     return {"particles": s.scene.count, "ms_per_step": 1e3 * wall / steps, "rebuilds": s.rebuilds,
@@ -171,8 +177,8 @@ def main():
     if args.dam:
         d = dam_break()
         print(f"\nDam break 50×50 ({d['particles']:,} particles incl. walls), FPM, 1 thread: {d['ms_per_step']:.3f} "
-              f"ms/step over 1000 steps ({d['rebuilds']} neighbour rebuilds) -> {d['steps_5s']} steps for 5 s = "
-              f"{d['wall_5s_s']:.1f} s")
+              f"ms/step with check over 1000 steps ({d['rebuilds']} neighbour rebuilds) -> {d['steps_5s']} steps "
+              f"for 5 s = {d['wall_5s_s']:.1f} s without frame output")
 
 
 if __name__ == "__main__":

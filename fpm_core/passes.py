@@ -1,5 +1,6 @@
-"""The solver's pair passes: each loops once over the active pairs and applies the per-particle
-equations of physics.py to the sums, so a step makes few parallel regions and memory sweeps."""
+"""The solver's per-step loops. The pair passes loop once over the active pairs and apply the
+per-particle equations of physics.py to the sums, so a step makes few parallel regions and
+memory sweeps; the others replace chains of NumPy temporaries in the leapfrog and its checks."""
 
 from __future__ import annotations
 
@@ -50,3 +51,16 @@ def _drift(x, moved, v_half, dt, lo, length):
             x[i, a] = xa
         worst = max(worst, m2)
     return worst
+
+
+@njit(cache=True)
+def _state_ok(rho, v, x, fluid_count, rho0, max_deviation, lo, hi):
+    """True if every fluid particle is finite, within max_deviation of rho0 and inside [lo, hi] (FlowSolver.check)."""
+    dim = x.shape[1]
+    for i in range(fluid_count):
+        if not np.isfinite(rho[i]) or abs(rho[i] / rho0 - 1.0) > max_deviation:
+            return False
+        for a in range(dim):
+            if not (np.isfinite(v[i, a]) and np.isfinite(x[i, a])) or x[i, a] < lo[a] or x[i, a] > hi[a]:
+                return False
+    return True

@@ -20,7 +20,7 @@ from .kernels import SUPPORT, kernel_id, kernel_value
 from .neighbours import Box, _build
 from .operators import DEFAULT_MAX_CONDITION, _gradient_weights_2d, method_id
 from .output import Result, ResultWriter
-from .passes import _drift, _first_pass, _viscous_pass
+from .passes import _drift, _first_pass, _state_ok, _viscous_pass
 from .physics import (
     artificial_viscosity,
     convection,
@@ -308,6 +308,9 @@ class FlowSolver:
         """Raise RunError if the state is no longer physical."""
         rho, v = self.predicted()
         nf = self.nf
+        lo, hi = self.scene.bounds[:, 0], self.scene.bounds[:, 1]
+        if _state_ok(rho, v, self.x, nf, self.rho0, MAX_DENSITY_DEVIATION, lo, hi):
+            return  # the usual case, in one pass; the tests below name what went wrong
         bad = ~(np.isfinite(rho[:nf]) & np.isfinite(v[:nf]).all(axis=1) & np.isfinite(self.x[:nf]).all(axis=1))
         if bad.any():
             raise RunError(self.step_index, self.t, "non-finite density, velocity or position", np.flatnonzero(bad))
@@ -316,7 +319,6 @@ class FlowSolver:
             worst = np.flatnonzero(dev > MAX_DENSITY_DEVIATION)
             raise RunError(self.step_index, self.t, f"|rho/rho0 - 1| = {dev.max():.3g} exceeds "
                            f"{MAX_DENSITY_DEVIATION} (time step or sound speed too large for the flow?)", worst)
-        lo, hi = self.scene.bounds[:, 0], self.scene.bounds[:, 1]
         out = np.flatnonzero(((self.x[:nf] < lo) | (self.x[:nf] > hi)).any(axis=1))
         if out.size:
             raise RunError(self.step_index, self.t, "particles left the domain (through a wall?)", out)
