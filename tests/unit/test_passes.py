@@ -1,0 +1,86 @@
+"""The solver's fused per-step loops against the unfused sequence they replace (bit for bit)."""
+
+import numpy as np
+import pytest
+
+from fpm_core import physics
+from fpm_core.kernels import SUPPORT
+from fpm_core.neighbours import Box, _build
+from fpm_core.operators import DEFAULT_MAX_CONDITION, _gradient_at, _gradient_weights_2d
+from fpm_core.passes import _drift, _first_pass, _state_ok, _viscous_pass
+
+
+def unfused_gradients(f, start, end, active, grad_weight, rows):
+    out = np.zeros((f.shape[0], f.shape[1], 2))
+    for i in range(rows):
+        _gradient_at(i, f, start, end, active, grad_weight, out)
+    return out
+
+
+@pytest.mark.parametrize("viscous", [False, True])
+def test_first_and_viscous_passes_equal_gradients_then_eq20(viscous):
+    rng = np.random.default_rng(5)
+    n, nf = 50, 40
+    x = rng.random((n, 2))
+    vol, h = np.full(n, 1.0 / n), np.full(n, 1.6 / np.sqrt(n))
+    fields = rng.normal(size=(n, 3))
+    # the solver's weights (tested in test_solver_operators); only the passes are under test here
+    start, index = _build(x, (SUPPORT + 0.3) * h, np.zeros(2), np.zeros(2))
+    p = index.size
+    weight, active, gw = np.empty(p), np.empty(p, np.int32), np.empty((p, 2))
+    end, cond, status, cov = np.empty(n, np.int64), np.ones(n), np.zeros(n, np.int8), np.ones(n)
+    _gradient_weights_2d(x, vol, h, np.zeros(2), start, index, 0, 2, DEFAULT_MAX_CONDITION, nf, n, weight, active,
+                         gw, end, cond, status, cov)
+    rho = 1000.0 + rng.normal(size=n)
+    body, mu = np.array([0.3, -9.81]), 1e-3 if viscous else 0.0
+    grad, drho, dv = np.empty((n, 3, 2)), np.empty(nf), np.empty((nf, 2))
+    _first_pass(fields, start, end, active, gw, rho, body, nf, n, not viscous, grad, drho, dv)
+    ref_grad = unfused_gradients(fields, start, end, active, gw, n)
+    np.testing.assert_array_equal(grad, ref_grad)
+    ref_drho = np.empty(nf)
+    physics.continuity(rho, ref_grad[:, :2], nf, ref_drho)
+    np.testing.assert_array_equal(drho, ref_drho)
+    ref_dv = np.empty((nf, 2))
+    if viscous:
+        eps = np.empty((n, 3))
+        physics.strain_rate(grad[:, :2], eps)
+        grad_eps = np.empty((nf, 3, 2))
+        _viscous_pass(eps, start, end, active, gw, rho, grad, mu, body, nf, grad_eps, dv)
+        ref_grad_eps = unfused_gradients(eps, start, end, active, gw, nf)[:nf]
+        np.testing.assert_array_equal(grad_eps, ref_grad_eps)
+        physics.momentum(rho, ref_grad[:, 2], ref_grad_eps, mu, body, nf, ref_dv)
+    else:
+        physics.momentum(rho, ref_grad[:, 2], np.zeros((0, 3, 2)), 0.0, body, nf, ref_dv)
+    np.testing.assert_array_equal(dv, ref_dv)
+
+
+def test_drift_equals_numpy_update_and_wrap():
+    rng = np.random.default_rng(2)
+    box = Box.from_periodic([(0.0, 1.0), None], 2)
+    x = box.wrap(rng.random((30, 2)) * [1.0, 2.0])
+    moved = rng.normal(size=(20, 2)) * 1e-3
+    v = rng.normal(size=(20, 2))
+    dt = 0.05
+    ref_x, ref_moved = x.copy(), moved.copy()
+    ref_moved += dt * v
+    ref_x[:20] += dt * v
+    ref_x = box.wrap(ref_x)
+    worst = _drift(x, moved, v, dt, box.lo, box.length)
+    np.testing.assert_array_equal(x, ref_x)
+    np.testing.assert_array_equal(moved, ref_moved)
+    assert worst == pytest.approx(np.max(np.einsum("ij,ij->i", ref_moved, ref_moved)), rel=1e-15)
+
+
+def test_state_ok_flags_each_failure():
+    n, nf = 6, 4
+    rho, v, x = np.full(n, 1000.0), np.zeros((n, 2)), np.full((n, 2), 0.5)
+    lo, hi = np.zeros(2), np.ones(2)
+    assert _state_ok(rho, v, x, nf, 1000.0, 0.5, lo, hi)
+    x[5, 0] = 5.0  # a wall particle: not checked
+    assert _state_ok(rho, v, x, nf, 1000.0, 0.5, lo, hi)
+    for array, index, value in [(rho, 1, np.nan), (v, (2, 1), np.inf), (x, (3, 0), np.nan), (rho, 0, 1600.0),
+                                (x, (1, 1), -0.1), (x, (2, 0), 1.1)]:
+        old = array[index]
+        array[index] = value
+        assert not _state_ok(rho, v, x, nf, 1000.0, 0.5, lo, hi)
+        array[index] = old
