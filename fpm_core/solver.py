@@ -18,14 +18,14 @@ import numpy as np
 from . import __version__
 from .kernels import SUPPORT, kernel_id, kernel_value
 from .neighbours import Box, _build
-from .operators import DEFAULT_MAX_CONDITION, _gradient_weights, _gradients, _laplacian_weights, method_id
+from .operators import DEFAULT_MAX_CONDITION, _gradient_weights_2d, _laplacian_weights, method_id
 from .output import Result, ResultWriter
+from .passes import _drift, _first_pass, _state_ok, _viscous_pass
 from .physics import (
     artificial_viscosity,
-    continuity,
-    direct_viscous,
     convection,
     density_diffusion,
+    direct_viscous,
     free_surface_scan,
     momentum,
     particle_shift,
@@ -47,8 +47,12 @@ MAX_DENSITY_DEVIATION = 0.5
 SURE_SURFACE = 0.2
 """Coverage below which a particle is on the free surface without the scan (Marrone et al. 2010)."""
 PROGRESS_INTERVAL_S = 0.25
-SKIN = 0.2
-"""Verlet skin in units of h: neighbour lists are reused until a particle has moved SKIN·h/2."""
+SKIN = 0.3
+"""Verlet skin in units of h: neighbour lists are reused until a particle has moved SKIN·h/2.
+
+The pairs beyond the support are dropped every step, so a wider skin costs only the distance
+test of a few more candidates; in the dam break 0.3 instead of 0.2 makes a third fewer
+rebuilds and steps 10 % faster (measured); on a lattice at h = 1.1 dx it adds no pairs."""
 PARALLEL_MIN_PARTICLES = 20_000
 """Below this, one thread: launching a parallel region costs more than it saves (measured)."""
 
@@ -131,24 +135,32 @@ class FlowSolver:
         self._self_kernel = np.array([kernel_value(0.0, h, 2, spec.discretisation.kernel)[0] for h in scene.h[:nf]]) \
             if spec.stabilisers.density_reinitialisation is not None else None
         self.search_radius = (SUPPORT + SKIN) * scene.h
-        self._moved = np.full((nf, 2), np.inf)  # displacement since the neighbour list was built
+        # W_ij ΔV_j is needed at the walls (pressure) and, for the Shepard filter, in the fluid
+        self._weights_from = 0 if spec.stabilisers.density_reinitialisation is not None else nf
+        self.blend = spec.discretisation.viscous_blend
+        self.nested = self.mu > 0.0 and self.blend < 1.0  # the nested viscous term (Eq. 21) is computed
+        # gradients at the walls feed only the strain rate there (the nested viscous operator)
+        self._gradient_rows = n if self.nested else nf
+        self._moved = np.zeros((nf, 2))  # displacement since the neighbour list was built
+        self._max_moved2 = np.inf  # its largest |·|²; inf: no list yet
         self.rebuilds = 0
         self.eulerian = spec.discretisation.frame == "eulerian"
         self.fields1 = np.empty((n, 4 if self.eulerian else 3))  # v^x, v^y, p (, ρ)
         self.grad1 = np.empty((n, self.fields1.shape[1], 2))
-        viscous = self.mu > 0.0
-        self.blend = spec.discretisation.viscous_blend
-        self.eps = np.empty((n if viscous else 0, 3))
-        self.grad_eps = np.empty((n if viscous else 0, 3, 2))
+        self.eps = np.empty((n if self.nested else 0, 3))
+        self.grad_eps = np.empty((nf if self.nested else 0, 3, 2))
 
     def _neighbours(self, x):
         """The Verlet list: radius (2 + SKIN) h, rebuilt once a particle has moved SKIN·h/2."""
-        if np.max(np.einsum("ij,ij->i", self._moved, self._moved), initial=0.0) > (0.5 * SKIN * self.h.min()) ** 2:
+        if self._max_moved2 > (0.5 * SKIN * self.h.min()) ** 2:
             self.start, self.index = _build(x, self.search_radius, self.box.lo, self.box.length)
             self.weight = np.empty(self.index.size)
+            self.active = np.empty(self.index.size, dtype=self.index.dtype)  # pairs inside the support
+            self.active_end = np.empty(self.scene.count, dtype=np.int64)
             self.grad_weight = np.empty((self.index.size, 2))
             self.laplacian_weight = np.empty(self.index.size if self.blend > 0.0 else 0)
             self._moved[:] = 0.0
+            self._max_moved2 = 0.0
             self.rebuilds += 1
 
     # -- physics -----------------------------------------------------------------------------
@@ -173,9 +185,10 @@ class FlowSolver:
             if not self.eulerian:
                 self.volume[:nf] = self.mass / rho[:nf]
             self._neighbours(x)
-            _gradient_weights(x, self.volume, self.h, self.box.length, self.start, self.index, self.kernel,
-                              self.method, DEFAULT_MAX_CONDITION, self.weight, self.grad_weight, self.condition,
-                              self.status, self.coverage)
+            _gradient_weights_2d(x, self.volume, self.h, self.box.length, self.start, self.index, self.kernel,
+                                 self.method, DEFAULT_MAX_CONDITION, self._weights_from, self._gradient_rows,
+                                 self.weight, self.active, self.grad_weight,
+                                 self.active_end, self.condition, self.status, self.coverage)
             if self.blend > 0.0:
                 _laplacian_weights(x, self.volume, self.h, self.box.length, self.start, self.index, self.kernel, nf,
                                    self.laplacian_weight)
@@ -196,22 +209,25 @@ class FlowSolver:
         self.fields1[:, 2] = self.p
         if self.eulerian:
             self.fields1[:, 3] = rho
-        _gradients(self.fields1, start, index, self.grad_weight, self.grad1)
+        symmetric = spec.discretisation.sph_pressure == "symmetric"  # overrides ∇p before Eq. 20b
+        _first_pass(self.fields1, start, self.active_end, self.active, self.grad_weight, rho, self.body_force, nf,
+                    self._gradient_rows, not (self.nested or symmetric), self.grad1, self.drho, self.dv)
         grad_v, grad_p = self.grad1[:, :2], self.grad1[:, 2]
-        if spec.discretisation.sph_pressure == "symmetric":
+        if symmetric:
             sph_symmetric_pressure_gradient(x, self.box.length, start, index, self.p, rho, self.volume, self.h,
                                             self.kernel, nf, grad_p)
-        continuity(rho, grad_v, nf, self.drho)
+            if not self.nested:
+                momentum(rho, grad_p, self.grad_eps, 0.0, self.body_force, nf, self.dv)
         stab = spec.stabilisers
         if stab.delta_sph is not None:
             density_diffusion(x, self.box.length, start, index, rho, self.volume, self.h, self.kernel, self.c,
                               stab.delta_sph.delta, nf, self.drho)
         if spec.free_surface is not None:  # ρ stays at the ρ0 of p = p(ρ0) on the surface
             self.drho[self.surface] = 0.0
-        if self.mu > 0.0 and self.blend < 1.0:  # the nested term (Eq. 21)
+        if self.nested:  # Eq. 21, the share (1 − blend) of the viscous term
             strain_rate(grad_v, self.eps)
-            _gradients(self.eps, start, index, self.grad_weight, self.grad_eps)
-        momentum(rho, grad_p, self.grad_eps, (1.0 - self.blend) * self.mu, self.body_force, nf, self.dv)
+            _viscous_pass(self.eps, start, self.active_end, self.active, self.grad_weight, rho, self.grad1,
+                          (1.0 - self.blend) * self.mu, self.body_force, nf, self.grad_eps, self.dv)
         if self.blend > 0.0:
             direct_viscous(rho, v, start, index, self.laplacian_weight, self.blend * self.mu, nf, self.dv)
         if spec.wall_force is not None:
@@ -233,8 +249,7 @@ class FlowSolver:
                        self.scene.spacing, self.spec.stabilisers.particle_shifting.strength, self.dt, movable, nf,
                        dr)
         v_half += np.einsum("iba,ia->ib", self.grad1[:nf, :2], dr)
-        self.x[:nf] += dr
-        self._moved += dr
+        self._max_moved2 = _drift(self.x, self._moved, dr, 1.0, self.box.lo, self.box.length)
 
     def reinitialise_density(self) -> None:
         """Shepard filter of the half-step density (uses the weights of the last derivatives call)."""
@@ -269,11 +284,9 @@ class FlowSolver:
             rho_half[self.surface] = self.rho0  # the density that goes with p = p(ρ0)
         self._half = (rho_half, v_half)
         if not self.eulerian:
-            self._moved += dt * v_half
-            self.x[:nf] += dt * v_half
+            self._max_moved2 = _drift(self.x, self._moved, v_half, dt, self.box.lo, self.box.length)
             if self.spec.stabilisers.particle_shifting is not None:
                 self.shift(v_half)
-            self.x = self.box.wrap(self.x)
         self.step_index += 1
         self.t = self.step_index * dt
         reinit = self.spec.stabilisers.density_reinitialisation
@@ -338,6 +351,9 @@ class FlowSolver:
         """Raise RunError if the state is no longer physical."""
         rho, v = self.predicted()
         nf = self.nf
+        lo, hi = self.scene.bounds[:, 0], self.scene.bounds[:, 1]
+        if _state_ok(rho, v, self.x, nf, self.rho0, MAX_DENSITY_DEVIATION, lo, hi):
+            return  # the usual case, in one pass; the tests below name what went wrong
         bad = ~(np.isfinite(rho[:nf]) & np.isfinite(v[:nf]).all(axis=1) & np.isfinite(self.x[:nf]).all(axis=1))
         if bad.any():
             raise RunError(self.step_index, self.t, "non-finite density, velocity or position", np.flatnonzero(bad))
@@ -346,7 +362,6 @@ class FlowSolver:
             worst = np.flatnonzero(dev > MAX_DENSITY_DEVIATION)
             raise RunError(self.step_index, self.t, f"|rho/rho0 - 1| = {dev.max():.3g} exceeds "
                            f"{MAX_DENSITY_DEVIATION} (time step or sound speed too large for the flow?)", worst)
-        lo, hi = self.scene.bounds[:, 0], self.scene.bounds[:, 1]
         out = np.flatnonzero(((self.x[:nf] < lo) | (self.x[:nf] > hi)).any(axis=1))
         if out.size:
             raise RunError(self.step_index, self.t, "particles left the domain (through a wall?)", out)

@@ -155,7 +155,7 @@ def test_free_surface_scan_clears_a_void_and_keeps_the_outer_ring():
     # Marrone et al. (2010): coverage alone flags the rim of a one- or two-particle interior void
     # (measured 4 and 6 particles below 0.75); the umbrella scan clears them and keeps the outer ring
     from fpm_core.neighbours import find_neighbours
-    from fpm_core.operators import _gradient_weights, method_id
+    from fpm_core.operators import _gradient_weights_2d, method_id
 
     dx, n = 1.0, 14
     lattice = _lattice(n, dx)
@@ -167,8 +167,9 @@ def test_free_surface_scan_clears_a_void_and_keeps_the_outer_ring():
         nb = find_neighbours(x, 2.0 * h)
         pairs = nb.index.size
         cov, cond, status = np.empty(count), np.empty(count), np.empty(count, dtype=np.int8)
-        _gradient_weights(x, vol, h, np.zeros(2), nb.start, nb.index, 0, method_id("fpm"), 1e6, np.empty(pairs),
-                          np.empty((pairs, 2)), cond, status, cov)
+        _gradient_weights_2d(x, vol, h, np.zeros(2), nb.start, nb.index, 0, method_id("fpm"), 1e6, count, count,
+                             np.empty(pairs), np.empty(pairs, dtype=nb.index.dtype), np.empty((pairs, 2)),
+                             np.empty(count, dtype=np.int64), cond, status, cov)
         surface = cov < 0.75
         ring = np.isclose(x, 0.5).any(axis=1) | np.isclose(x, n - 0.5).any(axis=1)
         assert (surface & ~ring).sum() == flagged and np.all(surface[ring])
