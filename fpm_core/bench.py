@@ -12,12 +12,12 @@ from .solver import FlowSolver
 from .timestep import resolve_time_step
 
 
-def bench(case: str, method: str, resolution: int, steps: int, threads: int | None = None) -> dict:
-    """Time ``steps`` solver steps (compilation and set-up measured separately)."""
+def bench(case: str, method: str, resolution: int, steps: int, threads: int | None = None, **params) -> dict:
+    """Time ``steps`` solver steps (compilation and set-up measured separately); ``params``: more preset parameters."""
     if threads is not None:
         numba.set_num_threads(threads)
     t0 = time.perf_counter()
-    spec = preset(case, method=method, resolution=resolution)
+    spec = preset(case, method=method, resolution=resolution, **params)
     scene = build_scene(spec)
     solver = FlowSolver(spec, scene, resolve_time_step(spec, float(scene.h.max())))
     t1 = time.perf_counter()

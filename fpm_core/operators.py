@@ -476,45 +476,87 @@ def probe(x, volume, f, h, points, method: str = "fpm", kernel: str = "cubic_spl
 
 
 
-QUADRATIC_MAX_CONDITION = 1e8
+QUADRATIC_MIN_PIVOT = 1e-10
+"""A Cholesky pivot of the quadratic-fit matrix below this × its largest diagonal entry: singular."""
 
 
 @njit(cache=True, parallel=True)
-def _laplacian_weights(x, vol, h, length, start, index, kernel, count, weight):
+def _laplacian_weights(x, vol, h, length, start, end, index, kernel, count, weight):
     """Per-pair weights of a direct Laplacian from the kernel-weighted quadratic fit about i (2D).
 
-    ∇²f_i = Σ_j λ_ij (f_j − f_i) is exact for every quadratic field: λ_ij = 2(e_ξξ + e_ηη)·M⁻¹
-    P_j W_ij ΔV_j / h² with P = [1, ξ, η, ξ², ξη, η²] (offsets in units of h) and M = Σ_j P_j
-    P_jᵀ W_ij ΔV_j, i's own sample included. Unlike the nested operator (Eq. 21) it sees the
-    grid-scale zig-zag (≈ −4/dx² per axis). Fills weight (P,) for the first ``count`` particles;
-    zero where M is singular or ill-conditioned (too few neighbours).
+    ∇²f_i = Σ_j λ_ij (f_j − f_i) is exact for every quadratic field: λ_ij = 2 zᵀ P_j W_ij ΔV_j / h²
+    with M z = e_ξξ + e_ηη, P = [1, ξ, η, ξ², ξη, η²] (offsets in units of h) and M = Σ_j P_j
+    P_jᵀ W_ij ΔV_j, i's own sample included (M is symmetric, so zᵀ is the sum of the ξξ and ηη
+    rows of M⁻¹). Unlike the nested operator (Eq. 21) it sees the grid-scale zig-zag (≈ −4/dx² per
+    axis). Pairs index[start[i]:end[i]] of the first ``count`` particles; weight has that layout.
+    Zero weights where M is singular or nearly so (too few neighbours): its Cholesky factor has a
+    pivot below QUADRATIC_MIN_PIVOT × max diag(M).
     """
     m = 6
     nchunks = (count + _CHUNK - 1) // _CHUNK
     for ch in prange(nchunks):
-        a, inv, work, p = np.empty((m, m)), np.empty((m, m)), np.empty((m, m)), np.empty(m)
+        a, z = np.empty((m, m)), np.empty(m)
+        basis = np.empty((0, m))
         for i in range(ch * _CHUNK, min(count, (ch + 1) * _CHUNK)):
-            lo, hi = start[i], start[i + 1]
+            lo, hi = start[i], end[i]
+            if basis.shape[0] < hi - lo:
+                basis = np.empty((2 * (hi - lo), m))
             inv_h = 1.0 / h[i]
             norm = _normalisation(kernel, 2, h[i])
             a[:, :] = 0.0
             a[0, 0] = _w_and_dw(kernel, 2, 0.0, norm, inv_h)[0] * vol[i]
             for k in range(lo, hi):
-                w = _quadratic_basis(i, index[k], x, length, inv_h, kernel, norm, vol, p)
+                row = basis[k - lo]
+                w = _quadratic_basis(i, index[k], x, length, inv_h, kernel, norm, vol, row)
                 for r in range(m):
-                    for c in range(m):
-                        a[r, c] += w * p[r] * p[c]
-            if _invert(a, m, inv, work) > QUADRATIC_MAX_CONDITION:
+                    for c in range(r + 1):
+                        a[r, c] += w * row[r] * row[c]
+                for c in range(m):
+                    row[c] *= w  # keep P_j W_ij ΔV_j for the weights
+            if not _cholesky_solve_laplacian(a, z):
                 for k in range(lo, hi):
                     weight[k] = 0.0
                 continue
             scale = 2.0 * inv_h * inv_h
             for k in range(lo, hi):
-                w = _quadratic_basis(i, index[k], x, length, inv_h, kernel, norm, vol, p)
+                row = basis[k - lo]
                 acc = 0.0
                 for c in range(m):
-                    acc += (inv[3, c] + inv[5, c]) * p[c]
-                weight[k] = scale * acc * w
+                    acc += z[c] * row[c]
+                weight[k] = scale * acc
+
+
+@njit(cache=True, inline="always")
+def _cholesky_solve_laplacian(a, z):
+    """Solve M z = e_3 + e_5 in place (M's lower triangle in a, overwritten by L); False if singular."""
+    m = a.shape[0]
+    biggest = 0.0
+    for r in range(m):
+        biggest = max(biggest, a[r, r])
+    for c in range(m):
+        d = a[c, c]
+        for k in range(c):
+            d -= a[c, k] * a[c, k]
+        if d <= QUADRATIC_MIN_PIVOT * biggest:
+            return False
+        d = np.sqrt(d)
+        a[c, c] = d
+        for r in range(c + 1, m):
+            acc = a[r, c]
+            for k in range(c):
+                acc -= a[r, k] * a[c, k]
+            a[r, c] = acc / d
+    for r in range(m):  # L y = e_3 + e_5
+        acc = 1.0 if r == 3 or r == 5 else 0.0
+        for k in range(r):
+            acc -= a[r, k] * z[k]
+        z[r] = acc / a[r, r]
+    for r in range(m - 1, -1, -1):  # Lᵀ z = y
+        acc = z[r]
+        for k in range(r + 1, m):
+            acc -= a[k, r] * z[k]
+        z[r] = acc / a[r, r]
+    return True
 
 
 @njit(cache=True, inline="always")

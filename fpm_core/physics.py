@@ -139,7 +139,7 @@ def momentum(rho, grad_p, grad_eps, mu, body_force, fluid_count, out):
 
 
 @njit(cache=True, parallel=True)
-def sph_symmetric_pressure_gradient(x, length, start, index, p, rho, volume, h, kernel, fluid_count, out):
+def sph_symmetric_pressure_gradient(x, length, start, end, index, p, rho, volume, h, kernel, fluid_count, out):
     """Monaghan (1994): ∇p_i/ρ_i = Σ_j m_j (p_i/ρ_i² + p_j/ρ_j²) ∇_i W_ij, written as ∇p_i into ``out``."""
     dim = x.shape[1]
     for i in prange(fluid_count):
@@ -148,7 +148,7 @@ def sph_symmetric_pressure_gradient(x, length, start, index, p, rho, volume, h, 
         pi = p[i] / (rho[i] * rho[i])
         for q in range(dim):
             out[i, q] = 0.0
-        for k in range(start[i], start[i + 1]):
+        for k in range(start[i], end[i]):
             j = index[k]
             r2 = 0.0
             for q in range(dim):
@@ -164,11 +164,11 @@ def sph_symmetric_pressure_gradient(x, length, start, index, p, rho, volume, h, 
 
 
 @njit(cache=True, parallel=True)
-def repulsive_force(x, length, start, index, fluid_count, strength, cutoff, n1, n2, out):
+def repulsive_force(x, length, start, end, index, fluid_count, strength, cutoff, n1, n2, out):
     """Section 5.1: f_i += D [(r0/r)^n1 − (r0/r)^n2] (x_i − x_j)/r² for wall neighbours j with r < r0."""
     dim = x.shape[1]
     for i in prange(fluid_count):
-        for k in range(start[i], start[i + 1]):
+        for k in range(start[i], end[i]):
             j = index[k]
             if j < fluid_count:
                 continue
@@ -212,14 +212,14 @@ def wall_pressure(x, length, start, index, weight, fluid_count, p, rho, body_for
 
 
 @njit(cache=True, parallel=True)
-def density_diffusion(x, length, start, index, rho, volume, h, kernel, c, delta, fluid_count, out):
+def density_diffusion(x, length, start, end, index, rho, volume, h, kernel, c, delta, fluid_count, out):
     """δ-SPH: Dρ_i/Dt += δ h c Σ_j 2(ρ_j − ρ_i) (x_j − x_i)·∇_i W_ij / r² ΔV_j over fluid j (Molteni & Colagrossi 2009)."""
     dim = x.shape[1]
     for i in prange(fluid_count):
         a = _normalisation(kernel, dim, h[i])
         inv_h = 1.0 / h[i]
         acc = 0.0
-        for k in range(start[i], start[i + 1]):
+        for k in range(start[i], end[i]):
             j = index[k]
             if j >= fluid_count:
                 continue
@@ -237,14 +237,14 @@ def density_diffusion(x, length, start, index, rho, volume, h, kernel, c, delta,
 
 
 @njit(cache=True, parallel=True)
-def artificial_viscosity(x, v, length, start, index, rho, volume, h, kernel, c, alpha, fluid_count, out):
+def artificial_viscosity(x, v, length, start, end, index, rho, volume, h, kernel, c, alpha, fluid_count, out):
     """Monaghan (1992): Dv_i/Dt −= Σ_j m_j Π_ij ∇_i W_ij, Π_ij = −α c h v_ij·x_ij / (ρ̄_ij (r² + 0.01h²)) if v_ij·x_ij < 0."""
     dim = x.shape[1]
     for i in prange(fluid_count):
         a = _normalisation(kernel, dim, h[i])
         inv_h = 1.0 / h[i]
         hi = h[i]
-        for k in range(start[i], start[i + 1]):
+        for k in range(start[i], end[i]):
             j = index[k]
             r2 = 0.0
             vx = 0.0
@@ -278,13 +278,13 @@ def shepard_density(start, index, weight, rho, self_weight, fluid_count, out):
 
 
 @njit(cache=True, parallel=True)
-def direct_viscous(rho, v, start, index, laplacian_weight, mu, fluid_count, out):
+def direct_viscous(rho, v, start, end, index, laplacian_weight, mu, fluid_count, out):
     """Dv_i/Dt += (μ/ρ_i) ∇²v_i with the direct quadratic-fit Laplacian (the blended part of the viscous term)."""
     dim = v.shape[1]
     for i in prange(fluid_count):
         for a in range(dim):
             acc = 0.0
-            for k in range(start[i], start[i + 1]):
+            for k in range(start[i], end[i]):
                 acc += laplacian_weight[k] * (v[index[k], a] - v[i, a])
             out[i, a] += mu / rho[i] * acc
 

@@ -190,9 +190,10 @@ class FlowSolver:
                                  self.weight, self.active, self.grad_weight,
                                  self.active_end, self.condition, self.status, self.coverage)
             if self.blend > 0.0:
-                _laplacian_weights(x, self.volume, self.h, self.box.length, self.start, self.index, self.kernel, nf,
-                                   self.laplacian_weight)
+                _laplacian_weights(x, self.volume, self.h, self.box.length, self.start, self.active_end, self.active,
+                                   self.kernel, nf, self.laplacian_weight)
         start, index = self.start, self.index
+        end, active = self.active_end, self.active  # the pairs inside the support (fluid rows)
         self.p[:nf] = self.pressure(rho[:nf])
         if spec.stabilisers.tensile_clamp:
             tensile_clamp(self.p, self.p_ref, nf)
@@ -214,13 +215,13 @@ class FlowSolver:
                     self._gradient_rows, not (self.nested or symmetric), self.grad1, self.drho, self.dv)
         grad_v, grad_p = self.grad1[:, :2], self.grad1[:, 2]
         if symmetric:
-            sph_symmetric_pressure_gradient(x, self.box.length, start, index, self.p, rho, self.volume, self.h,
+            sph_symmetric_pressure_gradient(x, self.box.length, start, end, active, self.p, rho, self.volume, self.h,
                                             self.kernel, nf, grad_p)
             if not self.nested:
                 momentum(rho, grad_p, self.grad_eps, 0.0, self.body_force, nf, self.dv)
         stab = spec.stabilisers
         if stab.delta_sph is not None:
-            density_diffusion(x, self.box.length, start, index, rho, self.volume, self.h, self.kernel, self.c,
+            density_diffusion(x, self.box.length, start, end, active, rho, self.volume, self.h, self.kernel, self.c,
                               stab.delta_sph.delta, nf, self.drho)
         if spec.free_surface is not None:  # ρ stays at the ρ0 of p = p(ρ0) on the surface
             self.drho[self.surface] = 0.0
@@ -229,13 +230,13 @@ class FlowSolver:
             _viscous_pass(self.eps, start, self.active_end, self.active, self.grad_weight, rho, self.grad1,
                           (1.0 - self.blend) * self.mu, self.body_force, nf, self.grad_eps, self.dv)
         if self.blend > 0.0:
-            direct_viscous(rho, v, start, index, self.laplacian_weight, self.blend * self.mu, nf, self.dv)
+            direct_viscous(rho, v, start, end, active, self.laplacian_weight, self.blend * self.mu, nf, self.dv)
         if spec.wall_force is not None:
             wf = spec.wall_force
-            repulsive_force(x, self.box.length, start, index, nf, wf.strength, wf.cutoff, wf.n1, wf.n2, self.dv)
+            repulsive_force(x, self.box.length, start, end, active, nf, wf.strength, wf.cutoff, wf.n1, wf.n2, self.dv)
         if stab.artificial_viscosity is not None:
-            artificial_viscosity(x, v, self.box.length, start, index, rho, self.volume, self.h, self.kernel, self.c,
-                                 stab.artificial_viscosity.alpha, nf, self.dv)
+            artificial_viscosity(x, v, self.box.length, start, end, active, rho, self.volume, self.h, self.kernel,
+                                 self.c, stab.artificial_viscosity.alpha, nf, self.dv)
         if self.eulerian:
             convection(v, self.grad1, nf, self.drho, self.dv)
         return self.drho, self.dv

@@ -22,7 +22,7 @@ def laplacian(x, vol, h, f):
     hh = np.full(n, h)
     start, index = _build(x, SUPPORT * hh, np.zeros(2), np.zeros(2))
     w = np.empty(index.size)
-    _laplacian_weights(x, vol, hh, np.zeros(2), start, index, kernel_id("cubic_spline"), n, w)
+    _laplacian_weights(x, vol, hh, np.zeros(2), start, start[1:], index, kernel_id("cubic_spline"), n, w)
     owner = np.repeat(np.arange(n), np.diff(start))
     return np.bincount(owner, w * (f[index] - f[owner]), minlength=n)
 

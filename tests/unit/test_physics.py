@@ -61,7 +61,7 @@ def test_repulsive_force_only_inside_cutoff_and_along_centreline():
     start = np.array([0, 1, 1, 1])
     index = np.array([2], dtype=np.int32)
     out = np.zeros((2, 2))
-    physics.repulsive_force(x, np.zeros(2), start, index, 2, 1.0, 1.0, 12, 4, out)
+    physics.repulsive_force(x, np.zeros(2), start, start[1:], index, 2, 1.0, 1.0, 12, 4, out)
     q = 1.0 / 0.9
     assert out[0, 0] == 0.0 and out[0, 1] == pytest.approx((q**12 - q**4) * 0.9 / 0.81)
     assert np.all(out[1] == 0.0)
@@ -143,7 +143,7 @@ def test_sph_symmetric_pressure_gradient_monaghan_1994():
     rho = np.array([1000.0, 1000.0])
     vol = np.array([1.0, 1.0])
     out = np.zeros((2, 2))
-    physics.sph_symmetric_pressure_gradient(x, np.zeros(2), start, index, p, rho, vol, np.ones(2), 0, 2, out)
+    physics.sph_symmetric_pressure_gradient(x, np.zeros(2), start, start[1:], index, p, rho, vol, np.ones(2), 0, 2, out)
     dw = 15.0 / (7.0 * math.pi) * (-2.0 * 0.8 + 1.5 * 0.64)  # cubic spline W'(r = 0.8), h = 1 (2D)
     grad_w = -dw  # ∇_0 W_01 = W' (x_0 − x_1)/r, along +x
     expected = 1000.0 * (1000.0 * 1.0) * (2.0 * 5.0 / 1000.0**2) * grad_w
