@@ -211,8 +211,8 @@ class FlowSolver:
         if self.eulerian:
             self.fields1[:, 3] = rho
         symmetric = spec.discretisation.sph_pressure == "symmetric"  # overrides ∇p before Eq. 20b
-        _first_pass(self.fields1, start, self.active_end, self.active, self.grad_weight, rho, self.body_force, nf,
-                    self._gradient_rows, not (self.nested or symmetric), self.grad1, self.drho, self.dv)
+        _first_pass(self.fields1, start, end, active, self.grad_weight, rho, self.body_force, nf, self._gradient_rows,
+                    not (self.nested or symmetric), self.grad1, self.drho, self.dv)
         grad_v, grad_p = self.grad1[:, :2], self.grad1[:, 2]
         if symmetric:
             sph_symmetric_pressure_gradient(x, self.box.length, start, end, active, self.p, rho, self.volume, self.h,
@@ -227,8 +227,8 @@ class FlowSolver:
             self.drho[self.surface] = 0.0
         if self.nested:  # Eq. 21, the share (1 − blend) of the viscous term
             strain_rate(grad_v, self.eps)
-            _viscous_pass(self.eps, start, self.active_end, self.active, self.grad_weight, rho, self.grad1,
-                          (1.0 - self.blend) * self.mu, self.body_force, nf, self.grad_eps, self.dv)
+            _viscous_pass(self.eps, start, end, active, self.grad_weight, rho, self.grad1, (1.0 - self.blend) * self.mu,
+                          self.body_force, nf, self.grad_eps, self.dv)
         if self.blend > 0.0:
             direct_viscous(rho, v, start, end, active, self.laplacian_weight, self.blend * self.mu, nf, self.dv)
         if spec.wall_force is not None:
