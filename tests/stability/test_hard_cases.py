@@ -158,7 +158,7 @@ def _check_stopped(result, error, t_star_range):
 def test_dam_break_past_the_far_wall_impact_to_t_star_8(tmp_path):
     # measured: runs to t* = 8 (the front hits the far wall at t* ≈ 3.4, the overturning wave falls
     # back and reflects off the back wall); max |ρ/ρ0 − 1| 0.193, max speed 48.7 m/s, energy ≤ 1.003 E0,
-    # 13.8 % of it left at the end. 135 s on one core.
+    # 13.8 % of it left at the end. 55 s on one core.
     _, result, error = _dam_break(tmp_path)
     assert error is None, error
     assert result.diagnostics["t_star"][-1] == pytest.approx(8.0, abs=1e-3)
