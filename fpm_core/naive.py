@@ -71,7 +71,6 @@ def _solve(a, b):
         return np.full(b.shape, np.nan)
 
 
-
 def quadratic_laplacian(x, volume, f, h, kernel="cubic_spline", periodic=None):
     """Dense kernel-weighted quadratic least-squares fit of f about each particle (2D): its Laplacian there."""
     x = np.asarray(x, dtype=np.float64)

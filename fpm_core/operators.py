@@ -475,7 +475,6 @@ def probe(x, volume, f, h, points, method: str = "fpm", kernel: str = "cubic_spl
     return value[n:], gradient[n:]
 
 
-
 QUADRATIC_MIN_PIVOT = 1e-10
 """A Cholesky pivot of the quadratic-fit matrix below this × its largest diagonal entry: singular."""
 

@@ -276,7 +276,6 @@ def shepard_density(start, index, weight, rho, self_weight, fluid_count, out):
         out[i] = num / den
 
 
-
 @njit(cache=True, parallel=True)
 def direct_viscous(rho, v, start, end, index, laplacian_weight, mu, fluid_count, out):
     """Dv_i/Dt += (μ/ρ_i) ∇²v_i with the direct quadratic-fit Laplacian (the blended part of the viscous term)."""
