@@ -38,7 +38,7 @@ from .physics import (
     tensile_clamp,
     wall_pressure,
 )
-from .scene import FLUID, Scene, build_scene, fluid_count, nominal_spacing
+from .scene import Scene, build_scene, fluid_count, nominal_spacing
 from .spec import CaseSpec, SurgeFront, TaitEOS, WaterHeight
 from .timestep import resolve_time_step, sound_speed
 
