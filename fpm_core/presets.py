@@ -178,6 +178,10 @@ def dam_break(method: str = "fpm", resolution: int = 50, t_end: float = 5.2, hei
     p ≥ 0 it runs past the far-wall impact to t* = 8 (α = 0.05 stops at t* = 2.8, α = 0.1 at
     3.8). SPH uses Monaghan's (1994) symmetric pressure term, as the SPH the paper compares with;
     the difference form stops at t* = 0.8.
+
+    Free surface: coverage < 0.65 (the spec's default is 0.75). Measured: with 0.75 particles in
+    small voids deep in the collapsing column are taken for surface (p = 0) and the column drains
+    too fast; 0.65 brings HT within the paper's FPM errors at t* = 1.39 and 3.20.
     """
     if resolution < 4:
         raise ValueError("resolution must be >= 4 (particles across the water column)")
@@ -203,7 +207,7 @@ def dam_break(method: str = "fpm", resolution: int = 50, t_end: float = 5.2, hei
         eos=TaitEOS(sound_speed=c0, gamma=7.0),
         body_force=(0.0, -GRAVITY),
         wall_force=RepulsiveForce(strength=5.0 * GRAVITY * height, cutoff=dx),
-        free_surface=FreeSurface(),
+        free_surface=FreeSurface(threshold=0.65),
         stabilisers=Stabilisers(delta_sph=DeltaSPH(delta=0.1), artificial_viscosity=ArtificialViscosity(alpha=0.2),
                                 tensile_clamp=True),
         discretisation=Discretisation(method=method, h_over_dx=H_OVER_DX,

@@ -253,6 +253,27 @@ def write_fig9(results: dict[str, Result], path: Path, times=DAM_BREAK_FIG9_TIME
     return path
 
 
+def _dam_break_section(out_dir: Path, methods) -> list[str]:
+    """Table 1 (ours beside the experiment and the paper) and Fig. 9, from runs to t* = 3.3."""
+    table = dam_break_table1()
+    results, measured = {}, {}
+    for method in methods:
+        _, results[method], error = dam_break_case(method, out_dir / f"dam_break_{method}")
+        measured[method] = dam_break_table(results[method])
+        if error is not None:
+            measured[method]["note"] = f"stopped: {error}"
+    write_fig9(results, out_dir / "fig9_dam_break.png")
+    head = " | ".join(f"SR {m.upper()} | HT {m.upper()}" for m in methods)
+    lines = ["## Dam collapse, Table 1 (SR, HT over H0)", "",
+             f"| t* | SR exp | HT exp | {head} | SR paper FPM | HT paper FPM | SR Monaghan | HT Monaghan |",
+             "|---|---|---|" + "---|---|" * len(methods) + "---|---|---|---|"]
+    for k, t in enumerate(table.times):
+        ours = " | ".join(f"{measured[m]['SR'][k]:.3f} | {measured[m]['HT'][k]:.3f}" for m in methods)
+        lines.append(f"| {t:.2f} | {table.SR_exp[k]:.2f} | {table.HT_exp[k]:.2f} | {ours} | {table.SR_p[k]:.2f} | "
+                     f"{table.HT_p[k]:.2f} | {table.SR_m[k]:.2f} | {table.HT_m[k]:.2f} |")
+    return lines + [f"- {m.upper()}: {measured[m]['note']}" for m in methods if "note" in measured[m]]
+
+
 def write_report(out_dir: Path, resolutions=(10, 20, 40, 80), methods=("fpm", "sph")) -> Path:
     """Run the validation cases and write ``summary.md`` with PNG plots in the style of Figs. 3–7."""
     import matplotlib
@@ -330,6 +351,7 @@ def write_report(out_dir: Path, resolutions=(10, 20, 40, 80), methods=("fpm", "s
     for method, errs in convergence.items():
         order = np.polyfit(np.log(1.0 / np.array(resolutions)), np.log(errs), 1)[0]
         lines.append(f"| {method} | " + " | ".join(f"{100 * e:.3f} %" for e in errs) + f" | {order:.2f} |")
+    lines += ["", *_dam_break_section(out_dir, methods)]
     lines += ["", *(f"![{p.stem}]({p.name})" for p in sorted(out_dir.glob("fig*.png")))]
     (out_dir / "summary.md").write_text("\n".join(lines) + "\n")
     (out_dir / "errors.json").write_text(json.dumps([asdict(r) for r in rows], indent=1))

@@ -157,8 +157,8 @@ def _check_stopped(result, error, t_star_range):
 @pytest.mark.slow
 def test_dam_break_past_the_far_wall_impact_to_t_star_8(tmp_path):
     # measured: runs to t* = 8 (the front hits the far wall at t* ≈ 3.4, the overturning wave falls
-    # back and reflects off the back wall); max |ρ/ρ0 − 1| 0.193, max speed 48.7 m/s, energy ≤ 1.003 E0,
-    # 13.8 % of it left at the end. 55 s on one core.
+    # back and reflects off the back wall); max |ρ/ρ0 − 1| 0.184, max speed 43.5 m/s, energy ≤ 1.003 E0,
+    # 17.6 % of it left at the end. 55 s on one core.
     _, result, error = _dam_break(tmp_path)
     assert error is None, error
     assert result.diagnostics["t_star"][-1] == pytest.approx(8.0, abs=1e-3)
@@ -168,7 +168,7 @@ def test_dam_break_past_the_far_wall_impact_to_t_star_8(tmp_path):
 
 @pytest.mark.slow
 def test_dam_break_from_a_25_percent_perturbed_start(tmp_path):
-    # measured: runs to t* = 8; max |ρ/ρ0 − 1| 0.159, max speed 22.9 m/s, energy ≤ 1.013 E0 (the
+    # measured: runs to t* = 8; max |ρ/ρ0 − 1| 0.211, max speed 32.8 m/s, energy ≤ 1.017 E0 (the
     # perturbed start is not in hydrostatic balance: the first steps convert its excess into motion)
     _, result, error = _dam_break(tmp_path, **{"geometry.fluid.0.jitter": 0.25})
     assert error is None, error
@@ -177,31 +177,28 @@ def test_dam_break_from_a_25_percent_perturbed_start(tmp_path):
 
 @pytest.mark.slow
 def test_dam_break_stiffer_fluid_c0_20_sqrt_gh(tmp_path):
-    # measured: stops at t* = 6.13 (step 22283): a surface particle next to the bed at x = 112 m is
-    # launched upwards at 84 m/s by the pressure of its wall neighbours (Adami extrapolation from
-    # compressed fluid; with c0 twice as large the same density noise means 4× the pressure) and leaves
-    # the domain. Until then: max |ρ/ρ0 − 1| 0.205, energy ≤ 1.001 E0.
+    # measured: runs to t* = 8; max |ρ/ρ0 − 1| 0.191, energy ≤ 1.0007 E0 (33 % left at the end), one
+    # spray particle at 94 m/s. With the surface threshold 0.75 it stopped at t* = 6.13: a surface
+    # particle at the bed launched by its wall neighbours' extrapolated pressure.
     _, result, error = _dam_break(tmp_path, sound_speed_factor=20.0)
-    assert error is not None and "left the domain" in error.reason
-    _check_stopped(result, error, (5.8, 6.5))
-    assert result.diagnostics["max_density_deviation"][:-1].max() < 0.3
+    assert error is None, error
+    assert result.diagnostics["t_star"][-1] == pytest.approx(8.0, abs=1e-3)
+    _check_finished(result, max_deviation=0.25, energy_growth=0.01)
 
 
 @pytest.mark.slow
 def test_dam_break_time_step_at_0_9_of_the_stability_limit(tmp_path):
-    # dt = 0.9 × 0.5 h/c = 1.58e-3 s (1.8× the auto step). Measured: stops at t* = 4.42 (step 4468,
-    # particle 1867 at |ρ/ρ0 − 1| = 0.517); before the solver's speed work (round-off changes only) at
-    # t* = 6.58, when an interior particle at the bed expanded to ρ/ρ0 = 0.47 (with the tensile clamp
-    # nothing pulls an expanding particle back). The stop time of this late, chaotic failure is not
-    # reproducible to better than that, hence the wide range.
+    # dt = 0.9 × 0.5 h/c = 1.58e-3 s (1.8× the auto step). Measured: runs to t* = 8; max |ρ/ρ0 − 1|
+    # 0.189, max speed 44.6 m/s, energy ≤ 1.003 E0 (21 % left). With the surface threshold 0.75 it
+    # stopped between t* = 4.4 and 6.6 (chaotic: the time moved with round-off changes).
     from fpm_core.timestep import STABLE, time_step_limits
 
     spec = fpm_core.preset("dam_break")
     dt = 0.9 * time_step_limits(spec, 1.1 * DAM_DX, STABLE).smallest[1]
     _, result, error = _dam_break(tmp_path, **{"time.dt": dt})
     assert result.metadata["dt"] == pytest.approx(1.58e-3, rel=0.01)
-    assert error is not None and "exceeds 0.5" in error.reason
-    _check_stopped(result, error, (3.4, 7.0))  # past the far-wall impact
+    assert error is None, error
+    _check_finished(result, max_deviation=0.25, energy_growth=0.01)
 
 
 def test_dam_break_without_stabilisers_stops_with_a_diagnosis(tmp_path):
