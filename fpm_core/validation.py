@@ -1,4 +1,4 @@
-"""Measured accuracy against independent references (Figs. 3–7 of the paper).
+"""Measured accuracy against independent references (Figs. 3–7 and 9, Table 1 of the paper).
 
 Errors are maxima over fluid particles (channel flows) or centreline points (cavity), as a
 fraction of the velocity scale: the steady peak F l²/(8ν) for Poiseuille, the plate speed
@@ -275,7 +275,7 @@ def _dam_break_section(out_dir: Path, methods) -> list[str]:
 
 
 def write_report(out_dir: Path, resolutions=(10, 20, 40, 80), methods=("fpm", "sph")) -> Path:
-    """Run the validation cases and write ``summary.md`` with PNG plots in the style of Figs. 3–7."""
+    """Run the validation cases and write ``summary.md`` with PNG plots in the style of Figs. 3–7 and 9, and Table 1."""
     import matplotlib
 
     matplotlib.use("Agg")
