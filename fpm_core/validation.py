@@ -258,7 +258,7 @@ def _dam_break_section(out_dir: Path, methods) -> list[str]:
     table = dam_break_table1()
     results, measured = {}, {}
     for method in methods:
-        _, results[method], error = dam_break_case(method, out_dir / f"dam_break_{method}")
+        _, results[method], error = dam_break_case(method, out_dir / "runs" / f"dam_break_{method}")
         measured[method] = dam_break_table(results[method])
         if error is not None:
             measured[method]["note"] = f"stopped: {error}"
@@ -275,7 +275,8 @@ def _dam_break_section(out_dir: Path, methods) -> list[str]:
 
 
 def write_report(out_dir: Path, resolutions=(10, 20, 40, 80), methods=("fpm", "sph")) -> Path:
-    """Run the validation cases and write ``summary.md`` with PNG plots in the style of Figs. 3–7 and 9, and Table 1."""
+    """Run the validation cases and write ``summary.md`` with PNG plots in the style of Figs. 3–7 and 9, and Table 1
+    (each run's files under ``runs/``)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -293,7 +294,7 @@ def write_report(out_dir: Path, resolutions=(10, 20, 40, 80), methods=("fpm", "s
         fig_ax = plt.subplots(figsize=(6, 4.5))
         ax = fig_ax[1]
         for method, marker in zip(methods, "os^"):
-            spec, result, case_rows = channel_case(case, re, method, 40, out_dir / f"{case}_re{re:g}_{method}")
+            spec, result, case_rows = channel_case(case, re, method, 40, out_dir / "runs" / f"{case}_re{re:g}_{method}")
             rows += case_rows
             for t in CHANNEL_TIMES:
                 frame = result.frame(frame_at(result, t))
@@ -315,7 +316,7 @@ def write_report(out_dir: Path, resolutions=(10, 20, 40, 80), methods=("fpm", "s
     failures = []
     for method, marker in zip(methods + ("cspm",), "os^"):
         try:
-            spec, result, row, errors = cavity_case(method, 40, out_dir / f"cavity_{method}")
+            spec, result, row, errors = cavity_case(method, 40, out_dir / "runs" / f"cavity_{method}")
         except RunError as err:
             failures.append(f"- cavity Re 1, {method.upper()}: the run stopped — {err}")
             continue
@@ -334,7 +335,7 @@ def write_report(out_dir: Path, resolutions=(10, 20, 40, 80), methods=("fpm", "s
     for method in methods:
         errs = []
         for n in resolutions:
-            _, _, case_rows = channel_case("poiseuille", 0.1, method, n, out_dir / f"conv_{method}_{n}")
+            _, _, case_rows = channel_case("poiseuille", 0.1, method, n, out_dir / "runs" / f"conv_{method}_{n}")
             errs.append(case_rows[-1].max_error)
             rows.append(case_rows[-1])
         convergence[method] = errs
