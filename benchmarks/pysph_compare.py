@@ -41,18 +41,6 @@ HERE = Path(__file__).resolve().parent
 DRIVER = HERE / "pysph_poiseuille_driver.py"
 
 
-def machine_info() -> dict:
-    model = "?"
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                model = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    return {"nproc": os.cpu_count(), "cpu": model, "python": platform.python_version()}
-
-
 def pysph_versions(python: str) -> dict:
     code = ("import json, numpy, Cython, pysph, compyle, cyarray, platform;"
             "print(json.dumps({'pysph': pysph.__version__, 'numpy': numpy.__version__,"
@@ -183,7 +171,9 @@ def main(argv=None) -> int:
     methods = args.methods.split(",")
     R, N = args.resolution, args.steps
 
-    info = {"machine": machine_info(), "pysph": pysph_versions(args.pysph_python)}
+    from fpm_core.bench import machine_description
+
+    info = {"machine": machine_description(), "pysph": pysph_versions(args.pysph_python)}
     import numba
 
     import fpm_core
@@ -268,10 +258,10 @@ def main(argv=None) -> int:
             print(f"{_timing_cells(r)} {_speed_ratio(r, dam)} |")
 
     print()
-    print(f"Machine: {info['machine']['nproc']} cores, {info['machine']['cpu']}; "
+    print(f"Machine: {info['machine']}; "
           f"PySPH {info['pysph']['pysph']} (Python {info['pysph']['python']}, numpy {info['pysph']['numpy']}, "
           f"Cython {info['pysph']['cython']}, compyle {info['pysph']['compyle']}); "
-          f"fpmflow {info['fpmflow']['fpmflow']} (Python {info['machine']['python']}, numba {info['fpmflow']['numba']}, "
+          f"fpmflow {info['fpmflow']['fpmflow']} (Python {platform.python_version()}, numba {info['fpmflow']['numba']}, "
           f"numpy {info['fpmflow']['numpy']}).")
     if args.json:
         strip = lambda r: {k: v for k, v in r.items() if k not in ("y", "u")}  # noqa: E731

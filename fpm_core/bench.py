@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import os
+import platform
 import time
 
 import numba
@@ -37,3 +39,14 @@ def bench(case: str, method: str, resolution: int, steps: int, threads: int | No
         "wall_s": wall,
         "particle_steps_per_s": scene.count * steps / wall,
     }
+
+
+def machine_description() -> str:
+    """CPU core count and model (Linux /proc/cpuinfo), else the platform's processor name."""
+    model = platform.processor() or platform.machine()
+    try:
+        with open("/proc/cpuinfo") as fh:
+            model = next((line.split(":", 1)[1].strip() for line in fh if line.startswith("model name")), model)
+    except OSError:
+        pass
+    return f"{os.cpu_count()} cores, {model}"

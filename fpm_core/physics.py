@@ -21,6 +21,16 @@ def _minimum_image(d, length):
     return d
 
 
+@njit(cache=True, inline="always")
+def _distance2(x, i, j, length):
+    """|x_i − x_j|² with the minimum image on periodic axes."""
+    r2 = 0.0
+    for q in range(x.shape[1]):
+        d = _minimum_image(x[i, q] - x[j, q], length[q])
+        r2 += d * d
+    return r2
+
+
 @njit(cache=True)
 def pressure_linear(rho, c):
     """Eq. 26: p = c² ρ (Pa)."""
@@ -150,10 +160,7 @@ def sph_symmetric_pressure_gradient(x, length, start, end, index, p, rho, volume
             out[i, q] = 0.0
         for k in range(start[i], end[i]):
             j = index[k]
-            r2 = 0.0
-            for q in range(dim):
-                d = _minimum_image(x[i, q] - x[j, q], length[q])
-                r2 += d * d
+            r2 = _distance2(x, i, j, length)
             if r2 == 0.0:
                 continue
             r = math.sqrt(r2)
@@ -172,10 +179,7 @@ def repulsive_force(x, length, start, end, index, fluid_count, strength, cutoff,
             j = index[k]
             if j < fluid_count:
                 continue
-            r2 = 0.0
-            for a in range(dim):
-                d = _minimum_image(x[i, a] - x[j, a], length[a])
-                r2 += d * d
+            r2 = _distance2(x, i, j, length)
             if r2 >= cutoff * cutoff or r2 == 0.0:
                 continue
             q = cutoff / math.sqrt(r2)
@@ -223,10 +227,7 @@ def density_diffusion(x, length, start, end, index, rho, volume, h, kernel, c, d
             j = index[k]
             if j >= fluid_count:
                 continue
-            r2 = 0.0
-            for q in range(dim):
-                d = _minimum_image(x[j, q] - x[i, q], length[q])
-                r2 += d * d
+            r2 = _distance2(x, i, j, length)
             if r2 == 0.0:
                 continue
             r = math.sqrt(r2)
@@ -310,10 +311,7 @@ def particle_shift(x, v, length, start, index, volume, h, kernel, spacing, stren
         coeff = strength * h[i] * math.sqrt(speed) * dt
         for k in range(start[i], start[i + 1]):
             j = index[k]
-            r2 = 0.0
-            for q in range(dim):
-                d = _minimum_image(x[i, q] - x[j, q], length[q])
-                r2 += d * d
+            r2 = _distance2(x, i, j, length)
             if r2 == 0.0:
                 continue
             r = math.sqrt(r2)

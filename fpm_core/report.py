@@ -23,6 +23,7 @@ from typing import Annotated, Any, Callable, Literal
 import numpy as np
 from pydantic import AfterValidator, BaseModel, ConfigDict, Field, field_validator
 
+from .bench import machine_description
 from .references import cavity_reference
 from .solver import Progress, RunError, case_size
 from .validation import cavity_case, cavity_profiles, cavity_spec, channel_case, channel_spec
@@ -277,20 +278,9 @@ def _write_csv(rows: list[StudyRow], path: Path) -> None:
     os.replace(tmp, path)
 
 
-def _machine() -> str:
-    """CPU model and core count (Linux), else the platform's architecture."""
-    model = platform.processor() or platform.machine()
-    try:
-        with open("/proc/cpuinfo") as fh:
-            model = next((line.split(":", 1)[1].strip() for line in fh if line.startswith("model name")), model)
-    except OSError:
-        pass
-    return f"{os.cpu_count()} cores, {model}"
-
-
 def _markdown(rows, cases, methods) -> str:
     lines = ["# Speed against error", "",
-             f"Machine: {_machine()}, Python {platform.python_version()}; "
+             f"Machine: {machine_description()}, Python {platform.python_version()}; "
              "one thread per run below 20 000 particles. Errors at the final time (0.5 s) as % of the velocity "
              "scale (steady peak, plate speed, lid speed), max and RMS over fluid particles (channels) or "
              "centreline points (cavity).", "",

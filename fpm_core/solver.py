@@ -147,6 +147,7 @@ class FlowSolver:
         self.eulerian = spec.discretisation.frame == "eulerian"
         self.fields1 = np.empty((n, 4 if self.eulerian else 3))  # v^x, v^y, p (, ρ)
         self.grad1 = np.empty((n, self.fields1.shape[1], 2))
+        self._shift = np.empty((nf if spec.stabilisers.particle_shifting is not None else 0, 2))
         self.eps = np.empty((n if self.nested else 0, 3))
         self.grad_eps = np.empty((nf if self.nested else 0, 3, 2))
 
@@ -245,7 +246,7 @@ class FlowSolver:
         """Particle shifting of the interior (spec.stabilisers.particle_shifting), velocity carried by δr·∇v."""
         nf = self.nf
         movable = ~self.surface if self.spec.free_surface is not None else np.ones(nf, dtype=bool)
-        dr = np.empty((nf, 2))
+        dr = self._shift
         particle_shift(self.x, v_half, self.box.length, self.start, self.index, self.volume, self.h, self.kernel,
                        self.scene.spacing, self.spec.stabilisers.particle_shifting.strength, self.dt, movable, nf,
                        dr)

@@ -43,17 +43,21 @@ class TimeStepLimits:
         return min(vars(self).items(), key=lambda kv: kv[1])
 
 
+def stable_coefficients(spec: CaseSpec) -> dict[str, float]:
+    """The measured limits (``STABLE``) for this spec: with a viscous blend b the stiffness is
+    (1 − b)·nested + b·direct, so the viscous coefficient is the harmonic blend of the two."""
+    blend = spec.discretisation.viscous_blend
+    viscous = 1.0 / ((1.0 - blend) / STABLE["viscous"] + blend / STABLE_DIRECT_VISCOUS)
+    return {**STABLE, "viscous": viscous}
+
+
 def time_step_limits(spec: CaseSpec, h: float, coeff=AUTO) -> TimeStepLimits:
     c = sound_speed(spec)
     force = math.hypot(*spec.body_force)
     nu = spec.fluid.nu
-    viscous = coeff["viscous"]
-    if coeff is STABLE:  # the blend's stiffness is the blend of the two operators' stiffnesses
-        blend = spec.discretisation.viscous_blend
-        viscous = 1.0 / ((1.0 - blend) / viscous + blend / STABLE_DIRECT_VISCOUS)
     return TimeStepLimits(
         acoustic=coeff["acoustic"] * h / c,
-        viscous=viscous * h * h / nu if nu > 0 else math.inf,
+        viscous=coeff["viscous"] * h * h / nu if nu > 0 else math.inf,
         body_force=coeff["body_force"] * math.sqrt(h / force) if force > 0 else math.inf,
     )
 
@@ -63,7 +67,7 @@ def resolve_time_step(spec: CaseSpec, h: float) -> float:
     if spec.time.dt == "auto":
         return time_step_limits(spec, h).smallest[1]
     dt = float(spec.time.dt)
-    name, limit = time_step_limits(spec, h, STABLE).smallest
+    name, limit = time_step_limits(spec, h, stable_coefficients(spec)).smallest
     if dt > limit:
         raise ValueError(
             f"time.dt = {dt:.3g} s exceeds the {name} stability limit {limit:.3g} s "

@@ -191,10 +191,10 @@ def test_dam_break_time_step_at_0_9_of_the_stability_limit(tmp_path):
     # dt = 0.9 × 0.5 h/c = 1.58e-3 s (1.8× the auto step). Measured: runs to t* = 8; max |ρ/ρ0 − 1|
     # 0.189, max speed 44.6 m/s, energy ≤ 1.003 E0 (21 % left). With the surface threshold 0.75 it
     # stopped between t* = 4.4 and 6.6 (chaotic: the time moved with round-off changes).
-    from fpm_core.timestep import STABLE, time_step_limits
+    from fpm_core.timestep import stable_coefficients, time_step_limits
 
     spec = fpm_core.preset("dam_break")
-    dt = 0.9 * time_step_limits(spec, 1.1 * DAM_DX, STABLE).smallest[1]
+    dt = 0.9 * time_step_limits(spec, 1.1 * DAM_DX, stable_coefficients(spec)).smallest[1]
     _, result, error = _dam_break(tmp_path, **{"time.dt": dt})
     assert result.metadata["dt"] == pytest.approx(1.58e-3, rel=0.01)
     assert error is None, error

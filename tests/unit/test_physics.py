@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from fpm_core import physics
-from fpm_core.timestep import STABLE, resolve_time_step, sound_speed, time_step_limits
+from fpm_core.timestep import resolve_time_step, sound_speed, stable_coefficients, time_step_limits
 from fpm_core.presets import poiseuille
 from fpm_core.spec import SoundSpeedEstimate
 
@@ -85,8 +85,8 @@ def test_time_step_limits_and_refusal():
 def test_direct_laplacian_tightens_the_viscous_refusal_limit():
     # measured on Poiseuille at 20 across: nested stable to 0.7 h²/ν, direct (blend 1) to 0.2
     h = 1.1 * 1e-3 / 40
-    nested, direct, half = (time_step_limits(poiseuille(resolution=40, viscous_blend=b), h, STABLE).viscous
-                            for b in (0.0, 1.0, 0.5))
+    specs = [poiseuille(resolution=40, viscous_blend=b) for b in (0.0, 1.0, 0.5)]
+    nested, direct, half = (time_step_limits(spec, h, stable_coefficients(spec)).viscous for spec in specs)
     assert nested == pytest.approx(0.4 * h * h / 1e-6) and direct == pytest.approx(0.2 * h * h / 1e-6)
     assert direct < half < nested
     assert resolve_time_step(poiseuille(resolution=40, viscous_blend=1.0), h) == 1e-4  # the paper's dt still runs
