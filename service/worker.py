@@ -168,10 +168,9 @@ def _load_spec(job: JobRecord) -> Any:
     return fpm_core.CaseSpec.model_validate_json(job.spec_json)
 
 
-def run_one(store: Store, job: JobRecord, cfg: WorkerConfig, func: Callable[..., Any] | dict[str, Callable[..., Any]],
+def run_one(store: Store, job: JobRecord, cfg: WorkerConfig, functions: dict[str, Callable[..., Any]],
             stop_event: Any) -> str:
-    """Run one claimed job; ``func`` is the job function, or one per job kind (``{"case": f, "study": g}``)."""
-
+    """Run one claimed job with the job function of its kind (``functions = {"case": f, "study": g}``)."""
     reporter = Reporter(store, job, cfg, stop_event)
     state, error = SUCCEEDED, None
     out_dir = Path(cfg.jobs_dir) / job.id
@@ -179,8 +178,7 @@ def run_one(store: Store, job: JobRecord, cfg: WorkerConfig, func: Callable[...,
     try:
         out_dir.mkdir(parents=True, exist_ok=True)
         spec = _load_spec(job)
-        run = func[job.kind] if isinstance(func, dict) else func
-        run(spec, out_dir, reporter)
+        functions[job.kind](spec, out_dir, reporter)
     except JobStopped:
         pass
     except Exception as exc:  # the solver failed (RunError) or the job function is broken
@@ -208,7 +206,7 @@ def worker_main(cfg_dict: dict[str, Any], stop_event: Any, wake_event: Any) -> N
         os.environ["NUMBA_NUM_THREADS"] = str(cfg.numba_threads)
     lock = FileLock(cfg.workers_lock).acquire(shared=True, timeout_s=10.0)
     store = Store(cfg.db_path)
-    func = {"case": import_function(cfg.job_function), "study": import_function(cfg.study_function)}
+    functions = {"case": import_function(cfg.job_function), "study": import_function(cfg.study_function)}
     log.info("ready")
     try:
         while not (stop_event.is_set() or _TERMINATE.is_set()) and os.getppid() == cfg.parent_pid:
@@ -217,7 +215,7 @@ def worker_main(cfg_dict: dict[str, Any], stop_event: Any, wake_event: Any) -> N
             if job is None:
                 wake_event.wait(cfg.poll_interval_s)
                 continue
-            run_one(store, job, cfg, func, stop_event)
+            run_one(store, job, cfg, functions, stop_event)
     finally:
         store.close()
         lock.release()
