@@ -162,26 +162,31 @@ GRAVITY = 9.81
 
 
 def dam_break(method: str = "fpm", resolution: int = 50, t_end: float = 5.2, height: float = 25.0,
-              sound_speed_factor: float = 10.0) -> CaseSpec:
+              sound_speed_factor: float = 10.0, h_over_dx: float = 1.3, courant: float = 0.35) -> CaseSpec:
     """Section 5.4: collapse of a square water column (H0 = 25 m, 50×50 particles) on a dry bed.
 
     Tait EOS (γ = 7, c0 = sound_speed_factor·√(g H0)), gravity, the free-surface condition
     p = 0, LJ wall force (D = 5 g H0, r0 = dx). The paper gives only "216 virtual particles";
-    here the tank is 5 H0 long (the front passes 4 H0 at t* ≈ 3.4 before it reaches the far
-    wall) and 3 H0 high, and each wall is three rows of fixed particles on the fluid's lattice
+    here the tank is 5 H0 long (the front passes 4 H0 at t* ≈ 2.5 and reaches the far wall at
+    t* ≈ 3.3) and 3 H0 high, and each wall is three rows of fixed particles on the fluid's lattice
     (at dx/2, 3dx/2, 5dx/2 behind the wall line): a single row would leave the kernel support
     of the near-wall fluid cut, so the free-surface detector would flag the bed itself.
     Measures: surge front and water height at the back wall over H0, against t* = t/√(H0/g).
 
-    Stabilisers (measured, docs/validation.md): without any the run stops near t* = 0.64; with
+    Stabilisers (measured, docs/validation.md): without any the run stops near t* = 0.87; with
     δ-SPH (δ = 0.1), Monaghan's artificial viscosity on approach (α = 0.2) and the tensile clamp
-    p ≥ 0 it runs past the far-wall impact to t* = 8 (α = 0.05 stops at t* = 2.8, α = 0.1 at
-    3.8). SPH uses Monaghan's (1994) symmetric pressure term, as the SPH the paper compares with;
-    the difference form stops at t* = 0.8.
+    p ≥ 0 it runs past the far-wall impact to t* = 8 (with h = 1.1 dx, α = 0.05 stopped at
+    t* = 2.8, α = 0.1 at 3.8). SPH uses Monaghan's (1994) symmetric pressure term, as the SPH the
+    paper compares with; the difference form stopped at t* = 0.8 (h = 1.1 dx).
 
     Free surface: coverage < 0.65 (the spec's default is 0.75). Measured: with 0.75 particles in
     small voids deep in the collapsing column are taken for surface (p = 0) and the column drains
     too fast; 0.65 brings HT within the paper's FPM errors at t* = 1.39 and 3.20.
+
+    h = 1.3 dx (the paper states 1.1 dx for Sections 5.1–5.3 only) and dt = 0.35 h/c0 (``auto``
+    takes 0.25; the measured limit is 0.5). Measured (docs/validation.md): with h = 1.1 dx the
+    near-surface particles have too few neighbours, max |ρ/ρ0 − 1| reaches 0.18 against 0.05,
+    and HT at t* = 2.10 is 0.542 against 0.571 (experiment 0.57).
     """
     if resolution < 4:
         raise ValueError("resolution must be >= 4 (particles across the water column)")
@@ -195,6 +200,7 @@ def dam_break(method: str = "fpm", resolution: int = 50, t_end: float = 5.2, hei
         for x_wall in (-off, length + off):
             walls.append(WallSegment(start=(x_wall, 0.0), end=(x_wall, tank_height), count=round(tank_height / dx)))
     c0 = sound_speed_factor * (GRAVITY * height) ** 0.5
+    dt = courant * h_over_dx * dx / c0
     time_scale = (height / GRAVITY) ** 0.5
     return CaseSpec(
         name="dam_break",
@@ -210,11 +216,11 @@ def dam_break(method: str = "fpm", resolution: int = 50, t_end: float = 5.2, hei
         free_surface=FreeSurface(threshold=0.65),
         stabilisers=Stabilisers(delta_sph=DeltaSPH(delta=0.1), artificial_viscosity=ArtificialViscosity(alpha=0.2),
                                 tensile_clamp=True),
-        discretisation=Discretisation(method=method, h_over_dx=H_OVER_DX,
+        discretisation=Discretisation(method=method, h_over_dx=h_over_dx,
                                       sph_pressure="symmetric" if method == "sph" else "difference"),
-        time=TimeSpec(t_end=t_end, dt="auto"),
+        time=TimeSpec(t_end=t_end, dt=dt),
         output=OutputSpec(
-            every=max(1, round(0.05 / (0.25 * 1.1 * dx / c0))),
+            every=max(1, round(0.05 / dt)),
             fields=["density", "pressure", "kind", "free_surface"],
             vtu=False,
             measures=[SurgeFront(wall_x=0.0, scale=height),

@@ -97,7 +97,7 @@ def test_two_particles_and_one_particle(tmp_path):
     assert result.diagnostics["fallback_count"][-1] == 2
 
 
-# -- dam break (Section 5.4), preset defaults: FPM 50×50, δ-SPH 0.1, AV α = 0.2, tensile clamp ----------
+# -- dam break (Section 5.4), preset defaults: FPM 50×50, h = 1.3 dx, δ-SPH 0.1, AV α = 0.2, tensile clamp --
 
 DAM_DX = 0.5  # m: H0 = 25 m over 50 particles
 TANK_LENGTH = 125.0
@@ -140,6 +140,9 @@ def _check_finished(result, max_deviation, energy_growth):
     assert all(_inside_tank(result.frame(i)) for i in range(0, result.n_frames, 10)) and _inside_tank(frame)
     assert result.diagnostics["max_density_deviation"].max() < max_deviation
     energy = _energy(result)
+    d = result.diagnostics
+    print(f"\nt* {d['t_star'][-1]:.2f}: max |rho/rho0 - 1| {d['max_density_deviation'].max():.3f}, max speed "
+          f"{d['max_speed'].max():.1f} m/s, energy <= {energy.max() / energy[0]:.4f} E0, {energy[-1] / energy[0]:.3f} left")
     assert energy.max() / energy[0] < 1.0 + energy_growth  # the stabilisers dissipate; nothing is created
     return energy
 
@@ -156,9 +159,9 @@ def _check_stopped(result, error, t_star_range):
 
 @pytest.mark.slow
 def test_dam_break_past_the_far_wall_impact_to_t_star_8(tmp_path):
-    # measured: runs to t* = 8 (the front hits the far wall at t* ≈ 3.4, the overturning wave falls
-    # back and reflects off the back wall); max |ρ/ρ0 − 1| 0.184, max speed 43.5 m/s, energy ≤ 1.003 E0,
-    # 17.6 % of it left at the end. 55 s on one core.
+    # measured: runs to t* = 8 (the front hits the far wall at t* ≈ 3.3, the overturning wave falls
+    # back and reflects off the back wall); max |ρ/ρ0 − 1| 0.178, max speed 44.2 m/s, energy ≤ 1.003 E0,
+    # 15.6 % of it left at the end. ~50 s on one core.
     _, result, error = _dam_break(tmp_path)
     assert error is None, error
     assert result.diagnostics["t_star"][-1] == pytest.approx(8.0, abs=1e-3)
@@ -168,7 +171,7 @@ def test_dam_break_past_the_far_wall_impact_to_t_star_8(tmp_path):
 
 @pytest.mark.slow
 def test_dam_break_from_a_25_percent_perturbed_start(tmp_path):
-    # measured: runs to t* = 8; max |ρ/ρ0 − 1| 0.211, max speed 32.8 m/s, energy ≤ 1.017 E0 (the
+    # measured: runs to t* = 8; max |ρ/ρ0 − 1| 0.205, max speed 48.7 m/s, energy ≤ 1.018 E0 (the
     # perturbed start is not in hydrostatic balance: the first steps convert its excess into motion)
     _, result, error = _dam_break(tmp_path, **{"geometry.fluid.0.jitter": 0.25})
     assert error is None, error
@@ -177,8 +180,8 @@ def test_dam_break_from_a_25_percent_perturbed_start(tmp_path):
 
 @pytest.mark.slow
 def test_dam_break_stiffer_fluid_c0_20_sqrt_gh(tmp_path):
-    # measured: runs to t* = 8; max |ρ/ρ0 − 1| 0.191, energy ≤ 1.0007 E0 (33 % left at the end), one
-    # spray particle at 94 m/s. With the surface threshold 0.75 it stopped at t* = 6.13: a surface
+    # measured: runs to t* = 8; max |ρ/ρ0 − 1| 0.141, max speed 42.1 m/s, energy ≤ 1.0007 E0 (22 % left
+    # at the end). With h = 1.1 dx and the surface threshold 0.75 it stopped at t* = 6.13: a surface
     # particle at the bed launched by its wall neighbours' extrapolated pressure.
     _, result, error = _dam_break(tmp_path, sound_speed_factor=20.0)
     assert error is None, error
@@ -188,23 +191,25 @@ def test_dam_break_stiffer_fluid_c0_20_sqrt_gh(tmp_path):
 
 @pytest.mark.slow
 def test_dam_break_time_step_at_0_9_of_the_stability_limit(tmp_path):
-    # dt = 0.9 × 0.5 h/c = 1.58e-3 s (1.8× the auto step). Measured: runs to t* = 8; max |ρ/ρ0 − 1|
-    # 0.189, max speed 44.6 m/s, energy ≤ 1.003 E0 (21 % left). With the surface threshold 0.75 it
-    # stopped between t* = 4.4 and 6.6 (chaotic: the time moved with round-off changes).
+    # dt = 0.9 × 0.5 h/c = 1.87e-3 s (1.3× the preset's 0.35 h/c). Measured: runs to t* = 8; max
+    # |ρ/ρ0 − 1| 0.203, max speed 31.5 m/s, energy ≤ 1.003 E0 (15 % left). With h = 1.1 dx and the
+    # surface threshold 0.75 it stopped between t* = 4.4 and 6.6 (chaotic: the time moved with
+    # round-off changes).
     from fpm_core.timestep import stable_coefficients, time_step_limits
 
     spec = fpm_core.preset("dam_break")
-    dt = 0.9 * time_step_limits(spec, 1.1 * DAM_DX, stable_coefficients(spec)).smallest[1]
+    h = spec.discretisation.h_over_dx * DAM_DX
+    dt = 0.9 * time_step_limits(spec, h, stable_coefficients(spec)).smallest[1]
     _, result, error = _dam_break(tmp_path, **{"time.dt": dt})
-    assert result.metadata["dt"] == pytest.approx(1.58e-3, rel=0.01)
+    assert result.metadata["dt"] == pytest.approx(1.87e-3, rel=0.01)
     assert error is None, error
     _check_finished(result, max_deviation=0.25, energy_growth=0.01)
 
 
 def test_dam_break_without_stabilisers_stops_with_a_diagnosis(tmp_path):
-    # measured: stops at t* = 0.687 (step 1249): two interior particles at the bed behind the front
-    # (x ≈ 29 m) swing to |ρ/ρ0 − 1| = 0.54, speeds reach 150 m/s; 23 frames kept, the last one the
-    # offending state. ~10 s.
+    # measured: stops at t* = 0.865 (step 950): an interior particle of the column, at (5.4, 7.4) m,
+    # swings to |ρ/ρ0 − 1| = 0.514, speeds reach 155 m/s; 29 frames kept, the last one the offending
+    # state (with h = 1.1 dx: t* = 0.687, two particles at the bed). ~10 s.
     _, result, error = _dam_break(tmp_path, t_star_end=1.0, stabilisers={})
     assert error is not None and "exceeds 0.5" in error.reason
-    _check_stopped(result, error, (0.59, 0.79))
+    _check_stopped(result, error, (0.77, 0.96))

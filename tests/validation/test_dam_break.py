@@ -2,23 +2,23 @@
 history against Martin & Moyce (1952) and Koshizuka & Oka (1996).
 
 The issue's target — |SR − SR_exp| and |HT − HT_exp| no larger than the paper's FPM errors at each
-of t* = 0.71, 1.39, 2.10, 3.20 — is met at 4 of the 8 points; the asserts pin what we measured
-(preset defaults: FPM, 50×50, δ-SPH 0.1, AV α = 0.2, tensile clamp, free surface at coverage
-< 0.65), with tolerances that fail on a real change:
+of t* = 0.71, 1.39, 2.10, 3.20 — is met at 5 of the 8 points; the asserts pin what we measured
+(preset defaults: FPM, 50×50, h = 1.3 dx, dt = 0.35 h/c0, δ-SPH 0.1, AV α = 0.2, tensile clamp,
+free surface at coverage < 0.65), with tolerances that fail on a real change:
 
 | t* | SR exp | SR ours (FPM) | SR paper FPM | SR Monaghan SPH | HT exp | HT ours | HT paper | HT Monaghan |
 |---|---|---|---|---|---|---|---|---|
-| 0.71 | 1.33 | 1.472 | 1.41 | 1.56 | 0.90 | 0.921 | 0.90 | 0.90 |
-| 1.39 | 2.25 | 2.322 | 2.35 | 2.50 | 0.76 | 0.762 | 0.75 | 0.75 |
-| 2.10 | 3.22 | 3.361 | 3.45 | 3.75 | 0.57 | 0.542 | 0.56 | 0.56 |
-| 3.20 | 3.80 | 4.996 | 3.86 | 5.00 | 0.32 | 0.330 | 0.34 | 0.37 |
+| 0.71 | 1.33 | 1.478 | 1.41 | 1.56 | 0.90 | 0.926 | 0.90 | 0.90 |
+| 1.39 | 2.25 | 2.333 | 2.35 | 2.50 | 0.76 | 0.766 | 0.75 | 0.75 |
+| 2.10 | 3.22 | 3.379 | 3.45 | 3.75 | 0.57 | 0.572 | 0.56 | 0.56 |
+| 3.20 | 3.80 | 4.891 | 3.86 | 5.00 | 0.32 | 0.325 | 0.34 | 0.37 |
 
-SR error 0.142 / 0.072 / 0.141 / 1.196 against the paper's 0.08 / 0.10 / 0.23 / 0.06: met at 1.39 and
-2.10, missed at 0.71 (our front leaves faster, as Monaghan's SPH does) and at 3.20, where the
-tabulated experiment (3.80, i.e. only 0.58 H0 further than at t* = 2.10) is inconsistent with
-Martin & Moyce's own front speed (≈ 1.5 H0 per unit t* at that stage; our front, the paper's SPH
-and the reference series all keep moving). HT error 0.021 / 0.002 / 0.028 / 0.010 against
-0.00 / 0.01 / 0.01 / 0.02: met at 1.39 and 3.20, missed at 0.71 and 2.10.
+SR error 0.148 / 0.083 / 0.159 / 1.091 against the paper's 0.08 / 0.10 / 0.23 / 0.06: met at 1.39 and
+2.10, missed at 0.71 (our front leaves faster, as Monaghan's SPH does, and faster still at 100×100:
+1.495 — not a resolution error) and at 3.20, where the tabulated experiment 3.80 disagrees with the
+front series that matches Table 1's other three values (front_unattributed_jaxsph: 1.330 / 2.248 /
+3.259 at 0.71 / 1.39 / 2.10, and 4.767 at 3.20; a misprint of 4.80?). HT error 0.026 / 0.006 /
+0.002 / 0.005 against 0.00 / 0.01 / 0.01 / 0.02: met at 1.39, 2.10 and 3.20, missed at 0.71.
 """
 
 import numpy as np
@@ -28,8 +28,8 @@ from fpm_core.references import dam_break_table1
 from fpm_core.validation import dam_break_case, dam_break_front_history, dam_break_table
 
 PAPER_FPM_ERROR = {"SR": np.array([0.08, 0.10, 0.23, 0.06]), "HT": np.array([0.00, 0.01, 0.01, 0.02])}
-MEASURED_FPM = {"SR": np.array([1.472, 2.322, 3.361, 4.996]), "HT": np.array([0.921, 0.762, 0.542, 0.330])}
-MEASURED_SPH = {"SR": np.array([1.459, 2.311, 3.333, 4.822]), "HT": np.array([0.923, 0.787, 0.610, 0.397])}
+MEASURED_FPM = {"SR": np.array([1.478, 2.333, 3.379, 4.891]), "HT": np.array([0.926, 0.766, 0.572, 0.325])}
+MEASURED_SPH = {"SR": np.array([1.448, 2.285, 3.291, 4.700]), "HT": np.array([0.927, 0.774, 0.602, 0.391])}
 TOLERANCE = 0.03  # of H0: a change in the scheme moves these by more (α = 0.1 vs 0.2: 0.02-0.3)
 
 
@@ -42,7 +42,7 @@ def test_dam_break_fpm_first_two_table1_times(tmp_path):
     np.testing.assert_allclose(ours["HT"], MEASURED_FPM["HT"][:2], atol=TOLERANCE)
     table = dam_break_table1()
     sr_err = np.abs(ours["SR"] - table.SR_exp[:2])
-    # target met at t* = 1.39 (0.072 <= 0.10), missed at 0.71 (0.142 > 0.08)
+    # target met at t* = 1.39 (0.083 <= 0.10), missed at 0.71 (0.148 > 0.08)
     assert sr_err[1] <= PAPER_FPM_ERROR["SR"][1] and sr_err[0] > PAPER_FPM_ERROR["SR"][0]
 
 
@@ -66,7 +66,7 @@ def test_table1_fpm_and_sph_side_by_side_and_front_history(tmp_path):
     met = fpm_sr_err <= PAPER_FPM_ERROR["SR"]
     np.testing.assert_array_equal(met, [False, True, True, False])  # the misses stated in the docstring
     ht_met = np.abs(rows["fpm"][0]["HT"] - table.HT_exp) <= PAPER_FPM_ERROR["HT"]
-    np.testing.assert_array_equal(ht_met, [False, True, False, True])
+    np.testing.assert_array_equal(ht_met, [False, True, True, True])
     # whole front history, Z = SR against T = √2 t*, RMS over each reference series (n² = 2 columns)
     print("front RMS vs references:", {m: {k: round(v, 3) for k, v in r[1].items()} for m, r in rows.items()})
     for name, rms in rows["fpm"][1].items():
@@ -75,6 +75,6 @@ def test_table1_fpm_and_sph_side_by_side_and_front_history(tmp_path):
 
 # measured RMS of Z (our SR) against each series, Z ≤ 4.5, T = √2 t*: the references are n² = 2 columns
 # (twice as high as wide), so ours leads early (T < 2) and trails later, as a square column should.
-# SPH: 0.211, 0.212, 0.074, 0.224.
-FRONT_RMS_FPM = {"MM1952_n2eq2_a1.125in": 0.204, "MM1952_n2eq2_a2.25in": 0.196, "KO1996_via_pysph": 0.072,
-                 "KO1996_via_dualsphysics": 0.209}
+# SPH: 0.227, 0.234, 0.079, 0.250.
+FRONT_RMS_FPM = {"MM1952_n2eq2_a1.125in": 0.199, "MM1952_n2eq2_a2.25in": 0.200, "KO1996_via_pysph": 0.085,
+                 "KO1996_via_dualsphysics": 0.198}
