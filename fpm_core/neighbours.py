@@ -92,7 +92,8 @@ def _grid(x, radius_max, lo_p, length):
 
 
 @njit(cache=True)
-def _sort_into_cells(x, origin, size, ncell):
+def _sort_into_cells(x, origin, size, ncell, lead):
+    """Stable counting sort into cells (a cell's particles in index order); cell_lead[c] ends cell c's j < lead."""
     n, dim = x.shape
     coord = np.zeros((n, 3), dtype=np.int64)
     cell = np.empty(n, dtype=np.int64)
@@ -109,34 +110,24 @@ def _sort_into_cells(x, origin, size, ncell):
         cell_start[c + 1] += cell_start[c]
     fill = cell_start[:-1].copy()
     order = np.empty(n, dtype=np.int64)
-    for i in range(n):
+    for i in range(lead):
         order[fill[cell[i]]] = i
         fill[cell[i]] += 1
-    return coord, cell_start, order
-
-
-@njit(cache=True)
-def _axis_offsets(ncell, length, dim):
-    """Neighbour-cell offsets per axis without duplicates when a periodic axis has < 3 cells."""
-    offs = np.zeros((3, 3), dtype=np.int64)
-    nof = np.ones(3, dtype=np.int64)
-    for a in range(dim):
-        if length[a] > 0.0 and ncell[a] < 3:
-            nof[a] = ncell[a]
-            for k in range(ncell[a]):
-                offs[a, k] = k
-        else:
-            nof[a] = 3
-            offs[a, 0], offs[a, 1], offs[a, 2] = -1, 0, 1
-    return offs, nof
+    cell_lead = fill.copy()
+    for i in range(lead, n):
+        order[fill[cell[i]]] = i
+        fill[cell[i]] += 1
+    return coord, cell_start, cell_lead, order
 
 
 @njit(cache=True, inline="always")
-def _neighbour_cell(c, nc, length, fold):
-    """Cell index along one axis, the periodic image shift of its particles, and whether it exists."""
+def _neighbour_cell(c, nc, length):
+    """Cell index along one axis, the periodic image shift of its particles, and whether it exists.
+
+    On a periodic axis of fewer than 3 cells a cell is visited more than once, with different
+    shifts: the distance test keeps the one image inside the radius (below half the length).
+    """
     if length > 0.0:
-        if fold:  # < 3 cells: the image is chosen per pair (minimum image)
-            return c % nc, 0.0, True
         if c < 0:
             return c + nc, -length, True
         if c >= nc:
@@ -146,67 +137,73 @@ def _neighbour_cell(c, nc, length, fold):
 
 
 @njit(cache=True, parallel=True)
-def _scan(x, xs, radius, length, coord, cell_start, order, ncell, offs, nof, start, index, fill):
+def _scan(x3, xs3, radius, length3, reach, coord, cell_start, cell_lead, order, ncell, lead, start, index, fill):
     """Count (fill=False) or write (fill=True) the neighbours of every particle.
 
-    xs holds the positions in cell order, so a cell's candidates are read contiguously; a
-    periodic neighbour cell shifts its candidates by ±length (the minimum image for every
-    pair inside the radius, which is below a cell), except on axes of fewer than 3 cells.
+    x3 holds the positions padded to three axes (zeros), xs3 the same in cell order, so a
+    cell's candidates are read contiguously; a periodic neighbour cell shifts its candidates
+    by ±length (the minimum image for every pair inside the radius). Particles i >= lead
+    read only the candidates j < lead of each cell (a prefix: cells are sorted stably).
+    Both passes test without branching on the outcome: the count adds the test, the fill
+    writes every candidate at the next free slot and advances on a hit, stopping at the
+    row's count, so a row never writes past its end.
     """
-    n, dim = x.shape
-    fold = np.zeros(3, dtype=np.bool_)
-    for a in range(dim):
-        fold[a] = length[a] > 0.0 and ncell[a] < 3
+    n = x3.shape[0]
     counts = np.zeros(n, dtype=np.int64)
     for i in prange(n):
+        total = start[i + 1] - start[i] if fill else 0
+        if fill and total == 0:
+            continue
         r2max = radius[i] * radius[i]
-        k = start[i] if fill else 0
+        px, py, pz = x3[i, 0], x3[i, 1], x3[i, 2]
+        restricted = i >= lead
+        k = start[i]
         c = 0
-        for oz in range(nof[2]):
-            cz, sz, okz = _neighbour_cell(coord[i, 2] + offs[2, oz], ncell[2], length[2], fold[2])
-            if not okz:
-                continue
-            for oy in range(nof[1]):
-                cy, sy, oky = _neighbour_cell(coord[i, 1] + offs[1, oy], ncell[1], length[1], fold[1])
-                if not oky:
-                    continue
-                for ox in range(nof[0]):
-                    cx, sx, okx = _neighbour_cell(coord[i, 0] + offs[0, ox], ncell[0], length[0], fold[0])
-                    if not okx:
+        for gz in range(coord[i, 2] - reach[2], coord[i, 2] + reach[2] + 1):
+            cz, sz, okz = _neighbour_cell(gz, ncell[2], length3[2])
+            for gy in range(coord[i, 1] - reach[1], coord[i, 1] + reach[1] + 1):
+                cy, sy, oky = _neighbour_cell(gy, ncell[1], length3[1])
+                for gx in range(coord[i, 0] - reach[0], coord[i, 0] + reach[0] + 1):
+                    cx, sx, okx = _neighbour_cell(gx, ncell[0], length3[0])
+                    if not (okx and oky and okz) or (fill and c == total):
                         continue
                     cid = cx + ncell[0] * (cy + ncell[1] * cz)
-                    for s in range(cell_start[cid], cell_start[cid + 1]):
-                        r2 = 0.0
-                        for a in range(dim):
-                            shift = sx if a == 0 else (sy if a == 1 else sz)
-                            d = xs[s, a] + shift - x[i, a]
-                            if fold[a]:
-                                d -= length[a] * np.floor(d / length[a] + 0.5)
-                            r2 += d * d
-                        if r2 < r2max:
-                            j = order[s]
-                            if j != i:
-                                if fill:
-                                    index[k + c] = j
-                                c += 1
+                    for s in range(cell_start[cid], cell_lead[cid] if restricted else cell_start[cid + 1]):
+                        d0 = xs3[s, 0] + sx - px
+                        d1 = xs3[s, 1] + sy - py
+                        d2 = xs3[s, 2] + sz - pz
+                        j = order[s]
+                        hit = (d0 * d0 + d1 * d1 + d2 * d2 < r2max) & (j != i)
+                        if fill:
+                            index[k + c] = j
+                        c += hit
+                        if fill and c == total:
+                            break
         counts[i] = c
     return counts
 
 
 @njit(cache=True)
-def _build(x, radius, lo_p, length):
+def _build(x, radius, lo_p, length, lead):
+    """The gather list (start, index) of positions x; particles i >= lead list only neighbours j < lead."""
     origin, size, ncell = _grid(x, radius.max(), lo_p, length)
-    coord, cell_start, order = _sort_into_cells(x, origin, size, ncell)
-    offs, nof = _axis_offsets(ncell, length, x.shape[1])
-    n = x.shape[0]
+    coord, cell_start, cell_lead, order = _sort_into_cells(x, origin, size, ncell, lead)
+    n, dim = x.shape
+    x3 = np.zeros((n, 3))
+    x3[:, :dim] = x
+    xs3 = x3[order]
+    length3 = np.zeros(3)
+    length3[:dim] = length
+    reach = np.zeros(3, dtype=np.int64)
+    reach[:dim] = 1
     empty = np.zeros(0, dtype=np.int32)
     start = np.zeros(n + 1, dtype=np.int64)
-    xs = x[order]
-    counts = _scan(x, xs, radius, length, coord, cell_start, order, ncell, offs, nof, start, empty, False)
+    counts = _scan(x3, xs3, radius, length3, reach, coord, cell_start, cell_lead, order, ncell, lead, start, empty,
+                   False)
     for i in range(n):
         start[i + 1] = start[i] + counts[i]
     index = np.empty(start[n], dtype=np.int32)
-    _scan(x, xs, radius, length, coord, cell_start, order, ncell, offs, nof, start, index, True)
+    _scan(x3, xs3, radius, length3, reach, coord, cell_start, cell_lead, order, ncell, lead, start, index, True)
     return start, index
 
 
@@ -235,5 +232,5 @@ def find_neighbours(x, radius, periodic=None) -> Neighbours:
     periodic_axes = box.length > 0
     if np.any(2.0 * radius.max() >= box.length[periodic_axes]):
         raise ValueError("search radius must be below half the periodic length (minimum image)")
-    start, index = _build(box.wrap(x), radius, box.lo, box.length)
+    start, index = _build(box.wrap(x), radius, box.lo, box.length, x.shape[0])
     return Neighbours(start, index)

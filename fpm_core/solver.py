@@ -141,6 +141,8 @@ class FlowSolver:
         self.nested = self.mu > 0.0 and self.blend < 1.0  # the nested viscous term (Eq. 21) is computed
         # gradients at the walls feed only the strain rate there (the nested viscous operator)
         self._gradient_rows = n if self.nested else nf
+        # wall particles list only fluid neighbours (wall pressure, Shepard weights) unless gradients are taken there
+        self._listed_for_walls = self._gradient_rows
         self._moved = np.zeros((nf, 2))  # displacement since the neighbour list was built
         self._max_moved2 = np.inf  # its largest |·|²; inf: no list yet
         self.rebuilds = 0
@@ -154,7 +156,8 @@ class FlowSolver:
     def _neighbours(self, x):
         """The Verlet list: radius (2 + SKIN) h, rebuilt once a particle has moved SKIN·h/2."""
         if self._max_moved2 > (0.5 * SKIN * self.h.min()) ** 2:
-            self.start, self.index = _build(x, self.search_radius, self.box.lo, self.box.length)
+            self.start, self.index = _build(x, self.search_radius, self.box.lo, self.box.length,
+                                            self._listed_for_walls)
             self.weight = np.empty(self.index.size)
             self.active = np.empty(self.index.size, dtype=self.index.dtype)  # pairs inside the support
             self.active_end = np.empty(self.scene.count, dtype=np.int64)

@@ -20,7 +20,7 @@ def laplacian(x, vol, h, f):
     """Σ_j λ_ij (f_j − f_i) with the Numba weights."""
     n = len(x)
     hh = np.full(n, h)
-    start, index = _build(x, SUPPORT * hh, np.zeros(2), np.zeros(2))
+    start, index = _build(x, SUPPORT * hh, np.zeros(2), np.zeros(2), n)
     w = np.empty(index.size)
     _laplacian_weights(x, vol, hh, np.zeros(2), start, start[1:], index, kernel_id("cubic_spline"), n, w)
     owner = np.repeat(np.arange(n), np.diff(start))

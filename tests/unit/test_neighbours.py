@@ -6,6 +6,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from fpm_core import find_neighbours, naive
+from fpm_core.neighbours import Box, _build
 
 
 def _assert_same(x, radius, periodic):
@@ -61,3 +62,16 @@ def test_bad_input():
         find_neighbours(np.array([[0.0, np.nan]]), 0.1)
     with pytest.raises(ValueError, match="half the periodic length"):
         find_neighbours(np.zeros((3, 1)), 0.6, [(0.0, 1.0)])
+
+
+@pytest.mark.parametrize("periodic", [None, [(0.0, 1.0), None]])
+def test_rows_past_lead_list_only_leading_neighbours_in_the_same_order(rng, periodic):
+    x = rng.random((300, 2))
+    radius = np.full(300, 0.12)
+    box = Box.from_periodic(periodic, 2)
+    full_start, full_index = _build(x, radius, box.lo, box.length, 300)
+    start, index = _build(x, radius, box.lo, box.length, 200)
+    for i in range(300):
+        row = full_index[full_start[i]:full_start[i + 1]]
+        expected = row if i < 200 else row[row < 200]
+        np.testing.assert_array_equal(index[start[i]:start[i + 1]], expected)

@@ -25,7 +25,7 @@ def test_first_and_viscous_passes_equal_gradients_then_eq20(viscous):
     vol, h = np.full(n, 1.0 / n), np.full(n, 1.6 / np.sqrt(n))
     fields = rng.normal(size=(n, 3))
     # the solver's weights (tested in test_solver_operators); only the passes are under test here
-    start, index = _build(x, (SUPPORT + 0.3) * h, np.zeros(2), np.zeros(2))
+    start, index = _build(x, (SUPPORT + 0.3) * h, np.zeros(2), np.zeros(2), n)
     p = index.size
     weight, active, gw = np.empty(p), np.empty(p, np.int32), np.empty((p, 2))
     end, cond, status, cov = np.empty(n, np.int64), np.ones(n), np.zeros(n, np.int8), np.ones(n)

@@ -16,7 +16,7 @@ def solver_gradients(x, vol, h, f, method, kernel, periodic, skin):
     n = len(x)
     box = Box.from_periodic(periodic, 2)
     x = box.wrap(x)
-    start, index = _build(x, (SUPPORT + skin) * h, box.lo, box.length)
+    start, index = _build(x, (SUPPORT + skin) * h, box.lo, box.length, n)
     p = index.size
     weight, active, grad_weight = np.empty(p), np.empty(p, np.int32), np.empty((p, 2))
     end, cond, status, coverage = np.empty(n, np.int64), np.empty(n), np.empty(n, np.int8), np.empty(n)
@@ -86,7 +86,7 @@ def test_rows_without_operator_get_the_same_weights_and_no_pairs():
     n = 120
     x, vol = rng.random((n, 2)), np.full(n, 1.0 / n)
     h = np.full(n, 1.8 / np.sqrt(n))
-    start, index = _build(x, (SUPPORT + 0.2) * h, np.zeros(2), np.zeros(2))
+    start, index = _build(x, (SUPPORT + 0.2) * h, np.zeros(2), np.zeros(2), n)
     p = index.size
 
     def weights(operator_rows):
