@@ -241,7 +241,7 @@ def _fpm_gradient_rows_2d(a, hi, max_cond, cmat):
 
 @njit(cache=True, parallel=True)
 def _gradient_weights_2d(x, vol, h, length, start, index, kernel, method, max_cond, weight_from, operator_rows,
-                         weight, active, grad_weight, end, cond, status, coverage):
+                         weight, active, grad_weight, dw_r, end, cond, status, coverage):
     """Per-pair gradient weights of the chosen method in 2D, for solvers that need only gradients.
 
     With the difference form every method's gradient is ∇f_i = Σ_j g_ij (f_j − f_i), where
@@ -258,11 +258,14 @@ def _gradient_weights_2d(x, vol, h, length, start, index, kernel, method, max_co
     and the pairs inside the support are packed into active[start[i]:end[i]] with their g_ij
     in grad_weight, in list order, so sums over them add the same terms in the same order as
     sums over the whole list (about 12 instead of 20 pairs per particle on a lattice).
+    If dw_r has P entries it gets W'(r_ij)/r_ij (0 at r = 0) at the same places as grad_weight,
+    for the pair terms that need the kernel gradient (x_i − x_j) W'/r (passes._pair_pass).
     """
     n = x.shape[0]
     lx, ly = length[0], length[1]
     inv_lx = 1.0 / lx if lx > 0.0 else 0.0
     inv_ly = 1.0 / ly if ly > 0.0 else 0.0
+    keep_dw_r = dw_r.shape[0] > 0
     nchunks = (n + _CHUNK - 1) // _CHUNK
     for ch in prange(nchunks):
         a, s, inv, work = np.empty((3, 3)), np.empty((3, 3)), np.empty((3, 3)), np.empty((3, 3))
@@ -300,13 +303,16 @@ def _gradient_weights_2d(x, vol, h, length, start, index, kernel, method, max_co
                 r = np.sqrt(r2)
                 w, dw = _w_and_dw(kernel, 2, r * inv_h, norm, inv_h)
                 p0 = w * vol[j]
-                gv = -dw * vol[j] / r if r > 0.0 else 0.0
+                f = dw / r if r > 0.0 else 0.0
+                gv = -f * vol[j]
                 p1, p2 = gv * dx, gv * dy
                 if i >= weight_from:
                     weight[k] = p0
                 row = k_out - lo
                 phi[row, 0], phi[row, 1], phi[row, 2] = p0, p1, p2
                 active[k_out] = j
+                if keep_dw_r:
+                    dw_r[k_out] = f
                 k_out += 1
                 a00 += p0
                 a01 += p0 * dx

@@ -8,7 +8,15 @@ import numpy as np
 from numba import njit, prange
 
 from .operators import _gradient_at
-from .physics import _continuity_at, _momentum_at
+from .physics import (
+    _artificial_viscosity_pair,
+    _continuity_at,
+    _density_diffusion_pair,
+    _minimum_image,
+    _momentum_at,
+    _repulsive_pair,
+    _sph_pressure_pair,
+)
 
 
 @njit(cache=True, parallel=True)
@@ -32,6 +40,55 @@ def _viscous_pass(eps, start, end, active, grad_weight, rho, grad, mu, body_forc
     for i in prange(fluid_count):
         _gradient_at(i, eps, start, end, active, grad_weight, grad_eps)
         _momentum_at(i, rho, grad_p, grad_eps, mu, body_force, True, dv)
+
+
+@njit(cache=True, parallel=True)
+def _pair_pass(x, v, length, start, end, active, dw_r, p, rho, volume, h, c, body_force, fluid_count, symmetric, delta,
+               alpha, strength, cutoff, n1, n2, surface, grad_p, drho, dv):
+    """The pair terms a spec declares, in one sweep over each fluid particle's active pairs (2D).
+
+    symmetric: Monaghan's ∇p (physics.sph_symmetric_pressure_gradient) into grad_p, then Eq. 20b
+    into dv; delta > 0: δ-SPH into drho (physics.density_diffusion); strength > 0: the wall force
+    (physics.repulsive_force); alpha > 0: artificial viscosity (physics.artificial_viscosity), both
+    added to dv; last, ρ̇ = 0 where surface. W'/r of every pair comes from the weights (dw_r), so
+    a pair's distance and kernel are evaluated once per step.
+    """
+    no_eps = np.empty((0, 1, 1))
+    for i in prange(fluid_count):
+        h_i, rho_i = h[i], rho[i]
+        p_rho2 = p[i] / (rho_i * rho_i)
+        gpx = gpy = fx = fy = diffusion = 0.0
+        for k in range(start[i], end[i]):
+            j = active[k]
+            dx = _minimum_image(x[i, 0] - x[j, 0], length[0])
+            dy = _minimum_image(x[i, 1] - x[j, 1], length[1])
+            r2 = dx * dx + dy * dy
+            f = 0.0  # the pair's share of dv_i, along x_i − x_j
+            if symmetric:
+                g = _sph_pressure_pair(rho_i, rho[j], volume[j], p_rho2, p[j], dw_r[k])
+                gpx += g * dx
+                gpy += g * dy
+            # selects, not branches, on the pair's kind and approach (unpredictable in a splash)
+            if delta > 0.0:
+                term = _density_diffusion_pair(rho_i, rho[j], volume[j], dw_r[k])
+                diffusion += term if j < fluid_count else 0.0
+            if strength > 0.0 and j >= fluid_count:
+                f += _repulsive_pair(r2, strength, cutoff, n1, n2)
+            if alpha > 0.0:
+                vx = (v[i, 0] - v[j, 0]) * dx + (v[i, 1] - v[j, 1]) * dy
+                term = _artificial_viscosity_pair(vx, r2, rho_i, rho[j], volume[j], h_i, c, alpha, dw_r[k])
+                f -= term if vx < 0.0 else 0.0  # r = 0: W'/r = 0
+            fx += f * dx
+            fy += f * dy
+        if symmetric:
+            grad_p[i, 0], grad_p[i, 1] = gpx, gpy
+            _momentum_at(i, rho, grad_p, no_eps, 0.0, body_force, False, dv)
+        dv[i, 0] += fx
+        dv[i, 1] += fy
+        if delta > 0.0:
+            drho[i] += delta * h_i * c * diffusion
+        if surface[i]:
+            drho[i] = 0.0
 
 
 @njit(cache=True)

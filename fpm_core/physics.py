@@ -148,6 +148,21 @@ def momentum(rho, grad_p, grad_eps, mu, body_force, fluid_count, out):
         _momentum_at(i, rho, grad_p, grad_eps, mu, body_force, viscous, out)
 
 
+@njit(cache=True, inline="always")
+def _dw_over_r(r2, kernel, dim, a, inv_h):
+    """W'(r)/r at r² = r2 with a = _normalisation(kernel, dim, h_i): ∇_i W_ij = (x_i − x_j) W'/r; 0 at r = 0."""
+    if r2 == 0.0:
+        return 0.0
+    r = math.sqrt(r2)
+    return _w_and_dw(kernel, dim, r * inv_h, a, inv_h)[1] / r
+
+
+@njit(cache=True, inline="always")
+def _sph_pressure_pair(rho_i, rho_j, vol_j, p_rho2_i, p_j, dw_r):
+    """Monaghan (1994) pair factor: ∇p_i += f (x_i − x_j), f = ρ_i ρ_j ΔV_j (p_i/ρ_i² + p_j/ρ_j²) W'/r (p_rho2_i = p_i/ρ_i²)."""
+    return rho_i * rho_j * vol_j * (p_rho2_i + p_j / (rho_j * rho_j)) * dw_r
+
+
 @njit(cache=True, parallel=True)
 def sph_symmetric_pressure_gradient(x, length, start, end, index, p, rho, volume, h, kernel, fluid_count, out):
     """Monaghan (1994): ∇p_i/ρ_i = Σ_j m_j (p_i/ρ_i² + p_j/ρ_j²) ∇_i W_ij, written as ∇p_i into ``out``."""
@@ -155,19 +170,24 @@ def sph_symmetric_pressure_gradient(x, length, start, end, index, p, rho, volume
     for i in prange(fluid_count):
         a = _normalisation(kernel, dim, h[i])
         inv_h = 1.0 / h[i]
-        pi = p[i] / (rho[i] * rho[i])
+        p_rho2 = p[i] / (rho[i] * rho[i])
         for q in range(dim):
             out[i, q] = 0.0
         for k in range(start[i], end[i]):
             j = index[k]
-            r2 = _distance2(x, i, j, length)
-            if r2 == 0.0:
-                continue
-            r = math.sqrt(r2)
-            dw = _w_and_dw(kernel, dim, r * inv_h, a, inv_h)[1]
-            f = rho[i] * rho[j] * volume[j] * (pi + p[j] / (rho[j] * rho[j])) * dw / r
+            dw_r = _dw_over_r(_distance2(x, i, j, length), kernel, dim, a, inv_h)
+            f = _sph_pressure_pair(rho[i], rho[j], volume[j], p_rho2, p[j], dw_r)
             for q in range(dim):
                 out[i, q] += f * _minimum_image(x[i, q] - x[j, q], length[q])
+
+
+@njit(cache=True, inline="always")
+def _repulsive_pair(r2, strength, cutoff, n1, n2):
+    """Section 5.1 pair factor: f_i += D [(r0/r)^n1 − (r0/r)^n2] / r² (x_i − x_j), for 0 < r < r0 (else 0)."""
+    if r2 >= cutoff * cutoff or r2 == 0.0:
+        return 0.0
+    q = cutoff / math.sqrt(r2)
+    return strength * (q**n1 - q**n2) / r2
 
 
 @njit(cache=True, parallel=True)
@@ -179,11 +199,9 @@ def repulsive_force(x, length, start, end, index, fluid_count, strength, cutoff,
             j = index[k]
             if j < fluid_count:
                 continue
-            r2 = _distance2(x, i, j, length)
-            if r2 >= cutoff * cutoff or r2 == 0.0:
+            mag = _repulsive_pair(_distance2(x, i, j, length), strength, cutoff, n1, n2)
+            if mag == 0.0:
                 continue
-            q = cutoff / math.sqrt(r2)
-            mag = strength * (q**n1 - q**n2) / r2
             for a in range(dim):
                 d = _minimum_image(x[i, a] - x[j, a], length[a])
                 out[i, a] += mag * d
@@ -215,6 +233,12 @@ def wall_pressure(x, length, start, index, weight, fluid_count, p, rho, body_for
         p[w] = num / den if den > 0.0 else p_empty
 
 
+@njit(cache=True, inline="always")
+def _density_diffusion_pair(rho_i, rho_j, vol_j, dw_r):
+    """δ-SPH pair term 2(ρ_j − ρ_i) (x_j − x_i)·∇_i W_ij / r² ΔV_j = −2(ρ_j − ρ_i) W'/r ΔV_j (Molteni & Colagrossi 2009)."""
+    return -2.0 * (rho_j - rho_i) * dw_r * vol_j
+
+
 @njit(cache=True, parallel=True)
 def density_diffusion(x, length, start, end, index, rho, volume, h, kernel, c, delta, fluid_count, out):
     """δ-SPH: Dρ_i/Dt += δ h c Σ_j 2(ρ_j − ρ_i) (x_j − x_i)·∇_i W_ij / r² ΔV_j over fluid j (Molteni & Colagrossi 2009)."""
@@ -225,16 +249,17 @@ def density_diffusion(x, length, start, end, index, rho, volume, h, kernel, c, d
         acc = 0.0
         for k in range(start[i], end[i]):
             j = index[k]
-            if j >= fluid_count:
-                continue
-            r2 = _distance2(x, i, j, length)
-            if r2 == 0.0:
-                continue
-            r = math.sqrt(r2)
-            dw = _w_and_dw(kernel, dim, r * inv_h, a, inv_h)[1]
-            # (x_j − x_i)·∇_i W_ij = (x_j − x_i)·W' (x_i − x_j)/r = −W' r
-            acc += 2.0 * (rho[j] - rho[i]) * (-dw * r) / r2 * volume[j]
+            if j < fluid_count:
+                dw_r = _dw_over_r(_distance2(x, i, j, length), kernel, dim, a, inv_h)
+                acc += _density_diffusion_pair(rho[i], rho[j], volume[j], dw_r)
         out[i] += delta * h[i] * c * acc
+
+
+@njit(cache=True, inline="always")
+def _artificial_viscosity_pair(vx, r2, rho_i, rho_j, vol_j, h_i, c, alpha, dw_r):
+    """Monaghan (1992) pair factor of an approaching pair (v_ij·x_ij = vx < 0): Dv_i/Dt −= m_j Π_ij W'/r (x_i − x_j)."""
+    pi_ij = -alpha * c * h_i * vx / (0.5 * (rho_i + rho_j) * (r2 + 0.01 * h_i * h_i))
+    return rho_j * vol_j * pi_ij * dw_r
 
 
 @njit(cache=True, parallel=True)
@@ -244,7 +269,6 @@ def artificial_viscosity(x, v, length, start, end, index, rho, volume, h, kernel
     for i in prange(fluid_count):
         a = _normalisation(kernel, dim, h[i])
         inv_h = 1.0 / h[i]
-        hi = h[i]
         for k in range(start[i], end[i]):
             j = index[k]
             r2 = 0.0
@@ -255,12 +279,10 @@ def artificial_viscosity(x, v, length, start, end, index, rho, volume, h, kernel
                 vx += (v[i, q] - v[j, q]) * d
             if vx >= 0.0 or r2 == 0.0:
                 continue
-            r = math.sqrt(r2)
-            dw = _w_and_dw(kernel, dim, r * inv_h, a, inv_h)[1]
-            mass_j = rho[j] * volume[j]
-            pi_ij = -alpha * c * hi * vx / (0.5 * (rho[i] + rho[j]) * (r2 + 0.01 * hi * hi))
+            f = _artificial_viscosity_pair(vx, r2, rho[i], rho[j], volume[j], h[i], c, alpha,
+                                           _dw_over_r(r2, kernel, dim, a, inv_h))
             for q in range(dim):
-                out[i, q] -= mass_j * pi_ij * dw * _minimum_image(x[i, q] - x[j, q], length[q]) / r
+                out[i, q] -= f * _minimum_image(x[i, q] - x[j, q], length[q])
 
 
 @njit(cache=True, parallel=True)

@@ -20,18 +20,14 @@ from .kernels import SUPPORT, kernel_id, kernel_value
 from .neighbours import Box, _build
 from .operators import DEFAULT_MAX_CONDITION, _gradient_weights_2d, _laplacian_weights, method_id
 from .output import Result, ResultWriter
-from .passes import _drift, _first_pass, _state_ok, _viscous_pass
+from .passes import _drift, _first_pass, _pair_pass, _state_ok, _viscous_pass
 from .physics import (
-    artificial_viscosity,
     convection,
-    density_diffusion,
     direct_viscous,
     free_surface_scan,
-    momentum,
     particle_shift,
     pressure_linear,
     pressure_tait,
-    repulsive_force,
     shepard_density,
     sph_symmetric_pressure_gradient,
     strain_rate,
@@ -143,6 +139,16 @@ class FlowSolver:
         self._gradient_rows = n if self.nested else nf
         # wall particles list only fluid neighbours (wall pressure, Shepard weights) unless gradients are taken there
         self._listed_for_walls = self._gradient_rows
+        stab = spec.stabilisers
+        # the symmetric SPH ∇p feeds the nested viscous pass, so then it is formed before it, alone
+        self._symmetric = spec.discretisation.sph_pressure == "symmetric"
+        self._pair_symmetric = self._symmetric and not self.nested
+        self._delta = stab.delta_sph.delta if stab.delta_sph is not None else 0.0
+        self._alpha = stab.artificial_viscosity.alpha if stab.artificial_viscosity is not None else 0.0
+        wf = spec.wall_force
+        self._wall_force = (wf.strength, wf.cutoff, wf.n1, wf.n2) if wf is not None else (0.0, 0.0, 0, 0)
+        self._pairs_need_kernel = self._pair_symmetric or self._delta > 0.0 or self._alpha > 0.0
+        self._pair_terms = self._pairs_need_kernel or wf is not None or spec.free_surface is not None
         self._moved = np.zeros((nf, 2))  # displacement since the neighbour list was built
         self._max_moved2 = np.inf  # its largest |·|²; inf: no list yet
         self.rebuilds = 0
@@ -162,6 +168,7 @@ class FlowSolver:
             self.active = np.empty(self.index.size, dtype=self.index.dtype)  # pairs inside the support
             self.active_end = np.empty(self.scene.count, dtype=np.int64)
             self.grad_weight = np.empty((self.index.size, 2))
+            self.dw_r = np.empty(self.index.size if self._pairs_need_kernel else 0)
             self.laplacian_weight = np.empty(self.index.size if self.blend > 0.0 else 0)
             self._moved[:] = 0.0
             self._max_moved2 = 0.0
@@ -191,7 +198,7 @@ class FlowSolver:
             self._neighbours(x)
             _gradient_weights_2d(x, self.volume, self.h, self.box.length, self.start, self.index, self.kernel,
                                  self.method, DEFAULT_MAX_CONDITION, self._weights_from, self._gradient_rows,
-                                 self.weight, self.active, self.grad_weight,
+                                 self.weight, self.active, self.grad_weight, self.dw_r,
                                  self.active_end, self.condition, self.status, self.coverage)
             if self.blend > 0.0:
                 _laplacian_weights(x, self.volume, self.h, self.box.length, self.start, self.active_end, self.active,
@@ -214,33 +221,23 @@ class FlowSolver:
         self.fields1[:, 2] = self.p
         if self.eulerian:
             self.fields1[:, 3] = rho
-        symmetric = spec.discretisation.sph_pressure == "symmetric"  # overrides ∇p before Eq. 20b
+        # the symmetric ∇p (Monaghan 1994) replaces the difference form before Eq. 20b
         _first_pass(self.fields1, start, end, active, self.grad_weight, rho, self.body_force, nf, self._gradient_rows,
-                    not (self.nested or symmetric), self.grad1, self.drho, self.dv)
+                    not (self.nested or self._symmetric), self.grad1, self.drho, self.dv)
         grad_v, grad_p = self.grad1[:, :2], self.grad1[:, 2]
-        if symmetric:
+        if self._symmetric and self.nested:
             sph_symmetric_pressure_gradient(x, self.box.length, start, end, active, self.p, rho, self.volume, self.h,
                                             self.kernel, nf, grad_p)
-            if not self.nested:
-                momentum(rho, grad_p, self.grad_eps, 0.0, self.body_force, nf, self.dv)
-        stab = spec.stabilisers
-        if stab.delta_sph is not None:
-            density_diffusion(x, self.box.length, start, end, active, rho, self.volume, self.h, self.kernel, self.c,
-                              stab.delta_sph.delta, nf, self.drho)
-        if spec.free_surface is not None:  # ρ stays at the ρ0 of p = p(ρ0) on the surface
-            self.drho[self.surface] = 0.0
         if self.nested:  # Eq. 21, the share (1 − blend) of the viscous term
             strain_rate(grad_v, self.eps)
             _viscous_pass(self.eps, start, end, active, self.grad_weight, rho, self.grad1, (1.0 - self.blend) * self.mu,
                           self.body_force, nf, self.grad_eps, self.dv)
+        if self._pair_terms:  # stabilisers, wall force, and ρ̇ = 0 on the free surface (ρ stays at the ρ0 of p(ρ0))
+            _pair_pass(x, v, self.box.length, start, end, active, self.dw_r, self.p, rho, self.volume, self.h, self.c,
+                       self.body_force, nf, self._pair_symmetric, self._delta, self._alpha, *self._wall_force,
+                       self.surface, grad_p, self.drho, self.dv)
         if self.blend > 0.0:
             direct_viscous(rho, v, start, end, active, self.laplacian_weight, self.blend * self.mu, nf, self.dv)
-        if spec.wall_force is not None:
-            wf = spec.wall_force
-            repulsive_force(x, self.box.length, start, end, active, nf, wf.strength, wf.cutoff, wf.n1, wf.n2, self.dv)
-        if stab.artificial_viscosity is not None:
-            artificial_viscosity(x, v, self.box.length, start, end, active, rho, self.volume, self.h, self.kernel,
-                                 self.c, stab.artificial_viscosity.alpha, nf, self.dv)
         if self.eulerian:
             convection(v, self.grad1, nf, self.drho, self.dv)
         return self.drho, self.dv

@@ -7,7 +7,8 @@ from fpm_core import physics
 from fpm_core.kernels import SUPPORT
 from fpm_core.neighbours import Box, _build
 from fpm_core.operators import DEFAULT_MAX_CONDITION, _gradient_at, _gradient_weights_2d
-from fpm_core.passes import _drift, _first_pass, _state_ok, _viscous_pass
+from fpm_core.kernels import kernel_derivative
+from fpm_core.passes import _drift, _first_pass, _pair_pass, _state_ok, _viscous_pass
 
 
 def unfused_gradients(f, start, end, active, grad_weight, rows):
@@ -30,7 +31,7 @@ def test_first_and_viscous_passes_equal_gradients_then_eq20(viscous):
     weight, active, gw = np.empty(p), np.empty(p, np.int32), np.empty((p, 2))
     end, cond, status, cov = np.empty(n, np.int64), np.ones(n), np.zeros(n, np.int8), np.ones(n)
     _gradient_weights_2d(x, vol, h, np.zeros(2), start, index, 0, 2, DEFAULT_MAX_CONDITION, nf, n, weight, active,
-                         gw, end, cond, status, cov)
+                         gw, np.empty(0), end, cond, status, cov)
     rho = 1000.0 + rng.normal(size=n)
     body, mu = np.array([0.3, -9.81]), 1e-3 if viscous else 0.0
     grad, drho, dv = np.empty((n, 3, 2)), np.empty(nf), np.empty((nf, 2))
@@ -52,6 +53,60 @@ def test_first_and_viscous_passes_equal_gradients_then_eq20(viscous):
     else:
         physics.momentum(rho, ref_grad[:, 2], np.zeros((0, 3, 2)), 0.0, body, nf, ref_dv)
     np.testing.assert_array_equal(dv, ref_dv)
+
+
+def _fluid_and_wall(rng, n=60, nf=45):
+    """Random fluid above a row of wall particles, with the solver's weights (W'/r kept)."""
+    x = np.vstack([rng.random((nf, 2)) * [1.0, 0.8] + [0.0, 0.05], np.column_stack([np.linspace(0, 1, n - nf),
+                                                                                    np.zeros(n - nf)])])
+    vol, h = np.full(n, 1.0 / n), np.full(n, 1.6 / np.sqrt(n))
+    start, index = _build(x, (SUPPORT + 0.3) * h, np.zeros(2), np.zeros(2), nf)
+    p = index.size
+    weight, active, gw, dw_r = np.empty(p), np.empty(p, np.int32), np.empty((p, 2)), np.empty(p)
+    end, cond, status, cov = np.empty(n, np.int64), np.ones(n), np.zeros(n, np.int8), np.ones(n)
+    _gradient_weights_2d(x, vol, h, np.zeros(2), start, index, 0, 2, DEFAULT_MAX_CONDITION, nf, nf, weight, active,
+                         gw, dw_r, end, cond, status, cov)
+    return x, vol, h, start, end, active, dw_r
+
+
+def test_weights_keep_the_kernel_derivative_over_r_of_each_active_pair():
+    x, vol, h, start, end, active, dw_r = _fluid_and_wall(np.random.default_rng(3))
+    for i in range(45):
+        j = active[start[i]:end[i]]
+        r = np.linalg.norm(x[j] - x[i], axis=1)
+        expected = kernel_derivative(r, h[i], 2) / r  # q = r/h here, r·(1/h) there: W' → 0 at the rim
+        np.testing.assert_allclose(dw_r[start[i]:end[i]], expected, rtol=1e-12, atol=1e-14 * np.abs(expected).max())
+
+
+@pytest.mark.parametrize("symmetric, delta, alpha, strength", [(False, 0.1, 0.2, 3.0), (True, 0.1, 0.2, 3.0),
+                                                               (False, 0.0, 0.0, 0.0)])
+def test_pair_pass_equals_the_separate_physics_functions(symmetric, delta, alpha, strength):
+    rng = np.random.default_rng(11)
+    x, vol, h, start, end, active, dw_r = _fluid_and_wall(rng)
+    n, nf, length, c, body = len(x), 45, np.zeros(2), 30.0, np.array([0.0, -9.81])
+    cutoff, n1, n2 = 0.1, 12, 4
+    rho = 1000.0 + 5.0 * rng.normal(size=n)
+    p, v = 1e4 * rng.random(n), rng.normal(size=(n, 2))
+    surface = rng.random(nf) < 0.3
+    drho, dv, grad_p = rng.normal(size=nf), rng.normal(size=(nf, 2)), np.zeros((nf, 2))
+    ref_drho, ref_dv, ref_grad_p = drho.copy(), dv.copy(), np.zeros((nf, 2))
+    if symmetric:
+        physics.sph_symmetric_pressure_gradient(x, length, start, end, active, p, rho, vol, h, 0, nf, ref_grad_p)
+        physics.momentum(rho, ref_grad_p, np.zeros((0, 3, 2)), 0.0, body, nf, ref_dv)
+    if delta:
+        physics.density_diffusion(x, length, start, end, active, rho, vol, h, 0, c, delta, nf, ref_drho)
+    if strength:
+        physics.repulsive_force(x, length, start, end, active, nf, strength, cutoff, n1, n2, ref_dv)
+    if alpha:
+        physics.artificial_viscosity(x, v, length, start, end, active, rho, vol, h, 0, c, alpha, nf, ref_dv)
+    ref_drho[surface] = 0.0
+    _pair_pass(x, v, length, start, end, active, dw_r, p, rho, vol, h, c, body, nf, symmetric, delta, alpha,
+               strength, cutoff, n1, n2, surface, grad_p, drho, dv)
+    # the same terms, summed in another order
+    np.testing.assert_allclose(grad_p, ref_grad_p, rtol=1e-12, atol=1e-12 * np.abs(ref_grad_p).max(initial=1.0))
+    np.testing.assert_allclose(dv, ref_dv, rtol=1e-12, atol=1e-12 * np.abs(ref_dv).max())
+    np.testing.assert_allclose(drho, ref_drho, rtol=1e-12, atol=1e-12 * np.abs(ref_drho).max())
+    assert np.all(drho[surface] == 0.0)
 
 
 def test_drift_equals_numpy_update_and_wrap():

@@ -168,7 +168,7 @@ def test_free_surface_scan_clears_a_void_and_keeps_the_outer_ring():
         pairs = nb.index.size
         cov, cond, status = np.empty(count), np.empty(count), np.empty(count, dtype=np.int8)
         _gradient_weights_2d(x, vol, h, np.zeros(2), nb.start, nb.index, 0, method_id("fpm"), 1e6, count, count,
-                             np.empty(pairs), np.empty(pairs, dtype=nb.index.dtype), np.empty((pairs, 2)),
+                             np.empty(pairs), np.empty(pairs, dtype=nb.index.dtype), np.empty((pairs, 2)), np.empty(0),
                              np.empty(count, dtype=np.int64), cond, status, cov)
         surface = cov < 0.75
         ring = np.isclose(x, 0.5).any(axis=1) | np.isclose(x, n - 0.5).any(axis=1)
