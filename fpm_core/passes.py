@@ -92,6 +92,24 @@ def _pair_pass(x, v, length, start, end, active, dw_r, p, rho, volume, h, c, bod
 
 
 @njit(cache=True)
+def _kick(rho_half, v_half, drho, dv, dt, surface, rho0):
+    """Eqs. 22/24: ρ and v of the fluid += dt (Dρ/Dt, Dv/Dt), in place; ρ = ρ0 on the free surface (with p = p(ρ0))."""
+    for i in range(rho_half.shape[0]):
+        rho_half[i] = rho0 if surface[i] else rho_half[i] + dt * drho[i]
+        for a in range(v_half.shape[1]):
+            v_half[i, a] += dt * dv[i, a]
+
+
+@njit(cache=True)
+def _predict(rho_half, v_half, drho, dv, half_dt, rho, v):
+    """Eq. 23: ρ and v at the full step, half_dt = dt/2 on from the half step, into the fluid rows of rho and v."""
+    for i in range(rho_half.shape[0]):
+        rho[i] = rho_half[i] + half_dt * drho[i]
+        for a in range(v_half.shape[1]):
+            v[i, a] = v_half[i, a] + half_dt * dv[i, a]
+
+
+@njit(cache=True)
 def _drift(x, moved, v_half, dt, lo, length):
     """x += dt v and moved += dt v for the fluid rows, folded into the periodic box; returns max |moved|²."""
     dim = x.shape[1]

@@ -20,7 +20,7 @@ from .kernels import SUPPORT, kernel_id, kernel_value
 from .neighbours import Box, _build
 from .operators import DEFAULT_MAX_CONDITION, _gradient_weights_2d, _laplacian_weights, method_id
 from .output import Result, ResultWriter
-from .passes import _drift, _first_pass, _pair_pass, _state_ok, _viscous_pass
+from .passes import _drift, _first_pass, _kick, _pair_pass, _predict, _state_ok, _viscous_pass
 from .physics import (
     convection,
     direct_viscous,
@@ -124,6 +124,8 @@ class FlowSolver:
         self.step_index = 0
         self.t = 0.0
         self._half = None  # (rho, v) at t − dt/2 once started
+        self._now = (self.rho.copy(), self.v.copy())  # predicted (ρ, v), walls as they are
+        self._stale = True  # _now is to be formed from _half
         self.condition = np.ones(n)
         self.status = np.zeros(n, dtype=np.int8)
         self.coverage = np.ones(n)
@@ -131,6 +133,7 @@ class FlowSolver:
         self._self_kernel = np.array([kernel_value(0.0, h, 2, spec.discretisation.kernel)[0] for h in scene.h[:nf]]) \
             if spec.stabilisers.density_reinitialisation is not None else None
         self.search_radius = (SUPPORT + SKIN) * scene.h
+        self._rebuild_moved2 = (0.5 * SKIN * self.h.min()) ** 2
         # W_ij ΔV_j is needed at the walls (pressure) and, for the Shepard filter, in the fluid
         self._weights_from = 0 if spec.stabilisers.density_reinitialisation is not None else nf
         self.blend = spec.discretisation.viscous_blend
@@ -161,7 +164,7 @@ class FlowSolver:
 
     def _neighbours(self, x):
         """The Verlet list: radius (2 + SKIN) h, rebuilt once a particle has moved SKIN·h/2."""
-        if self._max_moved2 > (0.5 * SKIN * self.h.min()) ** 2:
+        if self._max_moved2 > self._rebuild_moved2:
             self.start, self.index = _build(x, self.search_radius, self.box.lo, self.box.length,
                                             self._listed_for_walls)
             self.weight = np.empty(self.index.size)
@@ -262,29 +265,28 @@ class FlowSolver:
 
     # -- leapfrog (Eqs. 22-24) ---------------------------------------------------------------
     def predicted(self) -> tuple[np.ndarray, np.ndarray]:
-        """ρ and v at the current time t (Eq. 23); the initial state before the first step."""
+        """ρ and v at the current time t (Eq. 23); the initial state before the first step.
+
+        Formed once per step into the same two arrays: valid until the next step.
+        """
         if self._half is None:
             return self.rho, self.v
-        rho_half, v_half = self._half
-        rho = self.rho.copy()
-        v = self.v.copy()
-        rho[: self.nf] = rho_half + 0.5 * self.dt * self.drho
-        v[: self.nf] = v_half + 0.5 * self.dt * self.dv
-        return rho, v
+        if self._stale:
+            _predict(*self._half, self.drho, self.dv, 0.5 * self.dt, *self._now)
+            self._stale = False
+        return self._now
 
     def step(self) -> None:
         nf, dt = self.nf, self.dt
         rho, v = self.predicted()
         drho, dv = self.derivatives(self.x, v, rho)
+        kick = dt  # Eq. 24
         if self._half is None:  # Eq. 22: half-step start
-            rho_half = rho[:nf] + 0.5 * dt * drho
-            v_half = v[:nf] + 0.5 * dt * dv
-        else:  # Eq. 24
-            rho_half = self._half[0] + dt * drho
-            v_half = self._half[1] + dt * dv
-        if self.spec.free_surface is not None:
-            rho_half[self.surface] = self.rho0  # the density that goes with p = p(ρ0)
-        self._half = (rho_half, v_half)
+            self._half = (rho[:nf].copy(), v[:nf].copy())
+            kick = 0.5 * dt
+        _kick(*self._half, drho, dv, kick, self.surface, self.rho0)  # surface: ρ0, the density of p = p(ρ0)
+        self._stale = True
+        v_half = self._half[1]
         if not self.eulerian:
             self._max_moved2 = _drift(self.x, self._moved, v_half, dt, self.box.lo, self.box.length)
             if self.spec.stabilisers.particle_shifting is not None:
