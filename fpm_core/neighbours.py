@@ -144,9 +144,9 @@ def _scan(x3, xs3, radius, length3, reach, coord, cell_start, cell_lead, order, 
     cell's candidates are read contiguously; a periodic neighbour cell shifts its candidates
     by ±length (the minimum image for every pair inside the radius). Particles i >= lead
     read only the candidates j < lead of each cell (a prefix: cells are sorted stably).
-    Both passes test without branching on the outcome: the count adds the test, the fill
-    writes every candidate at the next free slot and advances on a hit, stopping at the
-    row's count, so a row never writes past its end.
+    Both passes test without branching on the outcome: the count adds the test (and takes
+    i itself off at the end), the fill writes every candidate at the next free slot and
+    advances on a hit, stopping at the row's count, so a row never writes past its end.
     """
     n = x3.shape[0]
     counts = np.zeros(n, dtype=np.int64)
@@ -172,14 +172,17 @@ def _scan(x3, xs3, radius, length3, reach, coord, cell_start, cell_lead, order, 
                         d0 = xs3[s, 0] + sx - px
                         d1 = xs3[s, 1] + sy - py
                         d2 = xs3[s, 2] + sz - pz
-                        j = order[s]
-                        hit = (d0 * d0 + d1 * d1 + d2 * d2 < r2max) & (j != i)
+                        inside = d0 * d0 + d1 * d1 + d2 * d2 < r2max
                         if fill:
+                            j = order[s]
                             index[k + c] = j
-                        c += hit
-                        if fill and c == total:
-                            break
-        counts[i] = c
+                            c += inside & (j != i)
+                            if c == total:
+                                break
+                        else:
+                            c += inside
+        # the count includes i itself (distance 0) where i lists all particles
+        counts[i] = c if fill or restricted else max(c - 1, 0)
     return counts
 
 
