@@ -41,9 +41,12 @@ def pressure_linear(rho, c):
 def pressure_tait(rho, rho0, c, gamma):
     """Eq. 25: p = B((ρ/ρ0)^γ − 1) with B = ρ0 c²/γ (Pa)."""
     b = rho0 * c * c / gamma
+    whole = int(gamma)
+    by_multiplication = whole == gamma  # γ = 7 for water: squarings cost a fifth of pow()
     out = np.empty_like(rho)
     for i in range(rho.shape[0]):
-        out[i] = b * ((rho[i] / rho0) ** gamma - 1.0)
+        ratio = rho[i] / rho0
+        out[i] = b * ((ratio**whole if by_multiplication else ratio**gamma) - 1.0)
     return out
 
 
