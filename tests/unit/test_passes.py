@@ -1,13 +1,13 @@
-"""The solver's fused per-step loops against the unfused sequence they replace (bit for bit)."""
+"""The solver's fused per-step loops against the unfused sequence they replace (bit for bit, or to round-off
+where the fused pass sums the same terms in another order)."""
 
 import numpy as np
 import pytest
 
 from fpm_core import physics
-from fpm_core.kernels import SUPPORT
+from fpm_core.kernels import SUPPORT, kernel_derivative
 from fpm_core.neighbours import Box, _build
 from fpm_core.operators import DEFAULT_MAX_CONDITION, _gradient_at, _gradient_weights_2d
-from fpm_core.kernels import kernel_derivative
 from fpm_core.passes import _drift, _first_pass, _pair_pass, _state_ok, _viscous_pass
 
 
@@ -70,7 +70,7 @@ def _fluid_and_wall(rng, n=60, nf=45):
 
 
 def test_weights_keep_the_kernel_derivative_over_r_of_each_active_pair():
-    x, vol, h, start, end, active, dw_r = _fluid_and_wall(np.random.default_rng(3))
+    x, _, h, start, end, active, dw_r = _fluid_and_wall(np.random.default_rng(3))
     for i in range(45):
         j = active[start[i]:end[i]]
         r = np.linalg.norm(x[j] - x[i], axis=1)
