@@ -20,18 +20,14 @@ from .kernels import SUPPORT, kernel_id, kernel_value
 from .neighbours import Box, _build
 from .operators import DEFAULT_MAX_CONDITION, _gradient_weights_2d, _laplacian_weights, method_id
 from .output import Result, ResultWriter
-from .passes import _drift, _first_pass, _state_ok, _viscous_pass
+from .passes import _drift, _first_pass, _kick, _pair_pass, _predict, _state_ok, _viscous_pass
 from .physics import (
-    artificial_viscosity,
     convection,
-    density_diffusion,
     direct_viscous,
     free_surface_scan,
-    momentum,
     particle_shift,
     pressure_linear,
     pressure_tait,
-    repulsive_force,
     shepard_density,
     sph_symmetric_pressure_gradient,
     strain_rate,
@@ -128,6 +124,8 @@ class FlowSolver:
         self.step_index = 0
         self.t = 0.0
         self._half = None  # (rho, v) at t − dt/2 once started
+        self._now = (self.rho.copy(), self.v.copy())  # predicted (ρ, v), walls as they are
+        self._stale = True  # _now is to be formed from _half
         self.condition = np.ones(n)
         self.status = np.zeros(n, dtype=np.int8)
         self.coverage = np.ones(n)
@@ -135,12 +133,25 @@ class FlowSolver:
         self._self_kernel = np.array([kernel_value(0.0, h, 2, spec.discretisation.kernel)[0] for h in scene.h[:nf]]) \
             if spec.stabilisers.density_reinitialisation is not None else None
         self.search_radius = (SUPPORT + SKIN) * scene.h
+        self._rebuild_moved2 = (0.5 * SKIN * self.h.min()) ** 2
         # W_ij ΔV_j is needed at the walls (pressure) and, for the Shepard filter, in the fluid
         self._weights_from = 0 if spec.stabilisers.density_reinitialisation is not None else nf
         self.blend = spec.discretisation.viscous_blend
         self.nested = self.mu > 0.0 and self.blend < 1.0  # the nested viscous term (Eq. 21) is computed
         # gradients at the walls feed only the strain rate there (the nested viscous operator)
         self._gradient_rows = n if self.nested else nf
+        # wall particles list only fluid neighbours (wall pressure, Shepard weights) unless gradients are taken there
+        self._listed_for_walls = self._gradient_rows
+        stab = spec.stabilisers
+        # the symmetric SPH ∇p feeds the nested viscous pass, so then it is formed before it, alone
+        self._symmetric = spec.discretisation.sph_pressure == "symmetric"
+        self._pair_symmetric = self._symmetric and not self.nested
+        self._delta = stab.delta_sph.delta if stab.delta_sph is not None else 0.0
+        self._alpha = stab.artificial_viscosity.alpha if stab.artificial_viscosity is not None else 0.0
+        wf = spec.wall_force
+        self._wall_force = (wf.strength, wf.cutoff, wf.n1, wf.n2) if wf is not None else (0.0, 0.0, 0, 0)
+        self._pairs_need_kernel = self._pair_symmetric or self._delta > 0.0 or self._alpha > 0.0
+        self._pair_terms = self._pairs_need_kernel or wf is not None or spec.free_surface is not None
         self._moved = np.zeros((nf, 2))  # displacement since the neighbour list was built
         self._max_moved2 = np.inf  # its largest |·|²; inf: no list yet
         self.rebuilds = 0
@@ -153,12 +164,14 @@ class FlowSolver:
 
     def _neighbours(self, x):
         """The Verlet list: radius (2 + SKIN) h, rebuilt once a particle has moved SKIN·h/2."""
-        if self._max_moved2 > (0.5 * SKIN * self.h.min()) ** 2:
-            self.start, self.index = _build(x, self.search_radius, self.box.lo, self.box.length)
+        if self._max_moved2 > self._rebuild_moved2:
+            self.start, self.index = _build(x, self.search_radius, self.box.lo, self.box.length,
+                                            self._listed_for_walls)
             self.weight = np.empty(self.index.size)
             self.active = np.empty(self.index.size, dtype=self.index.dtype)  # pairs inside the support
             self.active_end = np.empty(self.scene.count, dtype=np.int64)
             self.grad_weight = np.empty((self.index.size, 2))
+            self.dw_r = np.empty(self.index.size if self._pairs_need_kernel else 0)
             self.laplacian_weight = np.empty(self.index.size if self.blend > 0.0 else 0)
             self._moved[:] = 0.0
             self._max_moved2 = 0.0
@@ -188,7 +201,7 @@ class FlowSolver:
             self._neighbours(x)
             _gradient_weights_2d(x, self.volume, self.h, self.box.length, self.start, self.index, self.kernel,
                                  self.method, DEFAULT_MAX_CONDITION, self._weights_from, self._gradient_rows,
-                                 self.weight, self.active, self.grad_weight,
+                                 self.weight, self.active, self.grad_weight, self.dw_r,
                                  self.active_end, self.condition, self.status, self.coverage)
             if self.blend > 0.0:
                 _laplacian_weights(x, self.volume, self.h, self.box.length, self.start, self.active_end, self.active,
@@ -211,33 +224,23 @@ class FlowSolver:
         self.fields1[:, 2] = self.p
         if self.eulerian:
             self.fields1[:, 3] = rho
-        symmetric = spec.discretisation.sph_pressure == "symmetric"  # overrides ∇p before Eq. 20b
+        # the symmetric ∇p (Monaghan 1994) replaces the difference form before Eq. 20b
         _first_pass(self.fields1, start, end, active, self.grad_weight, rho, self.body_force, nf, self._gradient_rows,
-                    not (self.nested or symmetric), self.grad1, self.drho, self.dv)
+                    not (self.nested or self._symmetric), self.grad1, self.drho, self.dv)
         grad_v, grad_p = self.grad1[:, :2], self.grad1[:, 2]
-        if symmetric:
+        if self._symmetric and self.nested:
             sph_symmetric_pressure_gradient(x, self.box.length, start, end, active, self.p, rho, self.volume, self.h,
                                             self.kernel, nf, grad_p)
-            if not self.nested:
-                momentum(rho, grad_p, self.grad_eps, 0.0, self.body_force, nf, self.dv)
-        stab = spec.stabilisers
-        if stab.delta_sph is not None:
-            density_diffusion(x, self.box.length, start, end, active, rho, self.volume, self.h, self.kernel, self.c,
-                              stab.delta_sph.delta, nf, self.drho)
-        if spec.free_surface is not None:  # ρ stays at the ρ0 of p = p(ρ0) on the surface
-            self.drho[self.surface] = 0.0
         if self.nested:  # Eq. 21, the share (1 − blend) of the viscous term
             strain_rate(grad_v, self.eps)
             _viscous_pass(self.eps, start, end, active, self.grad_weight, rho, self.grad1, (1.0 - self.blend) * self.mu,
                           self.body_force, nf, self.grad_eps, self.dv)
+        if self._pair_terms:  # stabilisers, wall force, and ρ̇ = 0 on the free surface (ρ stays at the ρ0 of p(ρ0))
+            _pair_pass(x, v, self.box.length, start, end, active, self.dw_r, self.p, rho, self.volume, self.h, self.c,
+                       self.body_force, nf, self._pair_symmetric, self._delta, self._alpha, *self._wall_force,
+                       self.surface, grad_p, self.drho, self.dv)
         if self.blend > 0.0:
             direct_viscous(rho, v, start, end, active, self.laplacian_weight, self.blend * self.mu, nf, self.dv)
-        if spec.wall_force is not None:
-            wf = spec.wall_force
-            repulsive_force(x, self.box.length, start, end, active, nf, wf.strength, wf.cutoff, wf.n1, wf.n2, self.dv)
-        if stab.artificial_viscosity is not None:
-            artificial_viscosity(x, v, self.box.length, start, end, active, rho, self.volume, self.h, self.kernel,
-                                 self.c, stab.artificial_viscosity.alpha, nf, self.dv)
         if self.eulerian:
             convection(v, self.grad1, nf, self.drho, self.dv)
         return self.drho, self.dv
@@ -262,29 +265,28 @@ class FlowSolver:
 
     # -- leapfrog (Eqs. 22-24) ---------------------------------------------------------------
     def predicted(self) -> tuple[np.ndarray, np.ndarray]:
-        """ρ and v at the current time t (Eq. 23); the initial state before the first step."""
+        """ρ and v at the current time t (Eq. 23); the initial state before the first step.
+
+        Formed once per step into the same two arrays: valid until the next step.
+        """
         if self._half is None:
             return self.rho, self.v
-        rho_half, v_half = self._half
-        rho = self.rho.copy()
-        v = self.v.copy()
-        rho[: self.nf] = rho_half + 0.5 * self.dt * self.drho
-        v[: self.nf] = v_half + 0.5 * self.dt * self.dv
-        return rho, v
+        if self._stale:
+            _predict(*self._half, self.drho, self.dv, 0.5 * self.dt, *self._now)
+            self._stale = False
+        return self._now
 
     def step(self) -> None:
         nf, dt = self.nf, self.dt
         rho, v = self.predicted()
         drho, dv = self.derivatives(self.x, v, rho)
+        kick = dt  # Eq. 24
         if self._half is None:  # Eq. 22: half-step start
-            rho_half = rho[:nf] + 0.5 * dt * drho
-            v_half = v[:nf] + 0.5 * dt * dv
-        else:  # Eq. 24
-            rho_half = self._half[0] + dt * drho
-            v_half = self._half[1] + dt * dv
-        if self.spec.free_surface is not None:
-            rho_half[self.surface] = self.rho0  # the density that goes with p = p(ρ0)
-        self._half = (rho_half, v_half)
+            self._half = (rho[:nf].copy(), v[:nf].copy())
+            kick = 0.5 * dt
+        _kick(*self._half, drho, dv, kick, self.surface, self.rho0)  # surface: ρ0, the density of p = p(ρ0)
+        self._stale = True
+        v_half = self._half[1]
         if not self.eulerian:
             self._max_moved2 = _drift(self.x, self._moved, v_half, dt, self.box.lo, self.box.length)
             if self.spec.stabilisers.particle_shifting is not None:
