@@ -121,13 +121,23 @@ def _sort_into_cells(x, origin, size, ncell, lead):
 
 
 @njit(cache=True, inline="always")
-def _neighbour_cell(c, nc, length):
+def _cell_range(c, nc, reach, fold):
+    """The cells to visit along one axis: every cell once on a folded axis, else c ± reach."""
+    if fold:
+        return 0, nc
+    return c - reach, c + reach + 1
+
+
+@njit(cache=True, inline="always")
+def _neighbour_cell(c, nc, length, fold):
     """Cell index along one axis, the periodic image shift of its particles, and whether it exists.
 
-    On a periodic axis of fewer than 3 cells a cell is visited more than once, with different
-    shifts: the distance test keeps the one image inside the radius (below half the length).
+    A periodic axis of fewer than 3 cells is folded: its cells are visited once each and the
+    image is chosen per pair (minimum image), so no pair or self image is listed twice.
     """
     if length > 0.0:
+        if fold:
+            return c, 0.0, True
         if c < 0:
             return c + nc, -length, True
         if c >= nc:
@@ -137,12 +147,13 @@ def _neighbour_cell(c, nc, length):
 
 
 @njit(cache=True, parallel=True)
-def _scan(x3, xs3, radius, length3, reach, coord, cell_start, cell_lead, order, ncell, lead, start, index, fill):
+def _scan(x3, xs3, radius, length3, reach, fold, coord, cell_start, cell_lead, order, ncell, lead, start, index, fill):
     """Count (fill=False) or write (fill=True) the neighbours of every particle.
 
     x3 holds the positions padded to three axes (zeros), xs3 the same in cell order, so a
     cell's candidates are read contiguously; a periodic neighbour cell shifts its candidates
-    by ±length (the minimum image for every pair inside the radius). Particles i >= lead
+    by ±length (the minimum image for every pair inside the radius), a folded axis takes the
+    minimum image per pair (see _neighbour_cell). Particles i >= lead
     read only the candidates j < lead of each cell (a prefix: cells are sorted stably).
     Both passes test without branching on the outcome: the count adds the test (and takes
     i itself off at the end), the fill writes every candidate at the next free slot and
@@ -159,12 +170,15 @@ def _scan(x3, xs3, radius, length3, reach, coord, cell_start, cell_lead, order, 
         restricted = i >= lead
         k = start[i]
         c = 0
-        for gz in range(coord[i, 2] - reach[2], coord[i, 2] + reach[2] + 1):
-            cz, sz, okz = _neighbour_cell(gz, ncell[2], length3[2])
-            for gy in range(coord[i, 1] - reach[1], coord[i, 1] + reach[1] + 1):
-                cy, sy, oky = _neighbour_cell(gy, ncell[1], length3[1])
-                for gx in range(coord[i, 0] - reach[0], coord[i, 0] + reach[0] + 1):
-                    cx, sx, okx = _neighbour_cell(gx, ncell[0], length3[0])
+        z0, z1 = _cell_range(coord[i, 2], ncell[2], reach[2], fold[2])
+        y0, y1 = _cell_range(coord[i, 1], ncell[1], reach[1], fold[1])
+        x0, x1 = _cell_range(coord[i, 0], ncell[0], reach[0], fold[0])
+        for gz in range(z0, z1):
+            cz, sz, okz = _neighbour_cell(gz, ncell[2], length3[2], fold[2])
+            for gy in range(y0, y1):
+                cy, sy, oky = _neighbour_cell(gy, ncell[1], length3[1], fold[1])
+                for gx in range(x0, x1):
+                    cx, sx, okx = _neighbour_cell(gx, ncell[0], length3[0], fold[0])
                     if not (okx and oky and okz) or (fill and c == total):
                         continue
                     cid = cx + ncell[0] * (cy + ncell[1] * cz)
@@ -172,6 +186,12 @@ def _scan(x3, xs3, radius, length3, reach, coord, cell_start, cell_lead, order, 
                         d0 = xs3[s, 0] + sx - px
                         d1 = xs3[s, 1] + sy - py
                         d2 = xs3[s, 2] + sz - pz
+                        if fold[0]:
+                            d0 -= length3[0] * np.floor(d0 / length3[0] + 0.5)
+                        if fold[1]:
+                            d1 -= length3[1] * np.floor(d1 / length3[1] + 0.5)
+                        if fold[2]:
+                            d2 -= length3[2] * np.floor(d2 / length3[2] + 0.5)
                         inside = d0 * d0 + d1 * d1 + d2 * d2 < r2max
                         if fill:
                             j = order[s]
@@ -199,14 +219,15 @@ def _build(x, radius, lo_p, length, lead):
     length3[:dim] = length
     reach = np.zeros(3, dtype=np.int64)
     reach[:dim] = 1
+    fold = (length3 > 0.0) & (ncell < 3)
     empty = np.zeros(0, dtype=np.int32)
     start = np.zeros(n + 1, dtype=np.int64)
-    counts = _scan(x3, xs3, radius, length3, reach, coord, cell_start, cell_lead, order, ncell, lead, start, empty,
-                   False)
+    counts = _scan(x3, xs3, radius, length3, reach, fold, coord, cell_start, cell_lead, order, ncell, lead, start,
+                   empty, False)
     for i in range(n):
         start[i + 1] = start[i] + counts[i]
     index = np.empty(start[n], dtype=np.int32)
-    _scan(x3, xs3, radius, length3, reach, coord, cell_start, cell_lead, order, ncell, lead, start, index, True)
+    _scan(x3, xs3, radius, length3, reach, fold, coord, cell_start, cell_lead, order, ncell, lead, start, index, True)
     return start, index
 
 

@@ -111,6 +111,7 @@ class ResultWriter:
         self._last_time = -math.inf
         self._diagnostic_names: tuple[str, ...] | None = None
         self._failure: BaseException | None = None
+        self._appendables: dict[str, _Appendable] = {}
 
     @property
     def n_frames(self) -> int:
@@ -149,11 +150,11 @@ class ResultWriter:
         if frame == 0:
             self._create_diagnostics(tuple(diag))
         for path, start, rows in self._frame_rows(step, arrays, diag):
-            _put_rows(self._file[path], start, rows)
+            self._appendable(path).put(start, rows)
         self._file.flush()
         self._file["VTKHDF/Steps"].attrs.modify("NSteps", np.int64(frame + 1))
         self._file.flush()
-        _put_rows(self._file["VTKHDF/Steps/Values"], frame, [t])
+        self._appendable("VTKHDF/Steps/Values").put(frame, [t])
         self._file.flush()
 
         self._n_frames += 1
@@ -161,6 +162,11 @@ class ResultWriter:
         self._last_time = t
         if self._vtu:
             self._write_vtu_frame(frame, t, arrays)
+
+    def _appendable(self, path: str) -> _Appendable:
+        if path not in self._appendables:
+            self._appendables[path] = _Appendable(self._file[path])
+        return self._appendables[path]
 
     def close(self, metadata: Mapping[str, Any] | None = None) -> None:
         """Merge ``metadata`` into the run metadata (status defaults to "ok") and close."""
@@ -401,12 +407,24 @@ def _create_appendable(
     )
 
 
-def _put_rows(dataset: h5py.Dataset, start: int, rows: Any) -> None:
-    """Write ``rows`` from row ``start`` on, making ``start + len(rows)`` the new length."""
-    rows = np.asarray(rows, dtype=dataset.dtype)
-    dataset.resize(start + len(rows), axis=0)
-    if len(rows):
-        dataset[start:] = rows
+class _Appendable:
+    """A growing dataset written through h5py's low-level calls: a frame makes ~40 small
+    appends, and the high-level lookup, resize and selection cost ~0.3 ms each (measured:
+    17 ms per dam-break frame, most of it this overhead)."""
+
+    def __init__(self, dataset: h5py.Dataset) -> None:
+        self._id = dataset.id
+        self._dtype = dataset.dtype
+        self._tail = dataset.shape[1:]
+
+    def put(self, start: int, rows: Any) -> None:
+        """Write ``rows`` from row ``start`` on, making ``start + len(rows)`` the new length."""
+        rows = np.ascontiguousarray(rows, dtype=self._dtype)
+        self._id.set_extent((start + len(rows), *self._tail))
+        if len(rows):
+            file_space = self._id.get_space()
+            file_space.select_hyperslab((start,) + (0,) * len(self._tail), rows.shape)
+            self._id.write(h5py.h5s.create_simple(rows.shape), file_space, rows)
 
 
 def _validated_arrays(data: Mapping[str, Any], dim: int, fields: tuple[str, ...]) -> dict[str, np.ndarray]:

@@ -42,6 +42,20 @@ def test_periodic_box_with_one_or_two_cells(rng):
     _assert_same(x, 0.3, [(0.0, 0.9), (0.0, 3.0)])
 
 
+@pytest.mark.parametrize("length", [0.3, 0.5])
+def test_solver_list_on_a_periodic_axis_shorter_than_the_search_diameter(rng, length):
+    # the channel presets at 4-10 particles across: the Verlet radius exceeds half the periodic
+    # length, so each pair is listed once, by its minimum image (find_neighbours refuses this)
+    x = rng.random((150, 2)) * [length, 2.0]
+    periodic = [(0.0, length), None]
+    box = Box.from_periodic(periodic, 2)
+    radius = np.full(150, 0.26)
+    start, index = _build(x, radius, box.lo, box.length, 150)
+    for i, expected in enumerate(naive.neighbour_sets(x, radius, periodic)):
+        row = index[start[i]:start[i + 1]].tolist()
+        assert len(row) == len(set(row)) and set(row) == expected, i
+
+
 def test_positions_outside_periodic_interval_are_wrapped(rng):
     x = rng.random((100, 2))
     shifted = x + [3.0, 0.0]

@@ -234,7 +234,7 @@ CHILD = textwrap.dedent(
             print("wrote 3", flush=True)
             time.sleep(60)
         elif mode == "mid_data":
-            die_on_call(output, "_put_rows", 10)   # part of frame 4's data written, nothing flushed
+            die_on_call(output._Appendable, "put", 10)   # part of frame 4's data written, nothing flushed
         else:
             die_on_call(writer._file, "flush", {"after_data": 1, "after_commit": 2, "after_time": 3}[mode])
         writer.write_frame(4, 0.4, *expected(4))
