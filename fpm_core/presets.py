@@ -40,6 +40,8 @@ CHANNEL_WIDTH = 1e-3  # l, m (Sections 5.1-5.3)
 PAPER_RESOLUTION = 40
 H_OVER_DX = 1.1  # h / dx throughout Section 5
 PAPER_DT = 1e-4  # s, at 40 particles across (Sections 5.1-5.2)
+MIN_CHANNEL_RESOLUTION = 10
+"""The channels are periodic over l/2 = resolution/2 spacings: from 10 across it exceeds 2 × 2h = 4.4 dx."""
 
 
 def _scaled_dt(paper_dt: float, resolution: int) -> float:
@@ -49,8 +51,9 @@ def _scaled_dt(paper_dt: float, resolution: int) -> float:
 
 def _channel(name, *, method, resolution, t_end, viscous_blend, body_force, top_speed, peak_speed, output_every):
     """Plates at y = 0 and y = l, periodic along x over l/2 (Fig. 2), one wall row on each plate."""
-    if resolution < 4 or resolution % 2:
-        raise ValueError("resolution must be an even number >= 4 (particles across the channel)")
+    if resolution < MIN_CHANNEL_RESOLUTION or resolution % 2:
+        raise ValueError(f"resolution must be an even number >= {MIN_CHANNEL_RESOLUTION} (particles across the "
+                         f"channel; the periodic length, resolution/2 spacings, must exceed twice the kernel support)")
     dx = CHANNEL_WIDTH / resolution
     nx = resolution // 2
     length = nx * dx

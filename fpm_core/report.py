@@ -24,6 +24,7 @@ import numpy as np
 from pydantic import AfterValidator, BaseModel, ConfigDict, Field, field_validator
 
 from .bench import machine_description
+from .presets import MIN_CHANNEL_RESOLUTION
 from .references import cavity_reference
 from .solver import Progress, RunError, case_size
 from .validation import cavity_case, cavity_profiles, cavity_spec, channel_case, channel_spec
@@ -44,9 +45,10 @@ RESULT_FILES = ("summary.md", "results.csv", "pareto.png")
 _RE = dict(CASES)
 
 
-def _even(n: int) -> int:
-    if n % 2:
-        raise ValueError("a channel resolution must be even (particles across the channel)")
+def _channel_resolution(n: int) -> int:
+    if n % 2 or n < MIN_CHANNEL_RESOLUTION:
+        raise ValueError(f"a channel resolution must be even and >= {MIN_CHANNEL_RESOLUTION} (particles across the "
+                         f"channel)")
     return n
 
 
@@ -67,9 +69,9 @@ class StudySpec(BaseModel):
     methods: list[Literal["fpm", "fpm-dl", "cspm", "sph"]] = Field(
         default_factory=lambda: list(METHODS), min_length=1, max_length=len(METHODS),
         description='approximation methods to compare ("fpm-dl": FPM with the direct Laplacian)')
-    channel_resolutions: list[Annotated[Resolution, AfterValidator(_even)]] = Field(
+    channel_resolutions: list[Annotated[Resolution, AfterValidator(_channel_resolution)]] = Field(
         default_factory=lambda: list(CHANNEL_RESOLUTIONS), min_length=1, max_length=MAX_RESOLUTIONS,
-        description=f"particles across the channel (even, {MIN_RESOLUTION}..{MAX_RESOLUTION}) for poiseuille/couette")
+        description=f"particles across the channel (even, {MIN_CHANNEL_RESOLUTION}..{MAX_RESOLUTION}) for poiseuille/couette")
     cavity_resolutions: list[Resolution] = Field(
         default_factory=lambda: list(CAVITY_RESOLUTIONS), min_length=1, max_length=MAX_RESOLUTIONS,
         description=f"particles across the cavity ({MIN_RESOLUTION}..{MAX_RESOLUTION})")

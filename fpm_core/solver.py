@@ -86,10 +86,23 @@ def case_size(spec: CaseSpec) -> CaseSize:
     """Particle, step and frame counts of a case, without running it."""
     n_fluid = fluid_count(spec)
     walls = sum(w.count for w in spec.geometry.walls)
-    dt = resolve_time_step(spec, spec.discretisation.h_over_dx * nominal_spacing(spec))
+    h = spec.discretisation.h_over_dx * nominal_spacing(spec)
+    _check_periodic_length(spec, h)
+    dt = resolve_time_step(spec, h)
     steps = _step_count(spec.time.t_end, dt)
     return CaseSize(particles=n_fluid + walls, steps=steps, frames=steps // spec.output.every + 1 +
                     (1 if steps % spec.output.every else 0))
+
+
+def _check_periodic_length(spec: CaseSpec, h: float) -> None:
+    """Refuse a periodic box at most twice the kernel support long: a particle would have two
+    images of a neighbour (or its own) inside its support, and the minimum image keeps one."""
+    for name, bounds in zip("xy", spec.geometry.periodic):
+        if bounds is not None and bounds[1] - bounds[0] <= 2.0 * SUPPORT * h:
+            raise ValueError(
+                f"geometry.periodic {name}: the length {bounds[1] - bounds[0]:.4g} m must exceed twice the kernel "
+                f"support, 2 × {SUPPORT:g} h = {2.0 * SUPPORT * h:.4g} m (h = {h:.4g} m): a particle would see two "
+                f"images of its neighbours")
 
 
 def _step_count(t_end: float, dt: float) -> int:
@@ -384,6 +397,7 @@ def run(spec: CaseSpec, out_dir, progress: Callable[[Progress], None] | None = N
 
 
 def _run(spec, scene, out_dir, progress, wall_start) -> Result:
+    _check_periodic_length(spec, float(scene.h.max()))
     dt = resolve_time_step(spec, float(scene.h.max()))
     n_steps = _step_count(spec.time.t_end, dt)
     solver = FlowSolver(spec, scene, dt)

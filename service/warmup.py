@@ -22,7 +22,7 @@ def warm(verbose: bool = True) -> float:
         for name in fpm_core.preset_names():
             known = fpm_core.preset_parameters(name) if hasattr(fpm_core, "preset_parameters") else {}
             for method in methods if "method" in known else (None,):
-                params = {k: v for k, v in (("method", method), ("resolution", 4), ("t_end", 5e-4))
+                params = {k: v for k, v in (("method", method), ("resolution", 10), ("t_end", 5e-4))
                           if k in known and v is not None}
                 spec = fpm_core.preset(name, **params)
                 t1 = time.perf_counter()

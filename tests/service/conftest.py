@@ -22,7 +22,7 @@ CLIENTS = REPO / "clients"
 if str(CLIENTS) not in sys.path:  # the client distribution, when not pip-installed
     sys.path.insert(0, str(CLIENTS))
 
-TINY = {"preset": "poiseuille", "params": {"resolution": 4, "t_end": 0.002}}
+TINY = {"preset": "poiseuille", "params": {"resolution": 10, "t_end": 0.002}}
 """12 particles, 20 steps, 2 frames: well under a second once Numba's cache is warm."""
 
 LONG = {"preset": "poiseuille", "params": {"resolution": 20, "t_end": 10.0}}

@@ -29,7 +29,7 @@ def srv(tmp_path_factory, warm_numba):
 
 @pytest.fixture(scope="module")
 def case(srv) -> dict:
-    r = srv.client.get("/v1/presets/poiseuille", params={"resolution": 4, "t_end": 0.002})
+    r = srv.client.get("/v1/presets/poiseuille", params={"resolution": 10, "t_end": 0.002})
     assert r.status_code == 200, r.text
     return r.json()
 
@@ -158,7 +158,7 @@ def test_union_errors_name_the_real_path(srv, case):
 
 @pytest.mark.parametrize("doc, where", [
     ({"preset": "poiseuille", "colour": "red"}, "colour"),
-    ({"preset": "poiseuille", "params": {"resolution": 4, "viscosity": 1}}, "params"),
+    ({"preset": "poiseuille", "params": {"resolution": 10, "viscosity": 1}}, "params"),
 ])
 def test_unknown_fields(srv, doc, where):
     assert where in paths(post(srv, doc, 422))
@@ -194,7 +194,7 @@ def test_missing_case_fields(srv, case):
 
 @pytest.mark.parametrize("params, limit", [
     ({"resolution": 200}, "FPMFLOW_MAX_PARTICLES"),  # 200 x 100 fluid particles
-    ({"resolution": 4, "t_end": 100.0}, "FPMFLOW_MAX_STEPS"),
+    ({"resolution": 10, "t_end": 100.0}, "FPMFLOW_MAX_STEPS"),
     ({"resolution": 10**12}, "FPMFLOW_MAX_PARTICLES"),
 ])
 def test_over_the_limits_preset(srv, params, limit):

@@ -23,7 +23,7 @@ def client(shared_server: Server):
 
 
 def test_submit_wait_download(client, tmp_path: Path, capsys):
-    job = client.submit("poiseuille", {"resolution": 4, "t_end": 0.05})
+    job = client.submit("poiseuille", {"resolution": 10, "t_end": 0.05})
     assert isinstance(job, fc.Job) and job.state in ("queued", "running")
     done = client.wait(job.id, progress=True, timeout=60)
     assert done.succeeded and done.progress == 1.0 and done.frames == 6
@@ -40,7 +40,7 @@ def test_submit_wait_download(client, tmp_path: Path, capsys):
 
 
 def test_submit_forms(client, tmp_path: Path):
-    spec = client.preset("poiseuille", resolution=4, t_end=0.002)
+    spec = client.preset("poiseuille", resolution=10, t_end=0.002)
     path = tmp_path / "case.json"
     path.write_text(json.dumps(spec))
     body = tmp_path / "body.json"
@@ -58,12 +58,12 @@ def test_idempotency_key(client):
     b = client.submit(TINY, idempotency_key="client-key-1")
     assert a.id == b.id
     with pytest.raises(fc.IdempotencyKeyReused):
-        client.submit("couette", {"resolution": 4, "t_end": 0.002}, idempotency_key="client-key-1")
+        client.submit("couette", {"resolution": 10, "t_end": 0.002}, idempotency_key="client-key-1")
     client.wait(a.id, timeout=60)
 
 
 def test_typed_errors(client, shared_server: Server):
-    spec = client.preset("poiseuille", resolution=4, t_end=0.002)
+    spec = client.preset("poiseuille", resolution=10, t_end=0.002)
     spec["time"]["t_end"] = -1
     spec["fluid"]["viscosity"] = 1
     with pytest.raises(fc.ValidationFailed) as e:
@@ -118,7 +118,7 @@ def _cli(capsys, *args) -> tuple[int, str, str]:
 
 def test_cli(shared_server: Server, tmp_path: Path, capsys):
     url = ["--url", shared_server.url]
-    code, out, err = _cli(capsys, *url, "submit", "poiseuille", "-p", "resolution=4", "-p", "t_end=0.002",
+    code, out, err = _cli(capsys, *url, "submit", "poiseuille", "-p", "resolution=10", "-p", "t_end=0.002",
                           "--wait", "--download", str(tmp_path / "r"))
     assert code == 0, err
     job_id = out.strip()

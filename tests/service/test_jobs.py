@@ -31,7 +31,7 @@ def test_submit_returns_202_with_location(shared_server: Server):
     job = r.json()
     assert r.headers["location"] == f"/v1/jobs/{job['id']}" == job["links"]["self"]
     assert job["state"] in ("queued", "running")
-    assert job["n_steps"] == 20 and job["particles"] == 12 and job["t_end"] == pytest.approx(0.002)
+    assert job["n_steps"] == 20 and job["particles"] == 60 and job["t_end"] == pytest.approx(0.002)
     for key in ("id", "state", "progress", "step", "t", "t_end", "eta_s", "created_at", "started_at",
                 "finished_at", "error", "links"):
         assert key in job
@@ -113,7 +113,7 @@ def test_vtu_frames_and_zip_open_as_a_time_series(shared_server: Server, done_jo
     f0 = c.get(f"/v1/jobs/{jid}/results/frames/0.vtu")
     assert f0.status_code == 200 and b"</VTKFile>" in f0.content
     grid = _read_vtu(f0.content)
-    assert grid.GetNumberOfPoints() == 12  # fluid + wall particles of the TINY case
+    assert grid.GetNumberOfPoints() == 60  # fluid + wall particles of the TINY case
     assert c.get(f"/v1/jobs/{jid}/results/frames/2.vtu").status_code == 404
 
     z = c.get(f"/v1/jobs/{jid}/results/vtu.zip")
@@ -125,7 +125,7 @@ def test_vtu_frames_and_zip_open_as_a_time_series(shared_server: Server, done_jo
         assert sets == [(0.0, "frames/0.vtu"), (pytest.approx(0.002), "frames/1.vtu")]
         for _, name in sets:
             assert zf.read(name) == c.get(f"/v1/jobs/{jid}/results/{name}").content
-            assert _read_vtu(zf.read(name)).GetNumberOfPoints() == 12
+            assert _read_vtu(zf.read(name)).GetNumberOfPoints() == 60
     # served again from the cache, identical and with a length
     z2 = c.get(f"/v1/jobs/{jid}/results/vtu.zip")
     assert z2.content == z.content and int(z2.headers["content-length"]) == len(z.content)
@@ -134,7 +134,7 @@ def test_vtu_frames_and_zip_open_as_a_time_series(shared_server: Server, done_jo
 
 
 def test_event_stream_follows_a_job_to_its_end(shared_server: Server):
-    job = shared_server.submit({"preset": "poiseuille", "params": {"resolution": 4, "t_end": 0.2}})
+    job = shared_server.submit({"preset": "poiseuille", "params": {"resolution": 10, "t_end": 0.2}})
     events = []
     with shared_server.client.stream("GET", f"/v1/jobs/{job['id']}/events", timeout=60) as r:
         assert r.status_code == 200 and r.headers["content-type"].startswith("text/event-stream")
@@ -152,13 +152,13 @@ def test_event_stream_follows_a_job_to_its_end(shared_server: Server):
 
 def test_idempotency_key_returns_the_same_job(shared_server: Server):
     c = shared_server.client
-    body = {"preset": "poiseuille", "params": {"resolution": 4, "t_end": 0.003}}
+    body = {"preset": "poiseuille", "params": {"resolution": 10, "t_end": 0.003}}
     r1 = c.post("/v1/jobs", json=body, headers={"Idempotency-Key": "same-key-1"})
     r2 = c.post("/v1/jobs", content=json.dumps(body, indent=3),  # same body, other whitespace
                 headers={"Idempotency-Key": "same-key-1", "content-type": "application/json"})
     assert r1.status_code == r2.status_code == 202
     assert r1.json()["id"] == r2.json()["id"] and r2.headers.get("idempotent-replayed") == "true"
-    other = c.post("/v1/jobs", json={**body, "params": {"resolution": 6, "t_end": 0.003}},
+    other = c.post("/v1/jobs", json={**body, "params": {"resolution": 12, "t_end": 0.003}},
                    headers={"Idempotency-Key": "same-key-1"})
     assert other.status_code == 422 and other.json()["type"] == "/problems/idempotency-key-reused"
     job = shared_server.wait_state(r1.json()["id"], "succeeded")
@@ -244,7 +244,7 @@ def test_a_job_that_ignores_cancel_is_killed_after_the_grace(shared_server: Serv
     """A kernel that never returns to the progress callback: the supervisor kills its worker
     after FPMFLOW_CANCEL_GRACE_S (3 s here), the job ends cancelled, a new worker starts."""
     c = shared_server.client
-    spec = c.get("/v1/presets/poiseuille", params={"resolution": 4, "t_end": 0.002}).json()
+    spec = c.get("/v1/presets/poiseuille", params={"resolution": 10, "t_end": 0.002}).json()
     job = shared_server.submit({"case": {**spec, "name": HANG_CASE_NAME}})
     shared_server.wait_state(job["id"], "running")
     before = {w["pid"] for w in c.get("/healthz").json()["workers"]["workers"]}

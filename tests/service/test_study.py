@@ -20,10 +20,10 @@ from .test_result_paths import assert_404, raw_get
 fc = pytest.importorskip("fpmflow_client")
 from fpmflow_client import cli  # noqa: E402
 
-SMALL = {"study": {"cases": ["poiseuille"], "methods": ["fpm", "sph"], "channel_resolutions": [6, 8]}}
+SMALL = {"study": {"cases": ["poiseuille"], "methods": ["fpm", "sph"], "channel_resolutions": [10, 12]}}
 """4 runs of 5000 steps on 24-40 particles: a few seconds."""
 
-ONE_RUN = {"study": {"cases": ["poiseuille"], "methods": ["fpm"], "channel_resolutions": [6]}}
+ONE_RUN = {"study": {"cases": ["poiseuille"], "methods": ["fpm"], "channel_resolutions": [10]}}
 
 STUDY_NAMES = {"summary.md", "results.csv", "pareto.png"}
 PNG = b"\x89PNG\r\n\x1a\n"
@@ -58,9 +58,9 @@ def test_study_submit_view_and_progress(study):
     r, first = study["response"], study["first"]
     assert r.headers["location"] == f"/v1/jobs/{first['id']}"
     assert first["kind"] == "study" and first["state"] in ("queued", "running")
-    assert first["n_steps"] == 4 and first["particles"] == 40 and first["t_end"] == 0.5 and first["frames"] == 0
+    assert first["n_steps"] == 4 and first["particles"] == 84 and first["t_end"] == 0.5 and first["frames"] == 0
     assert first["source"] == {"study": {"cases": ["poiseuille"], "methods": ["fpm", "sph"],
-                                         "channel_resolutions": [6, 8], "cavity_resolutions": [10, 20, 40]}}
+                                         "channel_resolutions": [10, 12], "cavity_resolutions": [10, 20, 40]}}
     assert first["name"] == "study_poiseuille"
     kinds = [e for e, _ in study["events"]]
     assert kinds[-1] == "end" and study["events"][-1][1]["state"] == "succeeded"
@@ -96,7 +96,7 @@ def test_study_results_listed_and_served(study, shared_server: Server):
     assert files["pareto.png"].startswith(PNG)
 
     rows = csv_rows(files["results.csv"].decode())
-    assert sorted((r["method"], int(r["resolution"])) for r in rows) == [("fpm", 6), ("fpm", 8), ("sph", 6), ("sph", 8)]
+    assert sorted((r["method"], int(r["resolution"])) for r in rows) == [("fpm", 10), ("fpm", 12), ("sph", 10), ("sph", 12)]
     assert {r["case"] for r in rows} == {"poiseuille"}
     for r in rows:
         if r["method"] == "fpm":
@@ -105,7 +105,7 @@ def test_study_results_listed_and_served(study, shared_server: Server):
     summary = files["summary.md"].decode()
     assert summary.startswith("# Speed against error")
     for method in ("fpm", "sph"):
-        for n in (6, 8):
+        for n in (10, 12):
             assert f"| poiseuille | {method} | {n} |" in summary
     assert "![Pareto plot](pareto.png)" in summary
 
@@ -119,7 +119,7 @@ def test_study_result_paths_are_only_the_report(study, shared_server: Server):
     job_id = study["job"]["id"]
     base = f"/v1/jobs/{job_id}/results"
     (shared_server.data_dir / "jobs" / job_id / "notes.txt").write_text("not served")
-    for target in ("notes.txt", "runs", "runs%2Fpoiseuille_fpm_6%2Fresults.vtkhdf", "runs/poiseuille_fpm_6/results.vtkhdf",
+    for target in ("notes.txt", "runs", "runs%2Fpoiseuille_fpm_10%2Fresults.vtkhdf", "runs/poiseuille_fpm_10/results.vtkhdf",
                    "..%2F..%2Fjobs.sqlite", "%2e%2e%2fjobs.sqlite", "SUMMARY.md", "summary.md%00",
                    "%2Fsummary.md", "summary.md%2F..%2Fresults.csv", ".results.csv.part", "results.vtkhdf",
                    "results.pvd", "vtu.zip", "frames/0.vtu"):
@@ -199,7 +199,7 @@ def test_study_limits_idempotency_and_restart(make_server):
     b = c.post("/v1/jobs", json=ONE_RUN, headers={"Idempotency-Key": "study-1"})
     assert a.status_code == b.status_code == 202 and a.json()["id"] == b.json()["id"]
     assert b.headers["idempotent-replayed"] == "true"
-    other = {"study": {**ONE_RUN["study"], "channel_resolutions": [8]}}
+    other = {"study": {**ONE_RUN["study"], "channel_resolutions": [12]}}
     r = c.post("/v1/jobs", json=other, headers={"Idempotency-Key": "study-1"})
     assert r.status_code == 422 and r.json()["type"] == "/problems/idempotency-key-reused"
     job_id = a.json()["id"]
@@ -219,7 +219,7 @@ def test_study_limits_idempotency_and_restart(make_server):
 
 def test_study_cancel_stops_it_and_keeps_the_finished_runs(shared_server: Server):
     # run 1 is a second; run 2 (80 across: 3280 particles, 20 000 steps) would take a minute or more
-    body = {"study": {"cases": ["poiseuille"], "methods": ["fpm"], "channel_resolutions": [6, 80]}}
+    body = {"study": {"cases": ["poiseuille"], "methods": ["fpm"], "channel_resolutions": [10, 80]}}
     job_id = shared_server.submit(body)["id"]
     shared_server.wait_state(job_id, "running", timeout=60)
     wait_for(lambda: shared_server.job(job_id)["step"] >= 1, 120, 0.05, "the first run to finish")
@@ -236,24 +236,24 @@ def test_study_cancel_stops_it_and_keeps_the_finished_runs(shared_server: Server
     listing = shared_server.client.get(f"/v1/jobs/{job_id}/results").json()
     assert [a["name"] for a in listing["artifacts"]] == ["results.csv"] and listing["artifacts"][0]["ready"]
     rows = csv_rows(shared_server.client.get(f"/v1/jobs/{job_id}/results/results.csv").text)
-    assert [(r["method"], r["resolution"]) for r in rows] == [("fpm", "6")]
+    assert [(r["method"], r["resolution"]) for r in rows] == [("fpm", "10")]
     r = shared_server.client.get(f"/v1/jobs/{job_id}/results/summary.md")
     assert r.status_code == 404 and "did not finish" in r.json()["detail"]
     runs = shared_server.data_dir / "jobs" / job_id / "runs"
-    assert (runs / "poiseuille_fpm_6" / "results.vtkhdf").is_file()
+    assert (runs / "poiseuille_fpm_10" / "results.vtkhdf").is_file()
     assert (runs / "poiseuille_fpm_80" / "results.vtkhdf").is_file()  # the stopped run's frames stay
 
 
 def test_study_client_and_cli(shared_server: Server, tmp_path: Path, capsys):
     with fc.Client(shared_server.url) as c:
-        job = c.submit_study(cases=["poiseuille"], methods=["fpm"], channel_resolutions=[6])
-        assert job.kind == "study" and job.source["study"]["channel_resolutions"] == [6]
+        job = c.submit_study(cases=["poiseuille"], methods=["fpm"], channel_resolutions=[10])
+        assert job.kind == "study" and job.source["study"]["channel_resolutions"] == [10]
         done = c.wait(job.id, timeout=120, check=True)
         assert done.succeeded and done.step == done.n_steps == 1
         out = c.download(job.id, tmp_path / "py")
         assert {p.name for p in out.iterdir()} == STUDY_NAMES
         assert (out / "pareto.png").read_bytes().startswith(PNG)
-        again = c.submit({"study": {"cases": ["poiseuille"], "methods": ["fpm"], "channel_resolutions": [6]}})
+        again = c.submit({"study": {"cases": ["poiseuille"], "methods": ["fpm"], "channel_resolutions": [10]}})
         assert again.kind == "study" and again.source == job.source
         with pytest.raises(fc.ValidationFailed) as exc:
             c.submit_study({"cases": ["cavity"], "cavity_resolutions": [3]})

@@ -61,13 +61,13 @@ def test_invalid_studies(fields, loc):
 
 def test_speed_vs_error_reports_structured_progress(tmp_path):
     events: list[StudyProgress] = []
-    summary = speed_vs_error(tmp_path, [("poiseuille", 0.1)], ["fpm"], [6], [10], progress=events.append)
+    summary = speed_vs_error(tmp_path, [("poiseuille", 0.1)], ["fpm"], [10], [10], progress=events.append)
     assert summary == tmp_path / "summary.md" and summary.is_file()
     assert (tmp_path / "pareto.png").read_bytes()[:4] == b"\x89PNG"
     first, last = events[0], events[-1]
     assert (first.runs_done, first.runs_total, first.run, first.row, first.t) == (0, 1, None, None, 0.0)
     assert last.runs_done == 1 and last.row is not None and last.t == last.t_end == 0.5
-    assert last.label == "poiseuille fpm 6" and str(last).startswith("poiseuille fpm 6: StudyRow(")
+    assert last.label == "poiseuille fpm 10" and str(last).startswith("poiseuille fpm 10: StudyRow(")
     during = [e for e in events if e.run is not None]
     assert during and all(e.runs_done == 0 and e.t == e.run.t for e in during)
     assert all(e.eta_s is None or e.eta_s >= 0 for e in events)
@@ -84,8 +84,8 @@ def test_an_exception_from_progress_stops_the_study_and_keeps_finished_rows(tmp_
             raise Stop
 
     with pytest.raises(Stop):
-        speed_vs_error(tmp_path, [("poiseuille", 0.1)], ["fpm"], [6, 8], [10], progress=progress)
+        speed_vs_error(tmp_path, [("poiseuille", 0.1)], ["fpm"], [10, 12], [10], progress=progress)
     rows = list(csv.DictReader(open(tmp_path / "results.csv")))
-    assert [r["resolution"] for r in rows] == ["6"]
+    assert [r["resolution"] for r in rows] == ["10"]
     assert not (tmp_path / "summary.md").exists()
-    assert (tmp_path / "runs" / "poiseuille_fpm_8" / "results.vtkhdf").is_file()
+    assert (tmp_path / "runs" / "poiseuille_fpm_12" / "results.vtkhdf").is_file()

@@ -86,3 +86,20 @@ def test_mesh_particles_at_cell_centres_with_cell_areas(tmp_path):
     spec = single_particle(geometry={"fluid": [{"kind": "mesh", "path": str(path)}]})
     scene = build_scene(spec)
     assert scene.fluid_count == 3 and np.allclose(scene.volume, [1.0, 0.5, 0.5])
+
+
+def test_a_periodic_box_within_twice_the_kernel_support_is_refused(tmp_path):
+    # 8 across: the periodic length 4 dx is below 2 × 2h = 4.4 dx, so a particle would see two images
+    spec = fpm_core.preset("poiseuille", resolution=40)
+    tree = spec.model_dump(mode="json")
+    tree["geometry"]["periodic"][0] = [0.0, 4 * 2.5e-5]
+    tree["geometry"]["fluid"][0]["size"][0] = 4 * 2.5e-5
+    tree["geometry"]["fluid"][0]["counts"][0] = 4
+    short = fpm_core.CaseSpec.model_validate(tree)
+    with pytest.raises(ValueError, match="twice the kernel support"):
+        fpm_core.case_size(short)
+    with pytest.raises(ValueError, match="twice the kernel support"):
+        fpm_core.run(short, tmp_path)
+    with pytest.raises(ValueError, match="even number >= 10"):
+        fpm_core.preset("poiseuille", resolution=8)
+    assert fpm_core.case_size(fpm_core.preset("poiseuille", resolution=10)).particles == 60
