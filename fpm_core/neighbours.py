@@ -209,6 +209,8 @@ def _scan(x3, xs3, radius, length3, reach, fold, coord, cell_start, cell_lead, o
 @njit(cache=True)
 def _build(x, radius, lo_p, length, lead):
     """The gather list (start, index) of positions x; particles i >= lead list only neighbours j < lead."""
+    if lead < 0 or lead > x.shape[0]:
+        raise ValueError("lead must be in 0..len(x)")
     origin, size, ncell = _grid(x, radius.max(), lo_p, length)
     coord, cell_start, cell_lead, order = _sort_into_cells(x, origin, size, ncell, lead)
     n, dim = x.shape

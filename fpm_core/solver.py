@@ -280,7 +280,8 @@ class FlowSolver:
     def predicted(self) -> tuple[np.ndarray, np.ndarray]:
         """ρ and v at the current time t (Eq. 23); the initial state before the first step.
 
-        Formed once per step into the same two arrays: valid until the next step.
+        Formed once per step into the same two arrays: valid until the next step. Before the
+        first step these are the solver's own ρ and v (not copies).
         """
         if self._half is None:
             return self.rho, self.v
