@@ -7,10 +7,12 @@ the cavity side; the paper's value by default) and ``t_end``.
 from __future__ import annotations
 
 import inspect
+import math
 from typing import Callable
 
 from pydantic import validate_call
 
+from .kernels import SUPPORT
 from .physics import sound_speed_estimate
 from .spec import (
     ArtificialViscosity,
@@ -172,7 +174,7 @@ def dam_break(method: str = "fpm", resolution: int = 50, t_end: float = 5.2, hei
     p = 0, LJ wall force (D = 5 g H0, r0 = dx). The paper gives only "216 virtual particles";
     here the tank is 5 H0 long (the front passes 4 H0 at t* ≈ 2.5 and reaches the far wall at
     t* ≈ 3.3) and 3 H0 high, and each wall is three rows of fixed particles on the fluid's lattice
-    (at dx/2, 3dx/2, 5dx/2 behind the wall line): a single row would leave the kernel support
+    (at dx/2, 3dx/2, 5dx/2 behind the wall line; more if 2h > 3 dx): a single row would leave the kernel support
     of the near-wall fluid cut, so the free-surface detector would flag the bed itself.
     Measures: surge front and water height at the back wall over H0, against t* = t/√(H0/g).
 
@@ -184,7 +186,8 @@ def dam_break(method: str = "fpm", resolution: int = 50, t_end: float = 5.2, hei
 
     Free surface: coverage < 0.65 (the spec's default is 0.75). Measured: with 0.75 particles in
     small voids deep in the collapsing column are taken for surface (p = 0) and the column drains
-    too fast; 0.65 brings HT within the paper's FPM errors at t* = 1.39 and 3.20.
+    too fast; 0.65 brings HT within the paper's FPM errors at t* = 1.39 and 3.20 (h = 1.1 dx; at
+    the preset's 1.3 dx, 0.6 / 0.65 / 0.7 all meet 5 of the 8 Table 1 points).
 
     h = 1.3 dx (the paper states 1.1 dx for Sections 5.1–5.3 only) and dt = 0.35 h/c0 (``auto``
     takes 0.25; the measured limit is 0.5). Measured (docs/validation.md): with h = 1.1 dx the
@@ -194,7 +197,8 @@ def dam_break(method: str = "fpm", resolution: int = 50, t_end: float = 5.2, hei
     if resolution < 4:
         raise ValueError("resolution must be >= 4 (particles across the water column)")
     dx = height / resolution
-    length, tank_height, rows = 5.0 * height, 3.0 * height, 3
+    length, tank_height = 5.0 * height, 3.0 * height
+    rows = max(3, math.ceil(SUPPORT * h_over_dx))  # the walls fill the kernel support of the fluid next to them
     walls = []
     for r in range(rows):
         off = (r + 0.5) * dx
