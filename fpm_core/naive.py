@@ -85,3 +85,47 @@ def quadratic_laplacian(x, volume, f, h, kernel="cubic_spline", periodic=None):
         coef = np.linalg.solve(basis.T @ (w[:, None] * basis), basis.T @ (w * f[inside]))
         out[i] = 2.0 * (coef[3] + coef[5]) / h**2
     return out
+
+
+def _fluid_pairs(x, h, fluid_count, periodic):
+    """Per fluid particle i: x_i − x_j, r and the indices j ≠ i with r < 2h_i (all particles)."""
+    d = -displacements(x, periodic)  # x_i − x_j
+    r = np.linalg.norm(d, axis=2)
+    for i in range(fluid_count):
+        j = np.flatnonzero((r[i] < SUPPORT * h[i]) & (np.arange(len(x)) != i))
+        yield i, d[i, j], r[i, j], j
+
+
+def density_diffusion(x, rho, volume, h, c, delta, fluid_count, periodic=None, kernel="cubic_spline"):
+    """δ-SPH: δ h c Σ_j 2(ρ_j − ρ_i) (x_j − x_i)·∇_i W_ij / r² ΔV_j over fluid j (Molteni & Colagrossi 2009)."""
+    out = np.zeros(fluid_count)
+    for i, xij, r, j in _fluid_pairs(x, h, fluid_count, periodic):
+        fluid = j < fluid_count
+        xij, r, j = xij[fluid], r[fluid], j[fluid]
+        grad_w = kernel_derivative(r, h[i], x.shape[1], kernel)[:, None] * xij / r[:, None]
+        xji_dot = np.einsum("ka,ka->k", -xij, grad_w)
+        out[i] = delta * h[i] * c * np.sum(2.0 * (rho[j] - rho[i]) * xji_dot / r**2 * volume[j])
+    return out
+
+
+def artificial_viscosity(x, v, rho, volume, h, c, alpha, fluid_count, periodic=None, kernel="cubic_spline"):
+    """Monaghan (1992): −Σ_j m_j Π_ij ∇_i W_ij, Π_ij = −α c h v_ij·x_ij / (ρ̄ (r² + 0.01h²)) where v_ij·x_ij < 0."""
+    out = np.zeros((fluid_count, x.shape[1]))
+    for i, xij, r, j in _fluid_pairs(x, h, fluid_count, periodic):
+        vx = np.einsum("ka,ka->k", v[i] - v[j], xij)
+        pi_ij = np.where(vx < 0.0, -alpha * c * h[i] * vx / (0.5 * (rho[i] + rho[j]) * (r**2 + 0.01 * h[i] ** 2)), 0.0)
+        grad_w = kernel_derivative(r, h[i], x.shape[1], kernel)[:, None] * xij / r[:, None]
+        out[i] = -np.sum((rho[j] * volume[j] * pi_ij)[:, None] * grad_w, axis=0)
+    return out
+
+
+def repulsive_force(x, fluid_count, strength, cutoff, n1, n2, periodic=None):
+    """Section 5.1: Σ over wall particles j with r < r0 of D [(r0/r)^n1 − (r0/r)^n2] (x_i − x_j)/r²."""
+    d = -displacements(x, periodic)
+    r = np.linalg.norm(d, axis=2)
+    out = np.zeros((fluid_count, x.shape[1]))
+    for i in range(fluid_count):
+        j = fluid_count + np.flatnonzero(r[i, fluid_count:] < cutoff)
+        q = cutoff / r[i, j]
+        out[i] = np.sum((strength * (q**n1 - q**n2) / r[i, j] ** 2)[:, None] * d[i, j], axis=0)
+    return out

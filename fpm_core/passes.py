@@ -48,9 +48,9 @@ def _pair_pass(x, v, length, start, end, active, dw_r, p, rho, volume, h, c, bod
     """The pair terms a spec declares, in one sweep over each fluid particle's active pairs (2D).
 
     symmetric: Monaghan's ∇p (physics.sph_symmetric_pressure_gradient) into grad_p, then Eq. 20b
-    into dv; delta > 0: δ-SPH into drho (physics.density_diffusion); strength > 0: the wall force
-    (physics.repulsive_force); alpha > 0: artificial viscosity (physics.artificial_viscosity), both
-    added to dv; last, ρ̇ = 0 where surface. W'/r of every pair comes from the weights (dw_r), so
+    into dv; delta > 0: δ-SPH into drho; strength > 0: the wall force (Section 5.1); alpha > 0:
+    artificial viscosity, both added to dv (the pair formulas are physics._*_pair; dense
+    references in naive.py); last, ρ̇ = 0 where surface. W'/r of every pair comes from the weights (dw_r), so
     a pair's distance and kernel are evaluated once per step.
     """
     no_eps = np.empty((0, 1, 1))

@@ -194,23 +194,6 @@ def _repulsive_pair(r2, strength, cutoff, n1, n2):
 
 
 @njit(cache=True, parallel=True)
-def repulsive_force(x, length, start, end, index, fluid_count, strength, cutoff, n1, n2, out):
-    """Section 5.1: f_i += D [(r0/r)^n1 − (r0/r)^n2] (x_i − x_j)/r² for wall neighbours j with r < r0."""
-    dim = x.shape[1]
-    for i in prange(fluid_count):
-        for k in range(start[i], end[i]):
-            j = index[k]
-            if j < fluid_count:
-                continue
-            mag = _repulsive_pair(_distance2(x, i, j, length), strength, cutoff, n1, n2)
-            if mag == 0.0:
-                continue
-            for a in range(dim):
-                d = _minimum_image(x[i, a] - x[j, a], length[a])
-                out[i, a] += mag * d
-
-
-@njit(cache=True, parallel=True)
 def wall_pressure(x, length, start, index, weight, fluid_count, p, rho, body_force, p_empty):
     """Wall pressure extrapolated from the fluid (Adami, Hu & Adams 2012), hydrostatics included.
 
@@ -242,50 +225,11 @@ def _density_diffusion_pair(rho_i, rho_j, vol_j, dw_r):
     return -2.0 * (rho_j - rho_i) * dw_r * vol_j
 
 
-@njit(cache=True, parallel=True)
-def density_diffusion(x, length, start, end, index, rho, volume, h, kernel, c, delta, fluid_count, out):
-    """δ-SPH: Dρ_i/Dt += δ h c Σ_j 2(ρ_j − ρ_i) (x_j − x_i)·∇_i W_ij / r² ΔV_j over fluid j (Molteni & Colagrossi 2009)."""
-    dim = x.shape[1]
-    for i in prange(fluid_count):
-        a = _normalisation(kernel, dim, h[i])
-        inv_h = 1.0 / h[i]
-        acc = 0.0
-        for k in range(start[i], end[i]):
-            j = index[k]
-            if j < fluid_count:
-                dw_r = _dw_over_r(_distance2(x, i, j, length), kernel, dim, a, inv_h)
-                acc += _density_diffusion_pair(rho[i], rho[j], volume[j], dw_r)
-        out[i] += delta * h[i] * c * acc
-
-
 @njit(cache=True, inline="always")
 def _artificial_viscosity_pair(vx, r2, rho_i, rho_j, vol_j, h_i, c, alpha, dw_r):
     """Monaghan (1992) pair factor of an approaching pair (v_ij·x_ij = vx < 0): Dv_i/Dt −= m_j Π_ij W'/r (x_i − x_j)."""
     pi_ij = -alpha * c * h_i * vx / (0.5 * (rho_i + rho_j) * (r2 + 0.01 * h_i * h_i))
     return rho_j * vol_j * pi_ij * dw_r
-
-
-@njit(cache=True, parallel=True)
-def artificial_viscosity(x, v, length, start, end, index, rho, volume, h, kernel, c, alpha, fluid_count, out):
-    """Monaghan (1992): Dv_i/Dt −= Σ_j m_j Π_ij ∇_i W_ij, Π_ij = −α c h v_ij·x_ij / (ρ̄_ij (r² + 0.01h²)) if v_ij·x_ij < 0."""
-    dim = x.shape[1]
-    for i in prange(fluid_count):
-        a = _normalisation(kernel, dim, h[i])
-        inv_h = 1.0 / h[i]
-        for k in range(start[i], end[i]):
-            j = index[k]
-            r2 = 0.0
-            vx = 0.0
-            for q in range(dim):
-                d = _minimum_image(x[i, q] - x[j, q], length[q])
-                r2 += d * d
-                vx += (v[i, q] - v[j, q]) * d
-            if vx >= 0.0 or r2 == 0.0:
-                continue
-            f = _artificial_viscosity_pair(vx, r2, rho[i], rho[j], volume[j], h[i], c, alpha,
-                                           _dw_over_r(r2, kernel, dim, a, inv_h))
-            for q in range(dim):
-                out[i, q] -= f * _minimum_image(x[i, q] - x[j, q], length[q])
 
 
 @njit(cache=True, parallel=True)

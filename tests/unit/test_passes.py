@@ -4,7 +4,7 @@ where the fused pass sums the same terms in another order)."""
 import numpy as np
 import pytest
 
-from fpm_core import physics
+from fpm_core import naive, physics
 from fpm_core.kernels import SUPPORT, kernel_derivative
 from fpm_core.neighbours import Box, _build
 from fpm_core.operators import DEFAULT_MAX_CONDITION, _gradient_at, _gradient_weights_2d
@@ -80,7 +80,7 @@ def test_weights_keep_the_kernel_derivative_over_r_of_each_active_pair():
 
 @pytest.mark.parametrize("symmetric, delta, alpha, strength", [(False, 0.1, 0.2, 3.0), (True, 0.1, 0.2, 3.0),
                                                                (False, 0.0, 0.0, 0.0)])
-def test_pair_pass_equals_the_separate_physics_functions(symmetric, delta, alpha, strength):
+def test_pair_pass_equals_the_dense_references(symmetric, delta, alpha, strength):
     rng = np.random.default_rng(11)
     x, vol, h, start, end, active, dw_r = _fluid_and_wall(rng)
     n, nf, length, c, body = len(x), 45, np.zeros(2), 30.0, np.array([0.0, -9.81])
@@ -94,15 +94,17 @@ def test_pair_pass_equals_the_separate_physics_functions(symmetric, delta, alpha
         physics.sph_symmetric_pressure_gradient(x, length, start, end, active, p, rho, vol, h, 0, nf, ref_grad_p)
         physics.momentum(rho, ref_grad_p, np.zeros((0, 3, 2)), 0.0, body, nf, ref_dv)
     if delta:
-        physics.density_diffusion(x, length, start, end, active, rho, vol, h, 0, c, delta, nf, ref_drho)
+        ref_drho += naive.density_diffusion(x, rho, vol, h, c, delta, nf)
     if strength:
-        physics.repulsive_force(x, length, start, end, active, nf, strength, cutoff, n1, n2, ref_dv)
+        wall_force = naive.repulsive_force(x, nf, strength, cutoff, n1, n2)
+        assert np.count_nonzero(wall_force[:, 1]) > 0  # some fluid particles are inside the cutoff
+        ref_dv += wall_force
     if alpha:
-        physics.artificial_viscosity(x, v, length, start, end, active, rho, vol, h, 0, c, alpha, nf, ref_dv)
+        ref_dv += naive.artificial_viscosity(x, v, rho, vol, h, c, alpha, nf)
     ref_drho[surface] = 0.0
     _pair_pass(x, v, length, start, end, active, dw_r, p, rho, vol, h, c, body, nf, symmetric, delta, alpha,
                strength, cutoff, n1, n2, surface, grad_p, drho, dv)
-    # the same terms, summed in another order
+    # the same terms, summed in another order (the dense references over all pairs)
     np.testing.assert_allclose(grad_p, ref_grad_p, rtol=1e-12, atol=1e-12 * np.abs(ref_grad_p).max(initial=1.0))
     np.testing.assert_allclose(dv, ref_dv, rtol=1e-12, atol=1e-12 * np.abs(ref_dv).max())
     np.testing.assert_allclose(drho, ref_drho, rtol=1e-12, atol=1e-12 * np.abs(ref_drho).max())

@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from fpm_core import physics
+from fpm_core import naive, physics
 from fpm_core.timestep import resolve_time_step, sound_speed, stable_coefficients, time_step_limits
 from fpm_core.presets import poiseuille
 from fpm_core.spec import SoundSpeedEstimate
@@ -57,12 +57,13 @@ def test_continuity_and_momentum_eq20():
 
 
 def test_repulsive_force_only_inside_cutoff_and_along_centreline():
-    x = np.array([[0.0, 0.9], [0.0, 2.0], [0.0, 0.0]])  # fluid, fluid, wall
-    start = np.array([0, 1, 1, 1])
-    index = np.array([2], dtype=np.int32)
-    out = np.zeros((2, 2))
-    physics.repulsive_force(x, np.zeros(2), start, start[1:], index, 2, 1.0, 1.0, 12, 4, out)
+    # the pair factor f of Section 5.1's force f (x_i − x_j); r0 = D = 1
     q = 1.0 / 0.9
+    assert physics._repulsive_pair(0.81, 1.0, 1.0, 12, 4) == pytest.approx((q**12 - q**4) / 0.81)
+    assert physics._repulsive_pair(1.21, 1.0, 1.0, 12, 4) == 0.0  # r = 1.1 > r0
+    # the dense reference: along the line of centres, from wall particles only
+    x = np.array([[0.0, 0.9], [0.0, 2.0], [0.0, 0.0]])  # fluid, fluid, wall
+    out = naive.repulsive_force(x, 2, 1.0, 1.0, 12, 4)
     assert out[0, 0] == 0.0 and out[0, 1] == pytest.approx((q**12 - q**4) * 0.9 / 0.81)
     assert np.all(out[1] == 0.0)
 
