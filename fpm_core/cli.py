@@ -138,7 +138,8 @@ def _cmd_bench(args) -> int:
 def _cmd_serve(args) -> int:
     from service import serve  # the one place fpm_core reaches the service: starting it
 
-    serve(host=args.host, port=args.port, data_dir=args.data_dir, workers=args.workers)
+    serve(host=args.host, port=args.port, data_dir=args.data_dir, workers=args.workers, tokens_file=args.tokens,
+          insecure_no_auth=args.insecure_no_auth or None, allowed_hosts=args.allowed_hosts)
     return 0
 
 
@@ -185,6 +186,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--port", type=int, default=None)
     p.add_argument("--data-dir", type=Path, default=None)
     p.add_argument("--workers", type=int, default=None)
+    p.add_argument("--tokens", type=Path, default=None, metavar="FILE",
+                   help="bearer tokens, a line '<owner> <token> [admin]' each (FPMFLOW_TOKENS_FILE); without it "
+                        "the service is open and listens on loopback only")
+    p.add_argument("--insecure-no-auth", action="store_true",
+                   help="allow a non-loopback --host without a tokens file (FPMFLOW_INSECURE_NO_AUTH)")
+    p.add_argument("--allowed-hosts", default=None, metavar="NAMES",
+                   help="comma-separated names clients reach the service by, besides loopback "
+                        "(FPMFLOW_ALLOWED_HOSTS; '*' for any)")
     p.set_defaults(func=_cmd_serve)
     return ap
 

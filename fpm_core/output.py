@@ -358,6 +358,14 @@ def _committed_frames(f: h5py.File) -> int:
     return min(int(f["VTKHDF/Steps"].attrs["NSteps"]), len(f["VTKHDF/Steps/Values"]))
 
 
+def bytes_per_particle_frame(fields: Sequence[str], vtu: bool) -> int:
+    """An upper estimate of the bytes one particle adds to one frame on disk: VTKHDF point (3
+    float64), velocity (3), vertex offset and connectivity (2 int64), 8 bytes per field; the VTU
+    frame (compressed, at most as large) again when ``vtu``."""
+    hdf5 = 8 * (3 + 3 + 2 + len(fields))
+    return hdf5 * (2 if vtu else 1)
+
+
 def _create_layout(f: h5py.File, fields: tuple[str, ...], dim: int, spec_json: str, metadata_json: str) -> None:
     root = f.create_group("VTKHDF")
     root.attrs["Version"] = np.array(VTKHDF_VERSION, dtype=np.int64)

@@ -8,9 +8,9 @@ from __future__ import annotations
 
 import inspect
 import math
-from typing import Callable
+from typing import Annotated, Callable, Literal
 
-from pydantic import validate_call
+from pydantic import ConfigDict, Field, validate_call
 
 from .kernels import SUPPORT
 from .physics import sound_speed_estimate
@@ -44,6 +44,19 @@ H_OVER_DX = 1.1  # h / dx throughout Section 5
 PAPER_DT = 1e-4  # s, at 40 particles across (Sections 5.1-5.2)
 MIN_CHANNEL_RESOLUTION = 10
 """The channels are periodic over l/2 = resolution/2 spacings: from 10 across it exceeds 2 × 2h = 4.4 dx."""
+
+
+# Preset parameters, bounded so that a preset is cheap to build from any accepted value
+# (the size of the case it builds is checked afterwards, by case_size and the caller's limits).
+Method = Literal["fpm", "cspm", "sph"]
+Reynolds = Annotated[float, Field(gt=0.0, le=1e4, description="Reynolds number")]
+Resolution = Annotated[int, Field(ge=4, le=4000, description="particles across the channel, cavity or column")]
+EndTime = Annotated[float, Field(gt=0.0, le=1e6, description="simulated time, s")]
+Blend = Annotated[float, Field(ge=0.0, le=1.0, description="0: nested viscous term (Eq. 21), 1: direct Laplacian")]
+Length = Annotated[float, Field(ge=1e-3, le=1e4, description="m")]
+SoundSpeedFactor = Annotated[float, Field(ge=1.0, le=1e3, description="c0 / sqrt(g H0)")]
+SmoothingRatio = Annotated[float, Field(ge=1.0, le=3.0, description="h / dx")]
+Courant = Annotated[float, Field(gt=0.0, le=0.5, description="dt c0 / h")]
 
 
 def _scaled_dt(paper_dt: float, resolution: int) -> float:
@@ -83,8 +96,8 @@ def _channel(name, *, method, resolution, t_end, viscous_blend, body_force, top_
     )
 
 
-def poiseuille(re: float = 0.025, method: str = "fpm", resolution: int = PAPER_RESOLUTION,
-               t_end: float = 0.5, viscous_blend: float = 0.0) -> CaseSpec:
+def poiseuille(re: Reynolds = 0.025, method: Method = "fpm", resolution: Resolution = PAPER_RESOLUTION,
+               t_end: EndTime = 0.5, viscous_blend: Blend = 0.0) -> CaseSpec:
     """Section 5.1: body-force-driven flow between fixed plates; F = 8νV0/l² with V0 = Re ν / l.
 
     ``viscous_blend`` (every viscous preset): 0 is the paper's nested viscous term (Eq. 21);
@@ -96,16 +109,17 @@ def poiseuille(re: float = 0.025, method: str = "fpm", resolution: int = PAPER_R
                     viscous_blend=viscous_blend, body_force=force, top_speed=0.0, peak_speed=peak, output_every=0.01)
 
 
-def couette(re: float = 0.025, method: str = "fpm", resolution: int = PAPER_RESOLUTION,
-            t_end: float = 0.5, viscous_blend: float = 0.0) -> CaseSpec:
+def couette(re: Reynolds = 0.025, method: Method = "fpm", resolution: Resolution = PAPER_RESOLUTION,
+            t_end: EndTime = 0.5, viscous_blend: Blend = 0.0) -> CaseSpec:
     """Section 5.2: the upper plate starts moving at V0 = Re ν / l at t = 0."""
     speed = re * WATER.nu / CHANNEL_WIDTH
     return _channel(f"couette_re{re:g}", method=method, resolution=resolution, t_end=t_end,
                     viscous_blend=viscous_blend, body_force=0.0, top_speed=speed, peak_speed=speed, output_every=0.01)
 
 
-def cavity(re: float = 1.0, method: str = "fpm", resolution: int = PAPER_RESOLUTION,
-           t_end: float = 0.5, frame: str = "eulerian", viscous_blend: float | None = None) -> CaseSpec:
+def cavity(re: Reynolds = 1.0, method: Method = "fpm", resolution: Resolution = PAPER_RESOLUTION,
+           t_end: EndTime = 0.5, frame: Literal["eulerian", "lagrangian"] = "eulerian",
+           viscous_blend: Blend | None = None) -> CaseSpec:
     """Section 5.3: lid-driven square cavity, l = 1 mm; one row of 4n + 4 wall particles.
 
     The paper's wall rows (spacing dx/2, 316 particles at n = 40) are replaced by rows at
@@ -166,8 +180,9 @@ def cavity(re: float = 1.0, method: str = "fpm", resolution: int = PAPER_RESOLUT
 GRAVITY = 9.81
 
 
-def dam_break(method: str = "fpm", resolution: int = 50, t_end: float = 5.2, height: float = 25.0,
-              sound_speed_factor: float = 10.0, h_over_dx: float = 1.3, courant: float = 0.35) -> CaseSpec:
+def dam_break(method: Method = "fpm", resolution: Resolution = 50, t_end: EndTime = 5.2, height: Length = 25.0,
+              sound_speed_factor: SoundSpeedFactor = 10.0, h_over_dx: SmoothingRatio = 1.3,
+              courant: Courant = 0.35) -> CaseSpec:
     """Section 5.4: collapse of a square water column (H0 = 25 m, 50×50 particles) on a dry bed.
 
     Tait EOS (γ = 7, c0 = sound_speed_factor·√(g H0)), gravity, the free-surface condition
@@ -249,8 +264,15 @@ def preset_names() -> list[str]:
     return sorted(PRESETS)
 
 
+_STRICT = ConfigDict(strict=True)  # "20" is not a resolution, 20.0 neither; 20 is a valid Reynolds number
+
+
 def preset(name: str, **params) -> CaseSpec:
-    """The spec of a named case with the paper's parameters, overridden by ``params``."""
+    """The spec of a named case with the paper's parameters, overridden by ``params``.
+
+    Every parameter is checked against its type and bounds (strictly: no string is read as a
+    number) before the preset builds anything; a bad one is a ValidationError naming it.
+    """
     try:
         make = PRESETS[name]
     except KeyError:
@@ -259,7 +281,7 @@ def preset(name: str, **params) -> CaseSpec:
     unknown = sorted(set(params) - set(allowed))
     if unknown:
         raise ValueError(f"preset {name!r} takes {sorted(allowed)}; unknown: {unknown}")
-    return validate_call(make)(**params)  # a wrong type is a ValidationError naming the parameter
+    return validate_call(make, config=_STRICT)(**params)
 
 
 def preset_parameters(name: str) -> dict[str, object]:

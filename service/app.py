@@ -26,12 +26,23 @@ from starlette.responses import FileResponse, JSONResponse, Response, StreamingR
 
 from . import __version__, artifacts
 from .executor import Executor, LocalProcessExecutor
+from .auth import Principal, Tokens
+from .guards import Guards
 from .locks import FileLock, LockBusy
 from .middleware import BodyLimit
 from .models import ArtifactList, HealthView, JobPage, JobView, Problem
 from .problems import PROBLEM_JSON, PROBLEM_TYPES, ProblemError, field_error, problem_response
 from .settings import Settings, load_settings
-from .store import TERMINAL, IdempotencyMismatch, JobRecord, QueueFull, Store, UnknownCursor, WrongState
+from .store import (
+    TERMINAL,
+    IdempotencyMismatch,
+    JobRecord,
+    OwnerQueueFull,
+    QueueFull,
+    Store,
+    UnknownCursor,
+    WrongState,
+)
 
 log = logging.getLogger("fpmflow.service")
 
@@ -47,12 +58,16 @@ def _iso(ts: float | None) -> str | None:
     return datetime.fromtimestamp(ts, timezone.utc).isoformat(timespec="milliseconds").replace("+00:00", "Z")
 
 
-def job_view(job: JobRecord) -> dict[str, Any]:
+def job_view(job: JobRecord, service_phase: str = "ready") -> dict[str, Any]:
+    """The job as the API shows it; ``service_phase`` is the executor's (a queued job waits in
+    ``compiling`` while no worker has compiled the solver yet)."""
     base = f"/v1/jobs/{job.id}"
     return {
         "id": job.id,
+        "owner": job.owner,
         "name": job.name,
         "state": job.state,
+        "phase": "compiling" if job.state == "queued" and service_phase == "compiling" else job.state,
         "progress": job.progress,
         "step": job.step,
         "n_steps": job.n_steps,
@@ -81,7 +96,9 @@ def _not_found(what: str) -> ProblemError:
 def create_app(settings: Settings | None = None,
                executor_factory: Callable[[Settings, Store], Executor] | None = None) -> FastAPI:
     settings = settings or load_settings()
+    tokens = Tokens.load(settings.tokens_file) if settings.tokens_file is not None else None
     store = Store(settings.db_path)
+    streams: dict[str, int] = {}  # open event streams per owner
     executor_factory = executor_factory or LocalProcessExecutor
     state: dict[str, Any] = {}
 
@@ -131,10 +148,14 @@ def create_app(settings: Settings | None = None,
     )
     app.state.settings = settings
     app.state.store = store
+    app.state.tokens = tokens
     app.state.server = None  # set by service.serve, to end event streams on shutdown
 
     def executor() -> Executor:
         return state["executor"]
+
+    def view(job: JobRecord) -> dict[str, Any]:
+        return job_view(job, executor().phase() if "executor" in state else "ready")
 
     # -- errors --------------------------------------------------------------------------
     @app.exception_handler(ProblemError)
@@ -165,11 +186,15 @@ def create_app(settings: Settings | None = None,
         return problem_response(500, "internal-error", "unexpected error; see the service log", request.url.path)
 
     # -- helpers -------------------------------------------------------------------------
-    def get_job(job_id: str) -> JobRecord:
+    def who(request: Request) -> Principal:
+        return request.state.principal
+
+    def get_job(job_id: str, request: Request) -> JobRecord:
+        """The job, if this request's owner may see it (another owner's job does not exist for it)."""
         if not artifacts.JOB_ID.match(job_id):
             raise _not_found(f"no job {job_id!r}")
         job = store.get(job_id)
-        if job is None:
+        if job is None or not who(request).may_see(job.owner):
             raise _not_found(f"no job {job_id!r}")
         return job
 
@@ -183,7 +208,9 @@ def create_app(settings: Settings | None = None,
         counts = store.counts()
         workers = executor().health() if "executor" in state else {}
         ok = not settings.workers or workers.get("alive", 0) > 0
-        body = {"status": "ok" if ok else "degraded", "version": __version__, "jobs": counts, "workers": workers}
+        phase = executor().phase() if "executor" in state else "starting"
+        body = {"status": "ok" if ok else "degraded", "phase": phase, "version": __version__, "jobs": counts,
+                "workers": workers}
         return JSONResponse(body, status_code=200 if ok else 503)
 
     @app.get("/problems/{slug}", tags=["service"], include_in_schema=False)
@@ -256,11 +283,17 @@ def create_app(settings: Settings | None = None,
                 store.create, job_id=job_id, name=resolved.name, source=resolved.source,
                 spec_json=resolved.spec.model_dump_json(), particles=resolved.particles, n_steps=resolved.steps,
                 planned_frames=resolved.frames, t_end=resolved.t_end, kind=resolved.kind,
-                idempotency_key=key, request_hash=resolved.request_hash, max_queued=settings.max_queued)
+                idempotency_key=key, request_hash=resolved.request_hash, max_queued=settings.max_queued,
+                max_queued_per_owner=settings.max_queued_per_owner, owner=who(request).owner)
         except IdempotencyMismatch as exc:
             raise ProblemError(422, "idempotency-key-reused",
                                f"Idempotency-Key {key!r} was used for job {exc.job_id} with a different body",
                                job_id=exc.job_id)
+        except OwnerQueueFull:
+            raise ProblemError(429, "owner-queue-full",
+                               f"you have {settings.max_queued_per_owner} jobs queued, as many as one owner may "
+                               "(FPMFLOW_MAX_QUEUED_PER_OWNER); retry when some have started",
+                               headers={"Retry-After": "30"})
         except QueueFull:
             raise ProblemError(503, "queue-full", f"{settings.max_queued} jobs are already queued; retry later",
                                headers={"Retry-After": "30"})
@@ -271,10 +304,10 @@ def create_app(settings: Settings | None = None,
         headers = {"Location": f"/v1/jobs/{job.id}"}
         if not created:
             headers["Idempotent-Replayed"] = "true"
-        return JSONResponse(job_view(job), status_code=202, headers=headers)
+        return JSONResponse(view(job), status_code=202, headers=headers)
 
     @app.get("/v1/jobs", response_model=JobPage, tags=["jobs"])
-    def list_jobs(limit: int = Query(20, ge=1, le=100, description="jobs per page"),
+    def list_jobs(request: Request, limit: int = Query(20, ge=1, le=100, description="jobs per page"),
                   after: str | None = Query(None, description="id of the last job of the previous page"),
                   state_: Literal["queued", "running", "succeeded", "failed", "cancelled"] | None = Query(
                       None, alias="state", description="only jobs in this state")) -> Response:
@@ -282,7 +315,8 @@ def create_app(settings: Settings | None = None,
             raise ProblemError(422, "validation-error", f"after: no job {after!r}",
                                errors=[field_error(["query", "after"], "not a job id", "value_error")])
         try:
-            jobs, more = store.list(limit, after, state_)
+            principal = who(request)
+            jobs, more = store.list(limit, after, state_, owner=None if principal.admin else principal.owner)
         except UnknownCursor:
             raise ProblemError(422, "validation-error", f"after: no job {after!r}",
                                errors=[field_error(["query", "after"], "no such job (deleted?)", "value_error")])
@@ -293,17 +327,17 @@ def create_app(settings: Settings | None = None,
             return q + (f"&after={after_id}" if after_id else "")
         nxt = url(jobs[-1].id) if more and jobs else None
         headers = {"Link": f'<{nxt}>; rel="next"'} if nxt else None
-        return JSONResponse({"items": [job_view(j) for j in jobs], "next": nxt,
+        return JSONResponse({"items": [view(j) for j in jobs], "next": nxt,
                              "links": {"self": url(after), "next": nxt}}, headers=headers)
 
     @app.get("/v1/jobs/{job_id}", response_model=JobView, tags=["jobs"])
-    def get_job_route(job_id: str) -> dict[str, Any]:
-        job = get_job(job_id)
-        return job_view(job)
+    def get_job_route(job_id: str, request: Request) -> dict[str, Any]:
+        job = get_job(job_id, request)
+        return view(job)
 
     @app.get("/v1/jobs/{job_id}/spec", tags=["jobs"], description="The resolved case the job runs.")
-    def get_spec(job_id: str) -> Response:
-        job = get_job(job_id)
+    def get_spec(job_id: str, request: Request) -> Response:
+        job = get_job(job_id, request)
         return Response(job.spec_json, media_type="application/json")
 
     @app.post("/v1/jobs/{job_id}/cancel", response_model=JobView, tags=["jobs"],
@@ -311,8 +345,8 @@ def create_app(settings: Settings | None = None,
                          409: {"model": Problem, "content": {PROBLEM_JSON: {}}, "description": "already ended"}},
               description="A queued job is cancelled at once (200); a running job stops at its next step "
                           "batch and keeps the frames written so far (202).")
-    def cancel_job(job_id: str) -> Response:
-        get_job(job_id)
+    def cancel_job(job_id: str, request: Request) -> Response:
+        get_job(job_id, request)
         try:
             job, action = store.request_cancel(job_id)
         except WrongState as exc:
@@ -321,12 +355,12 @@ def create_app(settings: Settings | None = None,
         if action == "requested":
             executor().cancel(job)
             log.info("job %s: cancel requested", job_id)
-        return JSONResponse(job_view(job), status_code=202 if action == "requested" else 200)
+        return JSONResponse(view(job), status_code=202 if action == "requested" else 200)
 
     @app.delete("/v1/jobs/{job_id}", status_code=204, tags=["jobs"],
                 responses={409: {"model": Problem, "content": {PROBLEM_JSON: {}}, "description": "not ended yet"}})
-    def delete_job(job_id: str) -> Response:
-        get_job(job_id)
+    def delete_job(job_id: str, request: Request) -> Response:
+        get_job(job_id, request)
         try:
             store.delete(job_id)
         except WrongState as exc:
@@ -342,14 +376,31 @@ def create_app(settings: Settings | None = None,
              description="Server-Sent Events: `progress` events (data: the job) whenever it changes, then one "
                          "`end` event when the job has ended; the stream then closes.")
     async def job_events(job_id: str, request: Request) -> Response:
-        await run_in_threadpool(get_job, job_id)
+        await run_in_threadpool(get_job, job_id, request)
+        owner = who(request).owner
+        if sum(streams.values()) >= settings.max_streams or streams.get(owner, 0) >= settings.max_streams_per_owner:
+            raise ProblemError(429, "too-many-streams",
+                               f"{streams.get(owner, 0)} of your event streams and {sum(streams.values())} in all are "
+                               f"open; the limits are {settings.max_streams_per_owner} per owner and "
+                               f"{settings.max_streams} in all (FPMFLOW_MAX_STREAMS_PER_OWNER, FPMFLOW_MAX_STREAMS); "
+                               "close one, or poll GET /v1/jobs/{id}", headers={"Retry-After": "5"})
         poll = min(0.25, settings.progress_interval_s)
 
         def frame(event: str, seq: int, data: dict[str, Any]) -> str:
             return f"event: {event}\nid: {seq}\ndata: {json.dumps(data, separators=(',', ':'))}\n\n"
 
         async def stream():
-            yield "retry: 2000\n\n"
+            streams[owner] = streams.get(owner, 0) + 1
+            try:
+                yield "retry: 2000\n\n"
+                async for chunk in updates():
+                    yield chunk
+            finally:
+                streams[owner] -= 1
+                if not streams[owner]:
+                    del streams[owner]
+
+        async def updates():
             last_key, seq, last_sent = None, 0, time.monotonic()
             while True:
                 job = await run_in_threadpool(store.get, job_id)
@@ -361,11 +412,11 @@ def create_app(settings: Settings | None = None,
                 if key != last_key:
                     last_key = key
                     seq += 1
-                    yield frame("progress", seq, job_view(job))
+                    yield frame("progress", seq, view(job))
                     last_sent = time.monotonic()
                 if job.state in TERMINAL:
                     seq += 1
-                    yield frame("end", seq, job_view(job))
+                    yield frame("end", seq, view(job))
                     return
                 server = app.state.server
                 if server is not None and server.should_exit:
@@ -375,13 +426,23 @@ def create_app(settings: Settings | None = None,
                     last_sent = time.monotonic()
                 await asyncio.sleep(poll)
 
-        return StreamingResponse(stream(), media_type="text/event-stream",
+        # Start the stream here, so that it is counted now and uncounted however it ends (a started
+        # async generator is closed by the event loop even if the response never iterates it).
+        body = stream()
+        opening = await body.__anext__()
+
+        async def resumed():
+            yield opening
+            async for chunk in body:
+                yield chunk
+
+        return StreamingResponse(resumed(), media_type="text/event-stream",
                                  headers={"Cache-Control": "no-cache", "X-Accel-Buffering": "no"})
 
     # -- results ---------------------------------------------------------------------------
     @app.get("/v1/jobs/{job_id}/results", response_model=ArtifactList, tags=["results"])
-    def list_results(job_id: str) -> dict[str, Any]:
-        job = get_job(job_id)
+    def list_results(job_id: str, request: Request) -> dict[str, Any]:
+        job = get_job(job_id, request)
         d = jdir(job)
         base = f"/v1/jobs/{job.id}/results"
         items: list[dict[str, Any]] = []
@@ -444,7 +505,7 @@ def create_app(settings: Settings | None = None,
                               "description": "the job is still writing it"}},
              description="The whole run as one VTKHDF (HDF5) file; Range requests supported.")
     def get_hdf5(job_id: str, request: Request) -> Response:
-        job = get_job(job_id)
+        job = get_job(job_id, request)
         info = artifacts.hdf5_file(jdir(job))
         if info is None:
             if not job.terminal:
@@ -459,8 +520,8 @@ def create_app(settings: Settings | None = None,
     @app.get("/v1/jobs/{job_id}/results/results.pvd", tags=["results"],
              responses={200: {"content": {"application/xml": {}}}},
              description="ParaView collection of the complete frames (their paths are frames/{k}.vtu).")
-    def get_pvd(job_id: str) -> Response:
-        job = get_job(job_id)
+    def get_pvd(job_id: str, request: Request) -> Response:
+        job = get_job(job_id, request)
         d = jdir(job)
         found = artifacts.frames(d)
         if not found:
@@ -472,7 +533,7 @@ def create_app(settings: Settings | None = None,
              responses={200: {"content": {"application/xml": {}}}},
              description="Frame `k` (counting from 0) as VTU, e.g. `.../frames/0.vtu`.")
     def get_frame(job_id: str, name: str, request: Request) -> Response:
-        job = get_job(job_id)
+        job = get_job(job_id, request)
         m = artifacts.FRAME_FILE.match(name)
         if m is None or (len(m.group(1)) > 1 and m.group(1).startswith("0")):
             raise _not_found(f"no frame {name!r}; frames are named <k>.vtu with k = 0, 1, ...")
@@ -487,7 +548,7 @@ def create_app(settings: Settings | None = None,
              description="`results.pvd` and `frames/*.vtu`: unzip and open results.pvd in ParaView (a time "
                          "series). For a job still running it holds the frames written so far.")
     async def get_zip(job_id: str, request: Request) -> Response:
-        job = await run_in_threadpool(get_job, job_id)
+        job = await run_in_threadpool(get_job, job_id, request)
         d = jdir(job)
         if not await run_in_threadpool(artifacts.frames, d):
             raise _not_found(f"job {job_id} has no VTU frames" + ("" if job.terminal else " yet"))
@@ -516,7 +577,7 @@ def create_app(settings: Settings | None = None,
                  description=f"A study job's `{name}`, once the job has ended (a stopped study has the "
                              "results.csv of its finished runs). Range supported.")
         def get_study_file(job_id: str, request: Request) -> Response:
-            job = get_job(job_id)
+            job = get_job(job_id, request)
             if job.kind != "study":
                 raise _not_found(f"job {job_id} is not a study; it has no {name}")
             if not job.terminal:
@@ -549,4 +610,5 @@ def create_app(settings: Settings | None = None,
 
     app.openapi = openapi  # type: ignore[method-assign]
     app.add_middleware(BodyLimit, max_bytes=settings.max_body_bytes)
+    app.add_middleware(Guards, tokens=tokens, allowed_hosts=settings.hosts)  # outermost: before any body is read
     return app

@@ -16,6 +16,7 @@ from typing import Any
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 import fpm_core
+from fpm_core.output import bytes_per_particle_frame
 from fpm_core.report import StudySpec, study_size
 
 from .problems import ProblemError, field_error, pydantic_errors
@@ -156,12 +157,21 @@ def resolve(document: Any, settings: Settings) -> ResolvedCase:
     except (ValueError, OverflowError, ZeroDivisionError, ArithmeticError) as exc:
         raise _validation_problem([field_error(prefix, f"cannot size this case: {exc}", "value_error")])
 
+    particle_steps = particles * steps
+    wall_estimate_s = particle_steps * settings.cost_per_particle_step_s
+    output_bytes = frames * particles * bytes_per_particle_frame(spec.output.fields, spec.output.vtu)
     over = []
     is_case = req.case is not None
     for what, value, limit, env, where in (
         ("particle count", particles, settings.max_particles, "FPMFLOW_MAX_PARTICLES", ["geometry"]),
         ("time steps", steps, settings.max_steps, "FPMFLOW_MAX_STEPS", ["time"]),
         ("output frames", frames, settings.max_frames, "FPMFLOW_MAX_FRAMES", ["output", "every"]),
+        ("particle-steps (particles x time steps)", particle_steps, settings.max_particle_steps,
+         "FPMFLOW_MAX_PARTICLE_STEPS", ["time"]),
+        (f"estimated wall time (s, at {settings.cost_per_particle_step_s:g} s a particle-step)",
+         round(wall_estimate_s), settings.max_wall_estimate_s, "FPMFLOW_MAX_WALL_ESTIMATE_S", ["time"]),
+        ("estimated output size (bytes: frames x particles x fields)", output_bytes, settings.max_output_bytes,
+         "FPMFLOW_MAX_OUTPUT_BYTES", ["output"]),
     ):
         if value > limit:
             path = [*prefix, *where] if is_case else prefix
@@ -170,8 +180,12 @@ def resolve(document: Any, settings: Settings) -> ResolvedCase:
     if over:
         raise ProblemError(422, "limit-exceeded", "; ".join(e["message"] for e in over), errors=over,
                            limits={"particles": settings.max_particles, "steps": settings.max_steps,
-                                   "frames": settings.max_frames},
-                           size={"particles": particles, "steps": steps, "frames": frames})
+                                   "frames": settings.max_frames, "particle_steps": settings.max_particle_steps,
+                                   "wall_estimate_s": settings.max_wall_estimate_s,
+                                   "output_bytes": settings.max_output_bytes},
+                           size={"particles": particles, "steps": steps, "frames": frames,
+                                 "particle_steps": particle_steps, "wall_estimate_s": wall_estimate_s,
+                                 "output_bytes": output_bytes})
 
     return ResolvedCase(spec=spec, source=source, particles=particles, steps=steps, frames=frames,
                         request_hash=request_hash(document), name=spec.name, t_end=float(spec.time.t_end))
@@ -189,6 +203,9 @@ def _resolve_study(study: StudySpec, document: Any, settings: Settings) -> Resol
         ("runs", size.runs, settings.max_study_runs, "FPMFLOW_MAX_STUDY_RUNS"),
         ("particle-steps (sum over the runs of particles x time steps)", size.particle_steps,
          settings.max_study_particle_steps, "FPMFLOW_MAX_STUDY_PARTICLE_STEPS"),
+        (f"estimated wall time (s, at {settings.cost_per_particle_step_s:g} s a particle-step)",
+         round(size.particle_steps * settings.cost_per_particle_step_s), settings.max_wall_estimate_s,
+         "FPMFLOW_MAX_WALL_ESTIMATE_S"),
     ):
         if value > limit:
             over.append(field_error(["study"], f"study {what} {value} exceed this service's limit of {limit} ({env})",

@@ -76,12 +76,18 @@ class Executor(abc.ABC):
     def health(self) -> dict[str, Any]:
         return {}
 
+    def phase(self) -> str:
+        """``"compiling"`` while no worker can take a job yet because the solver's kernels are
+        being compiled, else ``"ready"``."""
+        return "ready"
+
 
 @dataclass
 class _Worker:
     slot: int
     worker_id: str
     process: Any
+    compiled: Any  # a multiprocessing Event, set once the worker's kernels are compiled
     started: float = field(default_factory=time.monotonic)
 
     @property
@@ -166,9 +172,16 @@ class LocalProcessExecutor(Executor):
         running = {j.worker_id: j.id for j in self.store.running()}
         with self._lock:
             workers = [{"slot": w.slot, "id": w.worker_id, "pid": w.pid, "alive": w.process.is_alive(),
-                        "job": running.get(w.worker_id)}
+                        "phase": "ready" if w.compiled.is_set() else "compiling", "job": running.get(w.worker_id)}
                        for w in sorted(self._workers.values(), key=lambda w: w.slot)]
         return {"configured": self.settings.workers, "alive": sum(w["alive"] for w in workers), "workers": workers}
+
+    def phase(self) -> str:
+        with self._lock:
+            workers = [w for w in self._workers.values() if w.process.is_alive()]
+        if not workers or any(w.compiled.is_set() for w in workers):
+            return "ready"
+        return "compiling"
 
     # -- supervisor thread ---------------------------------------------------------------
     def _spawn(self, slot: int) -> None:
@@ -180,13 +193,17 @@ class LocalProcessExecutor(Executor):
             study_function=self.settings.study_function,
             progress_interval_s=self.settings.progress_interval_s, poll_interval_s=self.settings.poll_interval_s,
             parent_pid=os.getpid(), log_level=self.settings.log_level,
-            numba_threads=self._numba_threads(),
+            numba_threads=self._numba_threads(), warm_up=self.settings.warm_up,
+            compile_lock=str(self.settings.data_dir / "compile.lock"),
+            max_running_per_owner=self.settings.max_running_per_owner, max_job_wall_s=self.settings.max_job_wall_s,
         )
-        proc = self._ctx.Process(target=worker_main, args=(cfg.to_dict(), self._stop_event, self._wake_event),
+        compiled = self._ctx.Event()
+        proc = self._ctx.Process(target=worker_main,
+                                 args=(cfg.to_dict(), self._stop_event, self._wake_event, compiled),
                                  name=f"fpmflow-worker-{slot}", daemon=True)
         proc.start()
         with self._lock:
-            self._workers[slot] = _Worker(slot, worker_id, proc)
+            self._workers[slot] = _Worker(slot, worker_id, proc, compiled)
         log.info("started worker %s (pid %s)", worker_id, proc.pid)
 
     def _numba_threads(self) -> int | None:

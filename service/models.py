@@ -21,6 +21,8 @@ class JobView(BaseModel):
     id: str
     name: str
     state: JobState
+    phase: Literal["compiling", "queued", "running", "succeeded", "failed", "cancelled"] = Field(
+        description="the state, or 'compiling' for a queued job while the service compiles the solver")
     progress: float = Field(ge=0, le=1)
     step: int = Field(description="time steps done (a study: runs done)")
     n_steps: int | None = Field(description="time steps of the case (a study: its runs)")
@@ -71,6 +73,8 @@ class ArtifactList(BaseModel):
 
 class HealthView(BaseModel):
     status: Literal["ok", "degraded"]
+    phase: Literal["starting", "compiling", "ready"] = Field(
+        description="'compiling' until a worker has compiled the solver's kernels and can take jobs")
     version: str
     jobs: dict[str, int]
     workers: dict[str, Any]

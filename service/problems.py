@@ -19,7 +19,9 @@ PROBLEM_JSON = "application/problem+json"
 PROBLEM_TYPES: dict[str, tuple[str, str]] = {
     "malformed-json": ("Malformed JSON",
                        "The request body is not valid JSON (NaN and Infinity are not JSON and are rejected)."),
-    "unsupported-media-type": ("Unsupported media type", "Send the request body as application/json."),
+    "unsupported-media-type": ("Unsupported media type",
+                               "Send the request body as application/json; every POST must be JSON (or carry an "
+                               "Authorization header), so that no cross-site form can change anything."),
     "validation-error": ("Invalid request",
                          "One or more fields are invalid; `errors` lists each field's path and the reason."),
     "limit-exceeded": ("Case exceeds a service limit",
@@ -27,7 +29,15 @@ PROBLEM_TYPES: dict[str, tuple[str, str]] = {
                        "a study for more runs or particle-steps (or a run beyond the per-case limits); "
                        "`errors` says which limit (the FPMFLOW_MAX_* settings)."),
     "body-too-large": ("Request body too large", "The request body is larger than FPMFLOW_MAX_BODY_BYTES."),
-    "not-found": ("Not found", "There is no such resource."),
+    "not-found": ("Not found", "There is no such resource (or it belongs to another owner)."),
+    "unauthorized": ("Authentication required",
+                     "This service needs 'Authorization: Bearer <token>' with a token from its tokens file."),
+    "host-not-allowed": ("Host not allowed",
+                         "The Host header does not name this service (FPMFLOW_ALLOWED_HOSTS lists the names)."),
+    "owner-queue-full": ("Too many queued jobs of one owner",
+                         "One owner may have FPMFLOW_MAX_QUEUED_PER_OWNER jobs queued; retry when some have started."),
+    "too-many-streams": ("Too many open event streams",
+                         "Open event streams are limited per owner and in all; close one or poll the job."),
     "method-not-allowed": ("Method not allowed", "The resource does not support this HTTP method."),
     "job-state-conflict": ("Job is in the wrong state",
                            "The operation needs the job in another state (e.g. delete needs a finished job)."),

@@ -13,6 +13,7 @@ def serve(host=None, port=None, data_dir=None, workers=None, **overrides) -> Non
     from pydantic import ValidationError
 
     from .app import create_app
+    from .auth import TokensFileError
 
     try:
         settings = load_settings(host=host, port=port, data_dir=data_dir, workers=workers, **overrides)
@@ -23,7 +24,24 @@ def serve(host=None, port=None, data_dir=None, workers=None, **overrides) -> Non
         sys.exit(2)
     level = "DEBUG" if settings.log_level == "trace" else settings.log_level.upper()
     logging.basicConfig(level=level, format="%(asctime)s %(levelname)s %(name)s: %(message)s", stream=sys.stderr)
-    app = create_app(settings)
+    log = logging.getLogger("fpmflow.service")
+    if settings.tokens_file is None:
+        if not settings.binds_loopback and not settings.insecure_no_auth:
+            print(f"fpmflow serve: refusing to listen on {settings.host} without authentication: give a tokens file "
+                  "(--tokens FILE or FPMFLOW_TOKENS_FILE; lines '<owner> <token> [admin]'), or pass "
+                  "--insecure-no-auth (FPMFLOW_INSECURE_NO_AUTH=1) if something else guards the network",
+                  file=sys.stderr)
+            sys.exit(2)
+        log.warning("no tokens file: the service is open to anyone who can reach %s:%s (every request acts as "
+                    "the admin owner 'anonymous')", settings.host, settings.port)
+    try:
+        app = create_app(settings)
+    except TokensFileError as exc:
+        print(f"fpmflow serve: {exc}", file=sys.stderr)
+        sys.exit(2)
+    if settings.tokens_file is not None:
+        log.info("authentication: bearer tokens for %s from %s", ", ".join(sorted(app.state.tokens.owners)),
+                 settings.tokens_file)
     config = uvicorn.Config(
         app, host=settings.host, port=settings.port, log_level=settings.log_level,
         access_log=settings.access_log, lifespan="on", timeout_graceful_shutdown=5,

@@ -26,12 +26,34 @@ class Settings(BaseSettings):
     workers: int = Field(default_factory=_default_workers, ge=0, le=256,
                          description="solver worker processes (0: accept jobs, run none)")
 
+    # Who may use the service.
+    tokens_file: Path | None = Field(None, description="'<owner> <token> [admin]' a line; without it the service "
+                                                        "is open to anyone who can reach it (loopback only)")
+    insecure_no_auth: bool = Field(False, description="allow binding a non-loopback address without a tokens file")
+    allowed_hosts: str = Field("", description="comma-separated names the Host header may carry ('*' any, "
+                                               "'*.example.org' a domain); loopback names and the bind address "
+                                               "are always allowed")
+    max_streams: int = Field(64, ge=1, description="open event streams, in total")
+    max_streams_per_owner: int = Field(8, ge=1, description="open event streams of one owner")
+
     # Limits on what one request may ask for (checked before a job is created).
     max_particles: int = Field(200_000, ge=1, description="fluid + wall particles of one case")
     max_steps: int = Field(2_000_000, ge=1, description="time steps of one case")
     max_frames: int = Field(2_000, ge=1, description="output frames of one case")
     max_body_bytes: int = Field(1_048_576, ge=1024, description="largest request body")
     max_queued: int = Field(10_000, ge=1, description="queued jobs beyond which submissions get 503")
+    max_queued_per_owner: int = Field(100, ge=1, description="queued jobs of one owner beyond which its "
+                                                             "submissions get 429")
+    max_running_per_owner: int = Field(0, ge=0, description="running jobs of one owner (0: any number; free "
+                                                            "workers go first to the owner with fewest running)")
+    max_particle_steps: int = Field(20_000_000_000, ge=1, description="particles x time steps of one case")
+    max_wall_estimate_s: float = Field(6 * 3600.0, gt=0, description="estimated wall time of one job (case or "
+                                                                     "study) beyond which it is refused")
+    cost_per_particle_step_s: float = Field(1e-6, gt=0, description="wall seconds per particle-step the estimate "
+                                                                    "assumes (one thread, a conservative mean)")
+    max_output_bytes: int = Field(4 * 2**30, ge=1, description="estimated size of one job's result files")
+    max_job_wall_s: float = Field(24 * 3600.0, gt=0, description="a running job that exceeds this wall time is "
+                                                                 "stopped (failed: budget exceeded)")
     max_study_runs: int = Field(100, ge=1, description="runs (case x method x resolution) of one study job")
     max_study_particle_steps: int = Field(10_000_000_000, ge=1,
                                           description="sum over a study's runs of particles x time steps")
@@ -42,6 +64,8 @@ class Settings(BaseSettings):
     study_function: str = Field("service.jobs:run_study",
                                 description="'module:function' a worker calls for a study job as "
                                             "f(study_spec, out_dir, progress)")
+    warm_up: bool = Field(True, description="each worker compiles (or loads from Numba's cache) the solver's "
+                                            "kernels before it takes a job; /healthz says phase 'compiling' meanwhile")
     numba_threads: int | None = Field(None, ge=1, le=1024,
                                       description="NUMBA_NUM_THREADS of each worker (default: cores // workers)")
     progress_interval_s: float = Field(0.25, gt=0, le=60, description="least time between progress writes")
@@ -58,6 +82,19 @@ class Settings(BaseSettings):
     @classmethod
     def _absolute(cls, v: Path) -> Path:
         return v.expanduser().resolve()
+
+    @property
+    def hosts(self) -> tuple[str, ...]:
+        """The names the Host header may carry."""
+        names = ["localhost", "127.0.0.1", "::1"]
+        if self.host not in ("0.0.0.0", "::", ""):
+            names.append(self.host.lower())
+        names += [n.strip().lower() for n in self.allowed_hosts.split(",") if n.strip()]
+        return tuple(dict.fromkeys(names))
+
+    @property
+    def binds_loopback(self) -> bool:
+        return self.host in ("127.0.0.1", "localhost", "::1") or self.host.startswith("127.")
 
     @property
     def db_path(self) -> Path:

@@ -25,20 +25,24 @@ QUEUED, RUNNING, SUCCEEDED, FAILED, CANCELLED = "queued", "running", "succeeded"
 STATES = (QUEUED, RUNNING, SUCCEEDED, FAILED, CANCELLED)
 TERMINAL = frozenset((SUCCEEDED, FAILED, CANCELLED))
 
-SCHEMA_VERSION = 2
-"""1: the jobs table. 2: + ``kind`` ('case' | 'study'; version-1 rows become 'case')."""
+SCHEMA_VERSION = 3
+"""1: the jobs table. 2: + ``kind`` ('case' | 'study'; version-1 rows become 'case').
+3: + ``owner`` (earlier rows become 'anonymous'); idempotency keys unique per owner."""
+
+ANONYMOUS = "anonymous"
 
 KINDS = ("case", "study")
 
-_SCHEMA = f"""
+_TABLE = f"""
 CREATE TABLE IF NOT EXISTS jobs (
     seq                 INTEGER PRIMARY KEY AUTOINCREMENT,
     id                  TEXT NOT NULL UNIQUE,
+    owner               TEXT NOT NULL DEFAULT '{ANONYMOUS}',
     state               TEXT NOT NULL CHECK (state IN {STATES!r}),
     name                TEXT NOT NULL,
     source_json         TEXT NOT NULL,
     spec_json           TEXT NOT NULL,
-    idempotency_key     TEXT UNIQUE,
+    idempotency_key     TEXT,
     request_hash        TEXT,
     particles           INTEGER,
     n_steps             INTEGER,
@@ -58,9 +62,13 @@ CREATE TABLE IF NOT EXISTS jobs (
     worker_id           TEXT,
     worker_pid          INTEGER,
     attempts            INTEGER NOT NULL DEFAULT 0,
-    kind                TEXT NOT NULL DEFAULT 'case' CHECK (kind IN {KINDS!r})
+    kind                TEXT NOT NULL DEFAULT 'case' CHECK (kind IN {KINDS!r}),
+    UNIQUE (owner, idempotency_key)
 );
+"""
+_INDEXES = """
 CREATE INDEX IF NOT EXISTS jobs_by_state ON jobs (state, seq);
+CREATE INDEX IF NOT EXISTS jobs_by_owner ON jobs (owner, state, seq);
 CREATE INDEX IF NOT EXISTS jobs_by_worker ON jobs (worker_id) WHERE state = 'running';
 """
 
@@ -69,6 +77,7 @@ CREATE INDEX IF NOT EXISTS jobs_by_worker ON jobs (worker_id) WHERE state = 'run
 class JobRecord:
     seq: int
     id: str
+    owner: str
     state: str
     name: str
     source_json: str
@@ -129,6 +138,10 @@ class IdempotencyMismatch(StoreError):
 
 class QueueFull(StoreError):
     pass
+
+
+class OwnerQueueFull(StoreError):
+    """The owner has as many queued jobs as one owner may have."""
 
 
 class UnknownCursor(StoreError):
@@ -193,21 +206,37 @@ class Store:
         if version > SCHEMA_VERSION:
             raise StoreError(f"{self.path} has schema version {version}; this fpmflow knows up to {SCHEMA_VERSION}")
         # Idempotent DDL; only the web process runs it, before any worker starts.
-        conn.executescript(_SCHEMA)
+        conn.executescript(_TABLE)
         with self._write() as c:
-            columns = {row["name"] for row in c.execute("PRAGMA table_info(jobs)")}
+            columns = [row["name"] for row in c.execute("PRAGMA table_info(jobs)")]
             if "kind" not in columns:  # a version-1 database: every job in it is a case
                 c.execute(f"ALTER TABLE jobs ADD COLUMN kind TEXT NOT NULL DEFAULT 'case' CHECK (kind IN {KINDS!r})")
+                columns.append("kind")
+            if "owner" not in columns:  # version 2: rebuild for the per-owner idempotency key
+                c.execute("ALTER TABLE jobs RENAME TO jobs_v2")
+                c.execute("DROP INDEX IF EXISTS jobs_by_state")
+                c.execute("DROP INDEX IF EXISTS jobs_by_worker")
+                c.execute(_TABLE.strip().rstrip(";"))
+                kept = ", ".join(columns)
+                c.execute(f"INSERT INTO jobs ({kept}) SELECT {kept} FROM jobs_v2")
+                c.execute("DROP TABLE jobs_v2")
+            for statement in filter(None, (x.strip() for x in _INDEXES.split(";"))):
+                c.execute(statement)
             c.execute(f"PRAGMA user_version={SCHEMA_VERSION}")
 
     # -- reads ---------------------------------------------------------------------------
     def get(self, job_id: str) -> JobRecord | None:
         return _record(self._conn().execute("SELECT * FROM jobs WHERE id = ?", (job_id,)).fetchone())
 
-    def list(self, limit: int, after: str | None = None, state: str | None = None) -> tuple[list[JobRecord], bool]:
-        """Newest first; ``after`` is the id of the last job of the previous page."""
+    def list(self, limit: int, after: str | None = None, state: str | None = None,
+             owner: str | None = None) -> tuple[list[JobRecord], bool]:
+        """Newest first; ``after`` is the id of the last job of the previous page; ``owner``:
+        only that owner's jobs (``None``: everyone's)."""
         conn = self._conn()
         where, args = [], []
+        if owner is not None:
+            where.append("owner = ?")
+            args.append(owner)
         if after is not None:
             row = conn.execute("SELECT seq FROM jobs WHERE id = ?", (after,)).fetchone()
             if row is None:
@@ -246,30 +275,36 @@ class Store:
         idempotency_key: str | None = None,
         request_hash: str | None = None,
         max_queued: int | None = None,
+        max_queued_per_owner: int | None = None,
         kind: str = "case",
+        owner: str = ANONYMOUS,
     ) -> tuple[JobRecord, bool]:
-        """Insert a queued job; with an idempotency key seen before, return that job instead.
-
-        Returns ``(job, created)``.
+        """Insert a queued job; with an idempotency key this owner used before, return that job
+        instead. Returns ``(job, created)``.
         """
         now = time.time()
         with self._write() as c:
             if idempotency_key is not None:
-                old = _record(c.execute("SELECT * FROM jobs WHERE idempotency_key = ?", (idempotency_key,)).fetchone())
+                old = _record(c.execute("SELECT * FROM jobs WHERE owner = ? AND idempotency_key = ?",
+                                        (owner, idempotency_key)).fetchone())
                 if old is not None:
                     if old.request_hash != request_hash:
                         raise IdempotencyMismatch(old.id)
                     return old, False
+            if max_queued_per_owner is not None:
+                n = c.execute("SELECT count(*) FROM jobs WHERE state = 'queued' AND owner = ?", (owner,)).fetchone()[0]
+                if n >= max_queued_per_owner:
+                    raise OwnerQueueFull(n)
             if max_queued is not None:
                 n = c.execute("SELECT count(*) FROM jobs WHERE state = 'queued'").fetchone()[0]
                 if n >= max_queued:
                     raise QueueFull(n)
             c.execute(
-                "INSERT INTO jobs (id, state, kind, name, source_json, spec_json, idempotency_key, request_hash,"
-                " particles, n_steps, planned_frames, t_end, created_at, updated_at)"
-                " VALUES (?, 'queued', ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
-                (job_id, kind, name, json.dumps(source, sort_keys=True), spec_json, idempotency_key, request_hash,
-                 particles, n_steps, planned_frames, t_end, now, now),
+                "INSERT INTO jobs (id, owner, state, kind, name, source_json, spec_json, idempotency_key,"
+                " request_hash, particles, n_steps, planned_frames, t_end, created_at, updated_at)"
+                " VALUES (?, ?, 'queued', ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+                (job_id, owner, kind, name, json.dumps(source, sort_keys=True), spec_json, idempotency_key,
+                 request_hash, particles, n_steps, planned_frames, t_end, now, now),
             )
             job = _record(c.execute("SELECT * FROM jobs WHERE id = ?", (job_id,)).fetchone())
         return job, True
@@ -317,11 +352,16 @@ class Store:
         return job
 
     # -- workers -------------------------------------------------------------------------
-    def claim(self, worker_id: str, pid: int) -> JobRecord | None:
-        """Atomically move the oldest queued job to ``running`` for this worker."""
+    def claim(self, worker_id: str, pid: int, max_running_per_owner: int = 0) -> JobRecord | None:
+        """Atomically move a queued job to ``running`` for this worker: the oldest of the owner
+        with the fewest running jobs (fair share), skipping owners at ``max_running_per_owner``
+        (0: no cap)."""
         now = time.time()
         with self._write() as c:
-            row = c.execute("SELECT id FROM jobs WHERE state = 'queued' ORDER BY seq LIMIT 1").fetchone()
+            row = c.execute(
+                "SELECT q.id, (SELECT count(*) FROM jobs r WHERE r.state = 'running' AND r.owner = q.owner) AS busy"
+                " FROM jobs q WHERE q.state = 'queued' AND (? = 0 OR busy < ?) ORDER BY busy, q.seq LIMIT 1",
+                (max_running_per_owner, max_running_per_owner)).fetchone()
             if row is None:
                 return None
             c.execute(

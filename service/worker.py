@@ -22,7 +22,7 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any, Callable
 
-from .locks import FileLock
+from .locks import FileLock, LockBusy
 from .store import CANCELLED, FAILED, SUCCEEDED, JobRecord, Store
 
 log = logging.getLogger("fpmflow.worker")
@@ -43,6 +43,10 @@ class WorkerConfig:
     log_level: str = "info"
     numba_threads: int | None = None
     study_function: str = "service.jobs:run_study"
+    warm_up: bool = True
+    compile_lock: str = ""
+    max_running_per_owner: int = 0
+    max_job_wall_s: float = math.inf
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -101,6 +105,7 @@ class Reporter:
         self.last: Any = None
         self.stopped: tuple[str, str] | None = None  # (state, message) once we asked the run to stop
         self.lost = False
+        self.started = time.monotonic()
 
     def _where(self) -> str:
         p = self.last
@@ -126,6 +131,10 @@ class Reporter:
         if os.getppid() != self.cfg.parent_pid:
             self._stop(JobInterrupted, FAILED, f"interrupted: the service process died {self._where()}")
         now = time.monotonic()
+        if now - self.started > self.cfg.max_job_wall_s:
+            self._stop(JobStopped, FAILED, f"budget exceeded: the job ran longer than this service's wall-clock "
+                                           f"limit of {self.cfg.max_job_wall_s:g} s (FPMFLOW_MAX_JOB_WALL_S), stopped "
+                                           f"{self._where()}; the frames written before are kept")
         if now - self.last_write < self.cfg.progress_interval_s:
             return
         self.last_write = now
@@ -192,7 +201,36 @@ def run_one(store: Store, job: JobRecord, cfg: WorkerConfig, functions: dict[str
     return state
 
 
-def worker_main(cfg_dict: dict[str, Any], stop_event: Any, wake_event: Any) -> None:
+def _use_threads(n: int) -> None:
+    """Run this process's parallel kernels on n threads (numba.set_num_threads, capped at the
+    pool size): NUMBA_NUM_THREADS may not be changed once numba is imported, and with the
+    ``fpmflow`` console script it is, before this function runs (spawn imports the main module)."""
+    import numba
+
+    numba.set_num_threads(max(1, min(n, numba.config.NUMBA_NUM_THREADS)))
+
+
+def _compile(cfg: WorkerConfig) -> None:
+    """Compile (or load from Numba's cache) the solver's kernels before taking a job. One worker
+    at a time: the first compiles into the cache, the others then load from it."""
+    from .warmup import warm
+
+    t0 = time.monotonic()
+    try:
+        lock = FileLock(cfg.compile_lock).acquire(timeout_s=900.0, poll_s=0.2)
+    except LockBusy:
+        lock = None  # compile anyway
+    try:
+        warm(verbose=False)
+    except Exception as exc:  # a job will compile what it needs; say why it will be slow
+        log.error("compiling the solver's kernels failed (%s); jobs compile them as they run", _describe(exc))
+    finally:
+        if lock is not None:
+            lock.release()
+    log.info("solver kernels ready in %.1f s", time.monotonic() - t0)
+
+
+def worker_main(cfg_dict: dict[str, Any], stop_event: Any, wake_event: Any, compiled: Any = None) -> None:
     cfg = WorkerConfig(**cfg_dict)
     _die_with_parent()
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C goes to the web process, which stops us
@@ -202,16 +240,20 @@ def worker_main(cfg_dict: dict[str, Any], stop_event: Any, wake_event: Any) -> N
                         stream=sys.stderr)
     if os.getppid() != cfg.parent_pid:
         return
-    if cfg.numba_threads:  # before numba is imported
-        os.environ["NUMBA_NUM_THREADS"] = str(cfg.numba_threads)
+    if cfg.numba_threads:
+        _use_threads(cfg.numba_threads)
     lock = FileLock(cfg.workers_lock).acquire(shared=True, timeout_s=10.0)
     store = Store(cfg.db_path)
     functions = {"case": import_function(cfg.job_function), "study": import_function(cfg.study_function)}
+    if cfg.warm_up:
+        _compile(cfg)
+    if compiled is not None:
+        compiled.set()
     log.info("ready")
     try:
         while not (stop_event.is_set() or _TERMINATE.is_set()) and os.getppid() == cfg.parent_pid:
             wake_event.clear()
-            job = store.claim(cfg.worker_id, os.getpid())
+            job = store.claim(cfg.worker_id, os.getpid(), cfg.max_running_per_owner)
             if job is None:
                 wake_event.wait(cfg.poll_interval_s)
                 continue

@@ -46,6 +46,8 @@ def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="fpmflow-client", description="Client of the fpmflow job service.")
     p.add_argument("--url", default=os.environ.get("FPMFLOW_URL", DEFAULT_URL),
                    help=f"service URL (env FPMFLOW_URL, default {DEFAULT_URL})")
+    p.add_argument("--token", default=None,
+                   help="bearer token, for a service started with a tokens file (env FPMFLOW_TOKEN)")
     p.add_argument("--timeout", type=float, default=30.0, help="HTTP timeout per request, s")
     p.add_argument("--version", action="version", version=f"fpmflow-client {__version__}")
     sub = p.add_subparsers(dest="command", required=True)
@@ -151,7 +153,7 @@ def study_body(args: argparse.Namespace) -> dict[str, Any]:
 
 
 def run(args: argparse.Namespace) -> int:
-    with Client(args.url, timeout=args.timeout) as c:
+    with Client(args.url, token=args.token, timeout=args.timeout) as c:
         if args.command in ("submit", "study"):
             if args.command == "study":
                 job = c.submit_study(study_body(args), idempotency_key=args.idempotency_key)

@@ -124,18 +124,22 @@ def _safe_member(dest: Path, name: str) -> Path:
 
 
 class Client:
-    """``Client("http://127.0.0.1:8000")``; the URL defaults to ``$FPMFLOW_URL``.
+    """``Client("http://127.0.0.1:8000", token=...)``; the URL defaults to ``$FPMFLOW_URL``, the
+    bearer token (for a service started with a tokens file) to ``$FPMFLOW_TOKEN``.
 
     Safe to retry: GETs are retried on connection errors, and :meth:`submit` sends an
     ``Idempotency-Key`` (a new one per call unless given), so a retried submission never
     starts a second run.
     """
 
-    def __init__(self, base_url: str | None = None, *, timeout: float = 30.0, retries: int = 3,
-                 headers: Mapping[str, str] | None = None, transport: httpx.BaseTransport | None = None):
+    def __init__(self, base_url: str | None = None, *, token: str | None = None, timeout: float = 30.0,
+                 retries: int = 3, headers: Mapping[str, str] | None = None,
+                 transport: httpx.BaseTransport | None = None):
         self.base_url = (base_url or os.environ.get("FPMFLOW_URL") or DEFAULT_URL).rstrip("/")
         self.retries = retries
-        self._http = httpx.Client(base_url=self.base_url, timeout=timeout, headers=dict(headers or {}),
+        token = token or os.environ.get("FPMFLOW_TOKEN")
+        auth = {"Authorization": f"Bearer {token}"} if token else {}
+        self._http = httpx.Client(base_url=self.base_url, timeout=timeout, headers={**auth, **(headers or {})},
                                   transport=transport, follow_redirects=False)
 
     def close(self) -> None:
@@ -220,7 +224,7 @@ class Client:
 
     def cancel(self, job_id: str) -> Job:
         """Cancel: a queued job at once; a running one at its next step batch (frames kept)."""
-        return Job.from_json(self._request("POST", f"/v1/jobs/{job_id}/cancel").json())
+        return Job.from_json(self._request("POST", f"/v1/jobs/{job_id}/cancel", json={}).json())
 
     def delete(self, job_id: str) -> None:
         """Remove a finished job and its files."""

@@ -17,7 +17,8 @@ from hypothesis import strategies as st
 from .conftest import Server
 
 LIMITS = {"FPMFLOW_MAX_PARTICLES": "5000", "FPMFLOW_MAX_STEPS": "100000", "FPMFLOW_MAX_FRAMES": "500",
-          "FPMFLOW_MAX_BODY_BYTES": "65536"}
+          "FPMFLOW_MAX_BODY_BYTES": "65536", "FPMFLOW_MAX_PARTICLE_STEPS": "1000000",
+          "FPMFLOW_MAX_OUTPUT_BYTES": "5000000"}
 
 
 @pytest.fixture(scope="module")
@@ -195,12 +196,64 @@ def test_missing_case_fields(srv, case):
 @pytest.mark.parametrize("params, limit", [
     ({"resolution": 200}, "FPMFLOW_MAX_PARTICLES"),  # 200 x 100 fluid particles
     ({"resolution": 10, "t_end": 100.0}, "FPMFLOW_MAX_STEPS"),
-    ({"resolution": 10**12}, "FPMFLOW_MAX_PARTICLES"),
+    ({"resolution": 20, "t_end": 4.0}, "FPMFLOW_MAX_PARTICLE_STEPS"),  # 240 particles x 40 000 steps
+    ({"resolution": 40, "t_end": 1.0}, "FPMFLOW_MAX_OUTPUT_BYTES"),  # 101 frames x 480 particles x 176 B
 ])
 def test_over_the_limits_preset(srv, params, limit):
     body = post(srv, {"preset": "poiseuille", "params": params}, 422)
     assert body["type"] == "/problems/limit-exceeded" and limit in body["detail"], body
     assert paths(body)
+
+
+def web_rss_kib(srv: Server) -> int:
+    status = open(f"/proc/{srv.proc.pid}/status").read()
+    return int(status.split("VmRSS:")[1].split()[0])
+
+
+@pytest.mark.parametrize("route", ["POST /v1/jobs", "GET /v1/presets"])
+@pytest.mark.parametrize("params", [{"h_over_dx": 1e300}, {"h_over_dx": 1e5}, {"resolution": 10**12},
+                                    {"height": 1e308}, {"sound_speed_factor": 0}, {"t_end": "Infinity"}])
+def test_preset_parameters_are_bounded_before_anything_is_built(srv, route, params):
+    """The audit's dam break with h/dx = 1e300 grew the web process to 23.6 GB (one wall row
+    per h): every preset parameter is now checked against its bounds first — a 422 naming it,
+    at once, with the web process's memory unchanged."""
+    import time
+
+    before = web_rss_kib(srv)
+    t0 = time.monotonic()
+    if route == "POST /v1/jobs":
+        body = post(srv, {"preset": "dam_break", "params": params}, 422)
+    else:
+        body = problem(srv.client.get("/v1/presets/dam_break", params=params), 422)
+    assert time.monotonic() - t0 < 1.0
+    (key,) = params
+    assert key in body["detail"], body
+    assert web_rss_kib(srv) - before < 20 * 1024, "the web process grew by more than 20 MiB"
+
+
+@pytest.mark.parametrize("params", [{"resolution": "20"}, {"resolution": 20.0}, {"re": "0.1"}, {"method": 1}])
+def test_preset_parameters_are_not_coerced(srv, params):
+    """"20" is not a resolution: a preset parameter of the wrong JSON type is refused, not read."""
+    (key,) = params
+    body = post(srv, {"preset": "poiseuille", "params": params}, 422)
+    assert f"params: {key}:" in body["detail"], body
+
+
+def test_wall_time_budget(tmp_path, warm_numba):
+    """A case estimated (particle-steps x FPMFLOW_COST_PER_PARTICLE_STEP_S) to run longer than
+    FPMFLOW_MAX_WALL_ESTIMATE_S is refused before it is queued, and so is such a study."""
+    s = Server(tmp_path / "data", workers=0, env={"FPMFLOW_MAX_WALL_ESTIMATE_S": "10",
+                                                   "FPMFLOW_COST_PER_PARTICLE_STEP_S": "1e-6"}).start()
+    try:
+        ok = {"preset": "poiseuille", "params": {"resolution": 10, "t_end": 0.1}}  # 12 x 1000: 0.012 s
+        assert s.client.post("/v1/jobs", json=ok).status_code == 202
+        long = {"preset": "poiseuille", "params": {"resolution": 40, "t_end": 30.0}}  # 440 x 300 000: 132 s
+        body = problem(s.client.post("/v1/jobs", json=long), 422)
+        assert "FPMFLOW_MAX_WALL_ESTIMATE_S" in body["detail"] and body["size"]["wall_estimate_s"] > 10, body
+        body = problem(s.client.post("/v1/jobs", json={"study": {}}), 422)
+        assert "FPMFLOW_MAX_WALL_ESTIMATE_S" in body["detail"], body
+    finally:
+        s.stop()
 
 
 def test_over_the_frame_limit_case(srv, case):
@@ -268,7 +321,7 @@ def test_unknown_routes_and_methods_are_problems(srv):
     problem(srv.client.put("/v1/jobs"), 405)
     problem(srv.client.get("/v1/jobs/" + "a" * 32), 404)
     problem(srv.client.get("/v1/jobs/not-a-job-id"), 404)
-    problem(srv.client.post("/v1/jobs/" + "a" * 32 + "/cancel"), 404)
+    problem(srv.client.post("/v1/jobs/" + "a" * 32 + "/cancel", json={}), 404)
     problem(srv.client.delete("/v1/jobs/" + "a" * 32), 404)
     problem(srv.client.get("/v1/presets/nope"), 404)
 

@@ -74,13 +74,13 @@ def test_a_custom_executor_gets_submit_and_cancel(app_server):
     assert ("submit", job["id"]) in ex.calls
     assert ex.progress(job["id"]).state == "queued"
     # queued: the store cancels it at once, the executor is not bothered
-    assert client.post(f"/v1/jobs/{job['id']}/cancel").json()["state"] == "cancelled"
+    assert client.post(f"/v1/jobs/{job['id']}/cancel", json={}).json()["state"] == "cancelled"
     assert ("cancel", job["id"]) not in ex.calls
     # running (as a remote engine would record it): the executor is told
     other = client.post("/v1/jobs", json=TINY).json()
     claimed = ex.store.claim("remote-1", 0)
     assert claimed.id == other["id"]
-    assert client.post(f"/v1/jobs/{other['id']}/cancel").status_code == 202
+    assert client.post(f"/v1/jobs/{other['id']}/cancel", json={}).status_code == 202
     assert ("cancel", other["id"]) in ex.calls
     assert ex.store.report_progress(other["id"], "remote-1", step=1, n_steps=20, t=1e-4, t_end=0.002,
                                     eta_s=None, wall_s=0.1, frames=1) == "cancel"

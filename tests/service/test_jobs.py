@@ -195,7 +195,7 @@ def test_cancel_a_running_job_keeps_its_frames(shared_server: Server, tmp_path: 
     job = shared_server.submit(LONG)
     shared_server.wait_state(job["id"], "running")
     shared_server.wait_frames(job["id"], 3)
-    r = c.post(f"/v1/jobs/{job['id']}/cancel")
+    r = c.post(f"/v1/jobs/{job['id']}/cancel", json={})
     assert r.status_code == 202 and r.json()["cancel_requested"] is True
     j = shared_server.wait_state(job["id"], "cancelled", timeout=10)
     assert "cancelled by request" in j["error"] and j["finished_at"]
@@ -211,18 +211,18 @@ def test_cancel_a_running_job_keeps_its_frames(shared_server: Server, tmp_path: 
 
     assert fpm_core.Result.open(tmp_path).n_frames >= 3
     # cancelling again is harmless; a finished job cannot be cancelled
-    assert c.post(f"/v1/jobs/{job['id']}/cancel").status_code == 200
+    assert c.post(f"/v1/jobs/{job['id']}/cancel", json={}).status_code == 200
 
 
 def test_cancel_and_delete_need_the_right_state(shared_server: Server, done_job: dict):
     c = shared_server.client
-    r = c.post(f"/v1/jobs/{done_job['id']}/cancel")
+    r = c.post(f"/v1/jobs/{done_job['id']}/cancel", json={})
     assert r.status_code == 409 and r.json()["type"] == "/problems/job-state-conflict"
     job = shared_server.submit(LONG)
     shared_server.wait_state(job["id"], "running")
     r = c.delete(f"/v1/jobs/{job['id']}")
     assert r.status_code == 409 and "cancel it first" in r.json()["detail"]
-    c.post(f"/v1/jobs/{job['id']}/cancel")
+    c.post(f"/v1/jobs/{job['id']}/cancel", json={})
     shared_server.wait_state(job["id"], "cancelled", timeout=10)
 
 
@@ -248,7 +248,7 @@ def test_a_job_that_ignores_cancel_is_killed_after_the_grace(shared_server: Serv
     job = shared_server.submit({"case": {**spec, "name": HANG_CASE_NAME}})
     shared_server.wait_state(job["id"], "running")
     before = {w["pid"] for w in c.get("/healthz").json()["workers"]["workers"]}
-    assert c.post(f"/v1/jobs/{job['id']}/cancel").status_code == 202
+    assert c.post(f"/v1/jobs/{job['id']}/cancel", json={}).status_code == 202
     j = shared_server.wait_state(job["id"], "cancelled", timeout=20)
     assert "cancel grace" in j["error"]
     health = wait_for(lambda: (h := c.get("/healthz").json())["workers"]["alive"] == 2 and h, 30, what="2 workers")

@@ -39,7 +39,7 @@ def test_graceful_restart_keeps_everything_and_runs_the_queue(make_server):
     srv.wait_frames(running["id"], 2)
     queued = [srv.submit(TINY)["id"] for _ in range(3)]  # the only worker is busy
     cancelled = srv.submit(TINY)["id"]
-    r = srv.client.post(f"/v1/jobs/{cancelled}/cancel")
+    r = srv.client.post(f"/v1/jobs/{cancelled}/cancel", json={})
     assert r.status_code == 200 and r.json()["state"] == "cancelled" and r.json()["started_at"] is None
     assert all(srv.job(j)["state"] == "queued" for j in queued)
 

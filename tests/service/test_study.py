@@ -227,7 +227,7 @@ def test_study_cancel_stops_it_and_keeps_the_finished_runs(shared_server: Server
     assert j["state"] == "running" and j["step"] == 1 and j["progress"] == 0.5, j
     r = shared_server.client.get(f"/v1/jobs/{job_id}/results/results.csv")
     assert r.status_code == 409 and r.json()["type"] == "/problems/results-not-ready"
-    r = shared_server.client.post(f"/v1/jobs/{job_id}/cancel")
+    r = shared_server.client.post(f"/v1/jobs/{job_id}/cancel", json={})
     assert r.status_code == 202, r.text
     job = shared_server.wait_state(job_id, {"cancelled", "succeeded", "failed"}, timeout=10)
     assert job["state"] == "cancelled", job

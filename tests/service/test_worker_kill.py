@@ -62,6 +62,6 @@ def test_sigkill_of_a_worker_mid_job(make_server, tmp_path: Path):
     for jid in fresh:
         assert srv.wait_state(jid, "succeeded")["attempts"] == 1
     assert srv.job(bystander["id"])["state"] == "running"
-    assert c.post(f"/v1/jobs/{bystander['id']}/cancel").status_code == 202
+    assert c.post(f"/v1/jobs/{bystander['id']}/cancel", json={}).status_code == 202
     srv.wait_state(bystander["id"], "cancelled", timeout=10)
     assert srv.job(victim["id"])["state"] == "failed"  # a dead job stays dead: never re-run
