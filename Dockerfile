@@ -1,8 +1,11 @@
 # fpmflow job service: FastAPI + uvicorn web process, solver worker processes, SQLite job store.
 #
 #   docker build -t fpmflow .
-#   docker run --init -p 8000:8000 -v fpmflow-data:/data fpmflow
-#   curl http://127.0.0.1:8000/healthz
+#   docker run --init -p 8000:8000 -v fpmflow-data:/data -v $PWD/tokens:/run/secrets/fpmflow-tokens:ro fpmflow
+#   curl -H "Authorization: Bearer $TOKEN" http://127.0.0.1:8000/v1/jobs
+#
+# The container listens on 0.0.0.0, so it needs a tokens file ('<owner> <token> [admin]' a line;
+# docs/service.md); without one it refuses to start (FPMFLOW_INSECURE_NO_AUTH=1 overrides).
 #
 # Settings come from FPMFLOW_* environment variables (docs/service.md), e.g.
 #   docker run -e FPMFLOW_WORKERS=4 -e FPMFLOW_MAX_PARTICLES=500000 ...
@@ -31,14 +34,17 @@ COPY service ./service
 RUN pip install --no-cache-dir ".[service]"
 
 # Warm Numba's on-disk cache at build time, as the user that runs the service, so workers
-# load compiled kernels instead of compiling them (a different CPU at run time recompiles
-# once into the same, writable, cache directory).
+# load compiled kernels instead of compiling them (Numba's cache is keyed to the CPU: on another
+# one the workers compile at start, /healthz saying "phase": "compiling", into the same writable
+# cache directory).
 USER 10001:10001
 RUN NUMBA_NUM_THREADS=1 python -m service.warmup
 
 ENV FPMFLOW_HOST=0.0.0.0 \
     FPMFLOW_PORT=8000 \
-    FPMFLOW_DATA_DIR=/data
+    FPMFLOW_DATA_DIR=/data \
+    FPMFLOW_TOKENS_FILE=/run/secrets/fpmflow-tokens \
+    FPMFLOW_ALLOWED_HOSTS=*
 VOLUME ["/data"]
 EXPOSE 8000
 WORKDIR /data

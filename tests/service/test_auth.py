@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import subprocess
 import sys
+import uuid
 
 import httpx
 import pytest
@@ -152,7 +153,8 @@ def test_event_streams_are_capped_per_owner(make_server):
     with httpx.Client(timeout=10) as c1, httpx.Client(timeout=10) as c2:
         with c1.stream("GET", url) as first, c2.stream("GET", url) as second:
             assert first.status_code == second.status_code == 200
-            next(first.iter_lines()), next(second.iter_lines())
+            lines = first.iter_lines(), second.iter_lines()  # kept: a dropped iterator closes its stream
+            assert [next(it) for it in lines] == ["retry: 2000"] * 2
             third = s.client.get(f"/v1/jobs/{job['id']}/events")
             assert third.status_code == 429 and third.headers["retry-after"], third.text
     # closed streams are uncounted
@@ -176,7 +178,7 @@ def test_free_workers_go_to_the_owner_with_fewest_running(tmp_path):
     store.init()
 
     def queue(owner: str) -> str:
-        job, _ = store.create(job_id=f"{owner}{len(store.list(100)[0]):030d}"[:32], name="x", source={},
+        job, _ = store.create(job_id=uuid.uuid4().hex, name="x", source={},
                               spec_json="{}", particles=1, n_steps=1, planned_frames=1, t_end=1.0, owner=owner)
         return job.id
 
