@@ -409,17 +409,21 @@ def _run(spec, scene, out_dir, progress, wall_start) -> Result:
     writer = ResultWriter(out_dir, spec_json=spec.to_json(), dim=2, fields=fields, vtu=spec.output.vtu,
                           metadata=meta)
     last_report = -math.inf
+    rate_from: tuple[float, int] | None = None  # (time, step) once the first step is done
 
     def report(force=False):
-        nonlocal last_report
+        nonlocal last_report, rate_from
         now = time.perf_counter()
+        done = solver.step_index
+        if rate_from is None and done >= 1:
+            rate_from = (now, done)  # the ETA leaves out set-up and the first step (compiling)
         if progress is None or (not force and now - last_report < PROGRESS_INTERVAL_S):
             return
         last_report = now
-        elapsed = now - wall_start
-        done = solver.step_index
-        eta = elapsed / done * (n_steps - done) if done else None
-        progress(Progress(done, n_steps, solver.t, spec.time.t_end, elapsed, eta, writer.n_frames))
+        eta = None
+        if rate_from is not None and done > rate_from[1]:
+            eta = (now - rate_from[0]) / (done - rate_from[1]) * (n_steps - done)
+        progress(Progress(done, n_steps, solver.t, spec.time.t_end, now - wall_start, eta, writer.n_frames))
 
     written = []
 
