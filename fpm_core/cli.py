@@ -4,11 +4,14 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
+from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
 
 from pydantic import ValidationError
 
+from . import __version__
 from .presets import PRESETS, preset, preset_names, preset_parameters
 from .spec import CaseSpec
 
@@ -25,7 +28,7 @@ def _assignments(items: list[str]) -> dict[str, object]:
     for item in items:
         key, sep, value = item.partition("=")
         if not sep or not key:
-            raise SystemExit(f"expected key=value, got {item!r}")
+            raise ValueError(f"expected key=value, got {item!r}")
         out[key] = _parse_value(value)
     return out
 
@@ -36,7 +39,7 @@ def _set_path(tree: dict, dotted: str, value) -> None:
     for k in keys[:-1]:
         nxt = node[int(k)] if isinstance(node, list) else node.get(k)
         if not isinstance(nxt, (dict, list)):
-            raise SystemExit(f"--set {dotted}: {k!r} is not a section of the spec")
+            raise ValueError(f"--set {dotted}: {k!r} is not a section of the spec")
         node = nxt
     last = keys[-1]
     if isinstance(node, list):
@@ -49,17 +52,20 @@ def load_case(source: str, settings: list[str]) -> CaseSpec:
     """A spec from a JSON file or a preset name, with ``key=value`` overrides.
 
     For a preset, bare keys that are preset parameters (``re``, ``resolution``…) go to the
-    preset; dotted keys (``time.t_end``) set fields of the resulting spec.
+    preset; dotted keys (``time.t_end``) and top-level spec fields (``name``) set fields of
+    the resulting spec. Any other bare key is an error listing the preset's parameters.
     """
     values = _assignments(settings)
     if source in PRESETS:
-        params = {k: v for k, v in values.items() if k in preset_parameters(source)}
-        tree = preset(source, **params).model_dump(mode="json")
+        names = preset_parameters(source)
+        params = {k: v for k, v in values.items()
+                  if k in names or ("." not in k and k not in CaseSpec.model_fields)}
+        tree = preset(source, **params).model_dump(mode="json")  # an unknown key: ValueError naming the preset's keys
         values = {k: v for k, v in values.items() if k not in params}
     else:
         path = Path(source)
         if not path.is_file():
-            raise SystemExit(f"{source!r} is neither a spec file nor a preset ({', '.join(preset_names())})")
+            raise ValueError(f"{source!r} is neither a spec file nor a preset ({', '.join(preset_names())})")
         tree = json.loads(path.read_text())
     for key, value in values.items():
         _set_path(tree, key, value)
@@ -67,16 +73,16 @@ def load_case(source: str, settings: list[str]) -> CaseSpec:
 
 
 class ProgressBar:
-    """One line on stderr: step, simulated time, percentage and ETA."""
+    """One line on stderr: step, simulated time, percentage and ETA (after ``label``, if given)."""
 
-    def __init__(self, stream=sys.stderr, width=30):
-        self.stream, self.width = stream, width
+    def __init__(self, stream=sys.stderr, width=30, label: str = ""):
+        self.stream, self.width, self.label = stream, width, label
 
     def __call__(self, p) -> None:
         frac = p.step / p.n_steps if p.n_steps else 1.0
         bar = "#" * int(frac * self.width)
         eta = f"{p.eta_s:7.1f} s" if p.eta_s is not None else "      ?"
-        self.stream.write(f"\rstep {p.step:>8}/{p.n_steps}  t = {p.t:.4g}/{p.t_end:.4g} s  "
+        self.stream.write(f"\r{self.label}step {p.step:>8}/{p.n_steps}  t = {p.t:.4g}/{p.t_end:.4g} s  "
                           f"[{bar:<{self.width}}] {100 * frac:5.1f}%  ETA {eta}  frames {p.frames}")
         if p.step >= p.n_steps:
             self.stream.write("\n")
@@ -112,7 +118,10 @@ def _cmd_preset(args) -> int:
 def _cmd_validate(args) -> int:
     from .validation import write_report
 
-    print(f"report written to {write_report(args.out)}")
+    def progress(index: int, total: int, label: str):
+        return None if args.quiet else ProgressBar(label=f"[{index}/{total}] {label}: ")
+
+    print(f"report written to {write_report(args.out, progress=progress)}")
     return 0
 
 
@@ -142,8 +151,30 @@ def _cmd_serve(args) -> int:
     return 0
 
 
+def _version() -> str:
+    try:
+        return version("fpmflow")
+    except PackageNotFoundError:  # run from a source tree that is not installed
+        return __version__
+
+
+def _add_serve_parser(sub) -> None:
+    p = sub.add_parser("serve", help="start the job service (needs the 'service' extra)",
+                       description="Start the fpmflow job service (FastAPI + uvicorn, SQLite store, local worker "
+                                   "processes) in the foreground; stop it with Ctrl-C. Each option overrides its "
+                                   "FPMFLOW_* environment variable; see docs/service.md for every setting.")
+    p.add_argument("--host", default=None, help="address to listen on (FPMFLOW_HOST, default 127.0.0.1)")
+    p.add_argument("--port", type=int, default=None, help="TCP port, 0 for any free one (FPMFLOW_PORT, default 8000)")
+    p.add_argument("--data-dir", type=Path, default=None,
+                   help="job store and result files (FPMFLOW_DATA_DIR, default ./fpmflow-data)")
+    p.add_argument("--workers", type=int, default=None,
+                   help="solver worker processes, 0 to run none (FPMFLOW_WORKERS, default: half the cores)")
+    p.set_defaults(func=_cmd_serve)
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="fpmflow", description="Finite Particle Method flow solver")
+    ap.add_argument("--version", action="version", version=f"fpmflow {_version()}")
     sub = ap.add_subparsers(dest="command", required=True)
 
     p = sub.add_parser("run", help="run a case (spec file or preset) and write results")
@@ -162,38 +193,64 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("params", nargs="*", metavar="KEY=VALUE")
     p.set_defaults(func=_cmd_preset)
 
-    p = sub.add_parser("validate", help="run the paper's validation cases, write a Markdown report with plots")
-    p.add_argument("--out", required=True, type=Path)
+    p = sub.add_parser("validate", help="run the paper's validation cases, write a Markdown report with plots",
+                       description="Run the paper's cases (Figs. 3-7 and 9, Table 1: channel flows, the cavity, "
+                                   "the dam break) and write summary.md, errors.json and the figures into --out, "
+                                   "each run's files under --out/runs/. Takes tens of minutes and writes about "
+                                   "160 MB.")
+    p.add_argument("--out", required=True, type=Path, help="output directory")
+    p.add_argument("--quiet", action="store_true", help="no progress lines")
     p.set_defaults(func=_cmd_validate)
 
-    p = sub.add_parser("report", help="reports: speed-vs-error (every method x resolution against references)")
-    p.add_argument("kind", choices=["speed-vs-error"])
-    p.add_argument("--out", required=True, type=Path)
+    p = sub.add_parser("report", help="reports: speed-vs-error (every method x resolution against references)",
+                       description="speed-vs-error: Poiseuille, Couette and the cavity with every scheme at 10-80 "
+                                   "particles across, against the references; writes summary.md, results.csv and "
+                                   "pareto.png into --out (each run's files under --out/runs/), printing a line "
+                                   "per finished run.")
+    p.add_argument("kind", choices=["speed-vs-error"], help="the report to write")
+    p.add_argument("--out", required=True, type=Path, help="output directory")
     p.set_defaults(func=_cmd_report)
 
-    p = sub.add_parser("bench", help="time full solver steps of a preset")
-    p.add_argument("--case", required=True, choices=preset_names())
-    p.add_argument("--method", default="fpm", choices=["fpm", "cspm", "sph"])
-    p.add_argument("--resolution", type=int, required=True)
-    p.add_argument("--steps", type=int, default=100)
-    p.add_argument("--threads", type=int, default=None)
+    p = sub.add_parser("bench", help="time full solver steps of a preset",
+                       description="Time --steps full solver steps of a preset after one warm-up step (which "
+                                   "compiles or loads the kernels); prints particle-steps per second.")
+    p.add_argument("--case", required=True, choices=preset_names(), help="the preset")
+    p.add_argument("--method", default="fpm", choices=["fpm", "cspm", "sph"],
+                   help="approximation method (default: %(default)s)")
+    p.add_argument("--resolution", type=int, required=True, help="the preset's resolution (particles across)")
+    p.add_argument("--steps", type=int, default=100, help="timed steps (default: %(default)s)")
+    p.add_argument("--threads", type=int, default=None,
+                   help="Numba threads (default: NUMBA_NUM_THREADS, else every core)")
     p.add_argument("--json", action="store_true", help="last line: one JSON object")
     p.set_defaults(func=_cmd_bench)
 
-    p = sub.add_parser("serve", help="start the job service (needs the 'service' extra)")
-    p.add_argument("--host", default=None)
-    p.add_argument("--port", type=int, default=None)
-    p.add_argument("--data-dir", type=Path, default=None)
-    p.add_argument("--workers", type=int, default=None)
-    p.set_defaults(func=_cmd_serve)
+    _add_serve_parser(sub)
     return ap
+
+
+def describe_validation_error(err: ValidationError) -> str:
+    """One line per problem, ``location: message (got input)``, instead of pydantic's report."""
+    lines = []
+    for e in err.errors():
+        where = ".".join(str(p) for p in e["loc"]) or "spec"
+        got = f" (got {e['input']!r})" if "input" in e and not isinstance(e["input"], dict) else ""
+        lines.append(f"{where}: {e['msg']}{got}")
+    return "\n  ".join(lines)
 
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
-        return args.func(args)
-    except (ValidationError, ValueError, TypeError) as err:
+        code = args.func(args)
+        sys.stdout.flush()  # here, so that a closed pipe is met inside the try
+        return code
+    except BrokenPipeError:  # `fpmflow presets | head -1`: stop quietly, like a tool killed by SIGPIPE
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())  # no second error at exit
+        return 141
+    except ValidationError as err:
+        print(f"fpmflow {args.command}: {describe_validation_error(err)}", file=sys.stderr)
+        return 2
+    except (ValueError, TypeError) as err:
         print(f"fpmflow {args.command}: {err}", file=sys.stderr)
         return 2
 

@@ -229,7 +229,6 @@ def dam_break(method: str = "fpm", resolution: int = 50, t_end: float = 5.2, hei
         output=OutputSpec(
             every=max(1, round(0.05 / dt)),
             fields=["density", "pressure", "kind", "free_surface"],
-            vtu=False,
             measures=[SurgeFront(wall_x=0.0, scale=height),
                       WaterHeight(wall_x=0.0, width=2.0 * dx, floor_y=0.0, scale=height),
                       NormalisedTime(scale=time_scale)],

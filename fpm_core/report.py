@@ -1,7 +1,7 @@
 """The speed-vs-error study: every method × resolution on the viscous cases, against references.
 
-Writes ``results.csv`` (rewritten after every run, so a stopped study keeps the rows of the
-runs that finished), ``summary.md`` (table + observed convergence orders) and ``pareto.png``
+Writes ``results.csv`` (errors in %, columns :data:`CSV_COLUMNS`; rewritten after every run,
+so a stopped study keeps the rows of the runs that finished), ``summary.md`` (table + observed convergence orders) and ``pareto.png``
 (error against wall time, log-log, one line per method) into the output dir, and each run's
 files under ``runs/<case>_<method>_<resolution>/``.
 
@@ -16,7 +16,7 @@ import math
 import os
 import platform
 import time
-from dataclasses import asdict, dataclass, fields
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Annotated, Any, Callable, Literal
 
@@ -25,9 +25,8 @@ from pydantic import AfterValidator, BaseModel, ConfigDict, Field, field_validat
 
 from .bench import machine_description
 from .presets import MIN_CHANNEL_RESOLUTION
-from .references import cavity_reference
 from .solver import Progress, RunError, case_size
-from .validation import cavity_case, cavity_profiles, cavity_spec, channel_case, channel_spec
+from .validation import cavity_case, cavity_spec, channel_case, channel_spec
 
 CASES = (("poiseuille", 0.1), ("couette", 0.1), ("cavity", 1.0))
 SCHEMES = {"fpm": ("fpm", 0.0), "fpm-dl": ("fpm", 1.0), "cspm": ("cspm", 0.0), "sph": ("sph", 0.0)}
@@ -184,14 +183,6 @@ class StudyRow:
     note: str = ""
 
 
-def _cavity_rms(result, spec) -> float:
-    squares = []
-    for profile, (coord, ours) in cavity_profiles(result, spec).items():
-        ref_c, ref_v = cavity_reference(1.0, profile)
-        squares.append((ours - np.interp(coord, ref_c, ref_v)) ** 2)
-    return float(np.sqrt(np.mean(np.concatenate(squares))))
-
-
 def measure(case: str, re: float, method: str, resolution: int, work: Path,
             progress: Callable[[Progress], None] | None = None) -> StudyRow:
     """One study point; a run that stops is a row with NaN errors and the reason. An exception
@@ -200,9 +191,9 @@ def measure(case: str, re: float, method: str, resolution: int, work: Path,
     base, blend = SCHEMES[method]
     try:
         if case == "cavity":
-            spec, result, row, _ = cavity_case(base, resolution, out, re=re, progress=progress, viscous_blend=blend)
+            _, _, row, _ = cavity_case(base, resolution, out, re=re, progress=progress, viscous_blend=blend)
             return StudyRow(case, method, resolution, row.particles, row.steps, row.wall_s, row.max_error,
-                            _cavity_rms(result, spec))
+                            row.rms_error)
         _, _, rows = channel_case(case, re, base, resolution, out, progress=progress, viscous_blend=blend)
         last = rows[-1]
         return StudyRow(case, method, resolution, last.particles, last.steps, last.wall_s, last.max_error,
@@ -271,12 +262,23 @@ def _write_atomic(path: Path, data: bytes) -> None:
     os.replace(tmp, path)
 
 
+CSV_COLUMNS = ("case", "method", "resolution", "particles", "steps", "wall_s", "max_error_pct", "rms_error_pct",
+               "note")
+"""The columns of ``results.csv``: a :class:`StudyRow` with its errors in % of the velocity scale, as in summary.md."""
+
+
+def _csv_row(r: StudyRow) -> dict[str, Any]:
+    return {"case": r.case, "method": r.method, "resolution": r.resolution, "particles": r.particles,
+            "steps": r.steps, "wall_s": r.wall_s, "max_error_pct": 100 * r.max_error,
+            "rms_error_pct": 100 * r.rms_error, "note": r.note}
+
+
 def _write_csv(rows: list[StudyRow], path: Path) -> None:
     tmp = path.with_name(f".{path.name}.part")
     with open(tmp, "w", newline="") as fh:
-        writer = csv.DictWriter(fh, fieldnames=[f.name for f in fields(StudyRow)])
+        writer = csv.DictWriter(fh, fieldnames=CSV_COLUMNS)
         writer.writeheader()
-        writer.writerows(asdict(r) for r in rows)
+        writer.writerows(_csv_row(r) for r in rows)
     os.replace(tmp, path)
 
 

@@ -103,15 +103,20 @@ def cavity_profiles(result: Result, spec: CaseSpec, i: int = -1,
     return out
 
 
-def cavity_errors(result: Result, spec: CaseSpec, i: int = -1, reference=cavity_reference) -> dict[str, float]:
-    """Max deviation (fraction of the lid speed) of each centreline profile from the reference
-    (the converged FD solution, or e.g. :func:`~fpm_core.references.ghia_reference`)."""
+def cavity_deviations(result: Result, spec: CaseSpec, i: int = -1, reference=cavity_reference) -> dict[str, np.ndarray]:
+    """|ours − reference| (fraction of the lid speed) at each inner point of each centreline
+    profile (reference: the converged FD solution, or e.g. :func:`~fpm_core.references.ghia_reference`)."""
     re = _cavity(spec)[2]
-    errors = {}
+    out = {}
     for profile, (coord, ours) in cavity_profiles(result, spec, i, reference).items():
         ref_c, ref_v = reference(re, profile)
-        errors[profile] = float(np.max(np.abs(ours - np.interp(coord, ref_c, ref_v))))
-    return errors
+        out[profile] = np.abs(ours - np.interp(coord, ref_c, ref_v))
+    return out
+
+
+def cavity_errors(result: Result, spec: CaseSpec, i: int = -1, reference=cavity_reference) -> dict[str, float]:
+    """Max deviation (fraction of the lid speed) of each centreline profile from the reference."""
+    return {profile: float(dev.max()) for profile, dev in cavity_deviations(result, spec, i, reference).items()}
 
 
 def run_measured(spec: CaseSpec, out_dir: Path, progress=None) -> tuple[Result, float]:
@@ -157,11 +162,15 @@ def cavity_spec(method: str, resolution: int, re: float = 1.0, t_end: float | No
 
 def cavity_case(method: str, resolution: int, out_dir: Path, re: float = 1.0, t_end: float | None = None,
                 progress=None, viscous_blend: float | None = None):
+    """Run the cavity and measure its final frame: ``row`` has the max and the RMS deviation over
+    the points of both centreline profiles, ``errors`` the max of each profile."""
     spec = cavity_spec(method, resolution, re, t_end, viscous_blend)
     result, wall = run_measured(spec, out_dir, progress)
-    errors = cavity_errors(result, spec)
+    deviations = cavity_deviations(result, spec)
+    errors = {profile: float(dev.max()) for profile, dev in deviations.items()}
+    rms = float(np.sqrt(np.mean(np.concatenate(list(deviations.values())) ** 2)))
     row = ProfileError(f"cavity Re {re:g}", method, resolution, float(result.times[-1]), max(errors.values()),
-                       float("nan"), wall, int(result.metadata["particles"]), int(result.metadata["n_steps"]))
+                       rms, wall, int(result.metadata["particles"]), int(result.metadata["n_steps"]))
     return spec, result, row, errors
 
 
@@ -170,16 +179,18 @@ FRONT_REFERENCES = ("MM1952_n2eq2_a1.125in", "MM1952_n2eq2_a2.25in", "KO1996_via
 """Front histories compared with ours: Martin & Moyce (1952) and Koshizuka & Oka (1996) experiments."""
 
 
-def dam_break_case(method: str, out_dir: Path, t_star_end: float = 3.3, **params):
-    """Run the dam-break preset to t* = t_star_end (t* = t √(g/H0)); returns (spec, result, error or None).
+def dam_break_case(method: str, out_dir: Path, t_star_end: float = 3.3, progress=None, **params):
+    """Run the dam-break preset to t* = t_star_end (t* = t √(g/H0)), without VTU frames;
+    returns (spec, result, error or None).
 
     A run that stops (RunError) still returns its result: every frame up to the failure is kept.
     """
     base = preset("dam_break", method=method, **params)
     scale = base.output.measures[-1].scale  # √(H0/g)
-    spec = base.model_copy(update={"time": base.time.model_copy(update={"t_end": t_star_end * scale})})
+    spec = base.model_copy(update={"time": base.time.model_copy(update={"t_end": t_star_end * scale}),
+                                   "output": base.output.model_copy(update={"vtu": False})})
     try:
-        result, _ = run_measured(spec, out_dir)
+        result, _ = run_measured(spec, out_dir, progress)
         error = None
     except RunError as err:
         result, error = Result.open(out_dir), err
@@ -253,12 +264,13 @@ def write_fig9(results: dict[str, Result], path: Path, times=DAM_BREAK_FIG9_TIME
     return path
 
 
-def _dam_break_section(out_dir: Path, methods) -> list[str]:
+def _dam_break_section(out_dir: Path, methods, runs: "_Runs") -> list[str]:
     """Table 1 (ours beside the experiment and the paper) and Fig. 9, from runs to t* = 3.3."""
     table = dam_break_table1()
     results, measured = {}, {}
     for method in methods:
-        _, results[method], error = dam_break_case(method, out_dir / "runs" / f"dam_break_{method}")
+        _, results[method], error = dam_break_case(method, out_dir / "runs" / f"dam_break_{method}",
+                                                   progress=runs(f"dam break {method.upper()}"))
         measured[method] = dam_break_table(results[method])
         if error is not None:
             measured[method]["note"] = f"stopped: {error}"
@@ -274,9 +286,28 @@ def _dam_break_section(out_dir: Path, methods) -> list[str]:
     return lines + [f"- {m.upper()}: {measured[m]['note']}" for m in methods if "note" in measured[m]]
 
 
-def write_report(out_dir: Path, resolutions=(10, 20, 40, 80), methods=("fpm", "sph")) -> Path:
+CHANNEL_FIGURES = (("poiseuille", 0.025), ("poiseuille", 0.1), ("couette", 0.025), ("couette", 0.1))
+"""The (case, Re) of Figs. 3-6."""
+
+
+class _Runs:
+    """Numbers the report's runs and asks ``progress(index, total, label)`` for each run's solver callback."""
+
+    def __init__(self, total: int, progress):
+        self.total, self.progress, self.index = total, progress, 0
+
+    def __call__(self, label: str):
+        self.index += 1
+        return None if self.progress is None else self.progress(self.index, self.total, label)
+
+
+def write_report(out_dir: Path, resolutions=(10, 20, 40, 80), methods=("fpm", "sph"), progress=None) -> Path:
     """Run the validation cases and write ``summary.md`` with PNG plots in the style of Figs. 3–7 and 9, and Table 1
-    (each run's files under ``runs/``)."""
+    (each run's files under ``runs/``).
+
+    ``progress(index, total, label)``, called as each run starts ("[3/21] couette Re 0.025 FPM"), returns
+    that run's solver progress callback (see :func:`fpm_core.run`) or None.
+    """
     import matplotlib
 
     matplotlib.use("Agg")
@@ -284,17 +315,19 @@ def write_report(out_dir: Path, resolutions=(10, 20, 40, 80), methods=("fpm", "s
 
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
+    cavity_methods = methods + ("cspm",)
+    runs = _Runs(len(methods) * (len(CHANNEL_FIGURES) + len(resolutions) + 1) + len(cavity_methods), progress)
     rows: list[ProfileError] = []
     lines = ["# fpmflow validation report", "",
              "Errors: max over fluid particles, as % of the peak velocity (Poiseuille), plate speed (Couette) "
              "or lid speed (cavity); references: Morris et al. (1997) series at the same time, "
              "`cavity_fd_reference.csv` (grid-converged FD).", ""]
-    for fig, (case, re) in enumerate([("poiseuille", 0.025), ("poiseuille", 0.1), ("couette", 0.025),
-                                      ("couette", 0.1)], start=3):
+    for fig, (case, re) in enumerate(CHANNEL_FIGURES, start=3):
         fig_ax = plt.subplots(figsize=(6, 4.5))
         ax = fig_ax[1]
         for method, marker in zip(methods, "os^"):
-            spec, result, case_rows = channel_case(case, re, method, 40, out_dir / "runs" / f"{case}_re{re:g}_{method}")
+            spec, result, case_rows = channel_case(case, re, method, 40, out_dir / "runs" / f"{case}_re{re:g}_{method}",
+                                                   progress=runs(f"{case} Re {re:g} {method.upper()}"))
             rows += case_rows
             for t in CHANNEL_TIMES:
                 frame = result.frame(frame_at(result, t))
@@ -314,9 +347,10 @@ def write_report(out_dir: Path, resolutions=(10, 20, 40, 80), methods=("fpm", "s
         plt.close(fig_ax[0])
     fig, axes = plt.subplots(1, 2, figsize=(10, 4.5))
     failures = []
-    for method, marker in zip(methods + ("cspm",), "os^"):
+    for method, marker in zip(cavity_methods, "os^"):
         try:
-            spec, result, row, errors = cavity_case(method, 40, out_dir / "runs" / f"cavity_{method}")
+            spec, result, row, errors = cavity_case(method, 40, out_dir / "runs" / f"cavity_{method}",
+                                                    progress=runs(f"cavity Re 1 {method.upper()}"))
         except RunError as err:
             failures.append(f"- cavity Re 1, {method.upper()}: the run stopped — {err}")
             continue
@@ -335,7 +369,8 @@ def write_report(out_dir: Path, resolutions=(10, 20, 40, 80), methods=("fpm", "s
     for method in methods:
         errs = []
         for n in resolutions:
-            _, _, case_rows = channel_case("poiseuille", 0.1, method, n, out_dir / "runs" / f"conv_{method}_{n}")
+            _, _, case_rows = channel_case("poiseuille", 0.1, method, n, out_dir / "runs" / f"conv_{method}_{n}",
+                                           progress=runs(f"convergence poiseuille Re 0.1 {method.upper()} {n}"))
             errs.append(case_rows[-1].max_error)
             rows.append(case_rows[-1])
         convergence[method] = errs
@@ -352,7 +387,7 @@ def write_report(out_dir: Path, resolutions=(10, 20, 40, 80), methods=("fpm", "s
     for method, errs in convergence.items():
         order = np.polyfit(np.log(1.0 / np.array(resolutions)), np.log(errs), 1)[0]
         lines.append(f"| {method} | " + " | ".join(f"{100 * e:.3f} %" for e in errs) + f" | {order:.2f} |")
-    lines += ["", *_dam_break_section(out_dir, methods)]
+    lines += ["", *_dam_break_section(out_dir, methods, runs)]
     lines += ["", *(f"![{p.stem}]({p.name})" for p in sorted(out_dir.glob("fig*.png")))]
     (out_dir / "summary.md").write_text("\n".join(lines) + "\n")
     (out_dir / "errors.json").write_text(json.dumps([asdict(r) for r in rows], indent=1))

@@ -5,6 +5,7 @@ from __future__ import annotations
 import logging
 import sys
 
+from .locks import FileLock, LockBusy
 from .settings import load_settings
 
 
@@ -20,6 +21,15 @@ def serve(host=None, port=None, data_dir=None, workers=None, **overrides) -> Non
         for e in exc.errors():
             name = "FPMFLOW_" + "_".join(str(p) for p in e["loc"]).upper()
             print(f"fpmflow serve: invalid setting {name}={e.get('input')!r}: {e['msg']}", file=sys.stderr)
+        sys.exit(2)
+    # The app takes this lock at start-up too; checking here first turns a second service on the
+    # same data dir into one line instead of uvicorn's start-up traceback.
+    lock = FileLock(settings.data_dir / "service.lock")
+    try:
+        lock.acquire().release()
+    except LockBusy:
+        print(f"fpmflow serve: another fpmflow service (pid {lock.holder_pid()}) is using {settings.data_dir}; "
+              "stop it, or give this one another --data-dir", file=sys.stderr)
         sys.exit(2)
     level = "DEBUG" if settings.log_level == "trace" else settings.log_level.upper()
     logging.basicConfig(level=level, format="%(asctime)s %(levelname)s %(name)s: %(message)s", stream=sys.stderr)

@@ -20,6 +20,7 @@ from .errors import (  # noqa: E402
     IdempotencyKeyReused,
     JobCancelled,
     JobFailed,
+    JobNotFinished,
     LimitExceeded,
     NotFound,
     PayloadTooLarge,
@@ -32,7 +33,7 @@ from .errors import (  # noqa: E402
 
 __all__ = [
     "ApiError", "Artifact", "BadRequest", "Client", "Conflict", "ConnectionFailed", "FieldError", "FpmflowError",
-    "IdempotencyKeyReused", "Job", "JobCancelled", "JobFailed", "JobPage", "LimitExceeded", "NotFound",
+    "IdempotencyKeyReused", "Job", "JobCancelled", "JobFailed", "JobNotFinished", "JobPage", "LimitExceeded", "NotFound",
     "PayloadTooLarge", "ServerError", "ServiceUnavailable", "UnsupportedMediaType", "ValidationFailed",
     "WaitTimeout", "__version__",
 ]

@@ -1,7 +1,8 @@
 """``fpmflow-client``: submit, follow, cancel and download fpmflow jobs from the shell.
 
 Exit codes: 0 ok; 1 the job failed or was cancelled; 2 bad usage or a request the service
-rejected (4xx); 3 the service is unreachable or answered 5xx.
+rejected (4xx); 3 the service is unreachable or answered 5xx; 141 the output pipe was closed
+(``fpmflow-client list | head``), as for a process that SIGPIPE ends.
 """
 
 from __future__ import annotations
@@ -14,7 +15,7 @@ from typing import Any
 
 from . import __version__
 from .client import DEFAULT_URL, Client, Job
-from .errors import ApiError, ConnectionFailed, FpmflowError, ServerError, WaitTimeout
+from .errors import ApiError, ConnectionFailed, FpmflowError, JobNotFinished, ServerError, WaitTimeout
 
 
 def _param(text: str) -> tuple[str, Any]:
@@ -198,7 +199,12 @@ def run(args: argparse.Namespace) -> int:
                 print(f"{size:>12}  {a.name}{'' if a.ready else '  (being written)'}")
             return 0
         if args.command == "download":
-            path = c.download(args.id, args.dir, partial=args.partial)
+            try:
+                path = c.download(args.id, args.dir, partial=args.partial)
+            except JobNotFinished as exc:
+                raise FpmflowError(f"job {exc.job.id} is {exc.job.state}; wait for it first "
+                                   f"(fpmflow-client wait {exc.job.id}), or pass --partial for the frames so far"
+                                   ) from None
             print(path)
             return 0
         if args.command == "presets":
@@ -213,7 +219,12 @@ def run(args: argparse.Namespace) -> int:
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
-        return run(args)
+        code = run(args)
+        sys.stdout.flush()  # here, so that a closed pipe is met inside the try
+        return code
+    except BrokenPipeError:
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())  # no second error at exit
+        return 141
     except ServerError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 3
@@ -221,7 +232,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     except ConnectionFailed as exc:
-        print(f"error: cannot reach the service: {exc}", file=sys.stderr)
+        print(f"error: cannot reach the service: {exc}\nno fpmflow service answers at {args.url}: start one with "
+              "`fpmflow serve`, or point --url (or FPMFLOW_URL) at a running one", file=sys.stderr)
         return 3
     except WaitTimeout as exc:
         print(f"error: {exc}", file=sys.stderr)

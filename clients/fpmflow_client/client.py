@@ -13,7 +13,8 @@ from typing import Any, Iterator, Mapping
 
 import httpx
 
-from .errors import ConnectionFailed, FpmflowError, JobCancelled, JobFailed, NotFound, WaitTimeout, error_from_response
+from .errors import (ConnectionFailed, FpmflowError, JobCancelled, JobFailed, JobNotFinished, NotFound, WaitTimeout,
+                     error_from_response)
 from .progress import ProgressBar
 
 DEFAULT_URL = "http://127.0.0.1:8000"
@@ -346,7 +347,7 @@ class Client:
         dest = Path(dest)
         job = self.get(job_id)
         if not job.done and not partial:
-            raise FpmflowError(f"job {job_id} is {job.state}; wait for it first (or pass partial=True)")
+            raise JobNotFinished(job)
         names = {a.name for a in self.results(job_id)}
         dest.mkdir(parents=True, exist_ok=True)
         if hdf5 and job.done and "results.vtkhdf" in names:

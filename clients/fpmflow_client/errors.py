@@ -107,6 +107,14 @@ class JobCancelled(JobFailed):
     pass
 
 
+class JobNotFinished(FpmflowError):
+    """``Client.download`` of a job that has not ended, without ``partial=True``."""
+
+    def __init__(self, job: Any):
+        self.job = job
+        super().__init__(f"job {job.id} is {job.state}; wait for it first (or pass partial=True)")
+
+
 class WaitTimeout(FpmflowError):
     def __init__(self, job: Any, timeout: float):
         self.job = job

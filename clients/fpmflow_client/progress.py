@@ -32,7 +32,7 @@ class ProgressBar:
         frac = min(1.0, max(0.0, float(job.progress or 0.0)))
         filled = int(round(frac * self.width))
         bar = "#" * filled + "-" * (self.width - filled)
-        parts = [f"{job.id[:8]} [{bar}] {100 * frac:5.1f}%", job.state]
+        parts = [f"{job.id} [{bar}] {100 * frac:5.1f}%", job.state]  # the full id: what every command takes
         if job.n_steps:
             parts.append(f"step {job.step}/{job.n_steps}")
         if job.t_end:

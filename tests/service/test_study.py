@@ -100,8 +100,8 @@ def test_study_results_listed_and_served(study, shared_server: Server):
     assert {r["case"] for r in rows} == {"poiseuille"}
     for r in rows:
         if r["method"] == "fpm":
-            assert math.isfinite(float(r["max_error"])) and 0 < float(r["max_error"]) < 1, r
-            assert math.isfinite(float(r["rms_error"])) and int(r["steps"]) == 5000
+            assert math.isfinite(float(r["max_error_pct"])) and 0 < float(r["max_error_pct"]) < 100, r
+            assert math.isfinite(float(r["rms_error_pct"])) and int(r["steps"]) == 5000
     summary = files["summary.md"].decode()
     assert summary.startswith("# Speed against error")
     for method in ("fpm", "sph"):

@@ -72,7 +72,7 @@ def test_speed_vs_error_reports_structured_progress(tmp_path):
     assert during and all(e.runs_done == 0 and e.t == e.run.t for e in during)
     assert all(e.eta_s is None or e.eta_s >= 0 for e in events)
     rows = list(csv.DictReader(open(tmp_path / "results.csv")))
-    assert len(rows) == 1 and math.isfinite(float(rows[0]["max_error"]))
+    assert len(rows) == 1 and math.isfinite(float(rows[0]["max_error_pct"]))
 
 
 def test_an_exception_from_progress_stops_the_study_and_keeps_finished_rows(tmp_path):

@@ -13,7 +13,7 @@ def test_small_study(tmp_path):
     assert (tmp_path / "pareto.png").stat().st_size > 10_000
     text = summary.read_text()
     assert "Observed order" in text and "| poiseuille | fpm | 20 |" in text
-    pois = {(r["method"], int(r["resolution"])): float(r["max_error"]) for r in rows if r["case"] == "poiseuille"}
+    pois = {(r["method"], int(r["resolution"])): float(r["max_error_pct"]) for r in rows if r["case"] == "poiseuille"}
     assert pois[("fpm", 20)] < pois[("fpm", 10)] / 3  # second order: measured 4.5 % -> 1.1 %
     assert pois[("sph", 20)] > pois[("fpm", 20)]
     assert pois[("fpm-dl", 20)] < pois[("fpm", 20)] / 3  # the direct Laplacian: exact on the parabola
