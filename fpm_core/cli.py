@@ -75,8 +75,8 @@ def load_case(source: str, settings: list[str]) -> CaseSpec:
 class ProgressBar:
     """One line on stderr: step, simulated time, percentage and ETA (after ``label``, if given)."""
 
-    def __init__(self, stream=sys.stderr, width=30, label: str = ""):
-        self.stream, self.width, self.label = stream, width, label
+    def __init__(self, stream=None, width=30, label: str = ""):
+        self.stream, self.width, self.label = stream or sys.stderr, width, label
 
     def __call__(self, p) -> None:
         frac = p.step / p.n_steps if p.n_steps else 1.0
@@ -177,7 +177,9 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--version", action="version", version=f"fpmflow {_version()}")
     sub = ap.add_subparsers(dest="command", required=True)
 
-    p = sub.add_parser("run", help="run a case (spec file or preset) and write results")
+    p = sub.add_parser("run", help="run a case (spec file or preset) and write results",
+                       description="Run a case, a spec file or a preset (fpmflow presets lists them), writing "
+                                   "results.vtkhdf, results.pvd and frames/*.vtu into --out (docs/output.md).")
     p.add_argument("case", help="SPEC.json or a preset name")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="preset parameter (re=0.1) or spec field (time.t_end=0.1); repeatable")
@@ -185,12 +187,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_run)
 
-    p = sub.add_parser("presets", help="list the presets and their parameters")
+    p = sub.add_parser("presets", help="list the presets and their parameters",
+                       description="List the presets (the paper's cases) with their parameters and defaults.")
     p.set_defaults(func=_cmd_presets)
 
-    p = sub.add_parser("preset", help="print a preset's spec as JSON")
-    p.add_argument("name", choices=preset_names())
-    p.add_argument("params", nargs="*", metavar="KEY=VALUE")
+    p = sub.add_parser("preset", help="print a preset's spec as JSON",
+                       description="Print the complete spec of a preset as JSON, to edit and run with fpmflow run.")
+    p.add_argument("name", choices=preset_names(), help="the preset")
+    p.add_argument("params", nargs="*", metavar="KEY=VALUE", help="preset parameters (re=0.1 resolution=20)")
     p.set_defaults(func=_cmd_preset)
 
     p = sub.add_parser("validate", help="run the paper's validation cases, write a Markdown report with plots",

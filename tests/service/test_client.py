@@ -28,7 +28,7 @@ def test_submit_wait_download(client, tmp_path: Path, capsys):
     done = client.wait(job.id, progress=True, timeout=60)
     assert done.succeeded and done.progress == 1.0 and done.frames == 6
     err = capsys.readouterr().err
-    assert "100.0%" in err and "succeeded" in err and job.id[:8] in err
+    assert "100.0%" in err and "succeeded" in err and job.id in err  # the full id, which every command takes
     out = client.download(job.id, tmp_path / "out")
     assert (out / "results.vtkhdf").stat().st_size > 0
     assert sorted(p.name for p in (out / "frames").iterdir()) == [f"{k}.vtu" for k in range(6)]
@@ -152,7 +152,28 @@ def test_cli(shared_server: Server, tmp_path: Path, capsys):
     assert code == 1 and "cancelled" in err
 
     code, _, err = _cli(capsys, "--url", "http://127.0.0.1:9", "status", job_id)
-    assert code == 3 and "cannot reach" in err
+    assert code == 3 and "cannot reach" in err and "fpmflow serve" in err and "--url" in err and "FPMFLOW_URL" in err
+
+
+def test_cli_download_of_an_unfinished_job_names_the_flag(shared_server: Server, tmp_path: Path, capsys):
+    job_id = shared_server.submit(LONG)["id"]
+    try:
+        code, _, err = _cli(capsys, "--url", shared_server.url, "download", job_id, str(tmp_path))
+        assert code == 2 and "--partial" in err and "partial=True" not in err and f"wait {job_id}" in err
+    finally:
+        shared_server.client.post(f"/v1/jobs/{job_id}/cancel")
+
+
+def test_cli_into_a_closed_pipe_ends_quietly(shared_server: Server):
+    env = {**os.environ, "PYTHONPATH": str(CLIENTS), "FPMFLOW_URL": shared_server.url}
+    read, write = os.pipe()
+    os.close(read)  # `| head` that has already exited: the first write meets EPIPE
+    try:
+        r = subprocess.run([sys.executable, "-m", "fpmflow_client", "list", "--limit", "5"], env=env, cwd="/",
+                           stdout=write, stderr=subprocess.PIPE, text=True, timeout=60)
+    finally:
+        os.close(write)
+    assert (r.returncode, r.stderr) == (141, "")
 
 
 def test_cli_entry_point_and_no_solver_imports(shared_server: Server):

@@ -17,6 +17,7 @@ def test_fpm_cavity_reaches_steady_state_near_reference(tmp_path):
     assert result.times[-1] == pytest.approx(0.5)
     assert errors["u_vertical_centreline"] <= MEASURED_BOUND, errors
     assert errors["v_horizontal_centreline"] <= 0.005, errors
+    assert row.max_error == max(errors.values()) and 0 < row.rms_error < row.max_error  # RMS over both profiles
     # steady: the last two frames (0.45 s, 0.5 s) agree far better than the error itself
     from fpm_core.validation import cavity_errors
     before = cavity_errors(result, spec, -2)

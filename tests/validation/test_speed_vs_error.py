@@ -17,3 +17,7 @@ def test_small_study(tmp_path):
     assert pois[("fpm", 20)] < pois[("fpm", 10)] / 3  # second order: measured 4.5 % -> 1.1 %
     assert pois[("sph", 20)] > pois[("fpm", 20)]
     assert pois[("fpm-dl", 20)] < pois[("fpm", 20)] / 3  # the direct Laplacian: exact on the parabola
+    for r in rows:  # errors in % in both files: the CSV's, rounded, are the summary's
+        if r["max_error_pct"] != "nan":
+            assert f"| {float(r['max_error_pct']):.3f} | {float(r['rms_error_pct']):.3f} |" in text, r
+            assert 0 < float(r["rms_error_pct"]) <= float(r["max_error_pct"]), r
