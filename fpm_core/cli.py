@@ -200,8 +200,8 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("validate", help="run the paper's validation cases, write a Markdown report with plots",
                        description="Run the paper's cases (Figs. 3-7 and 9, Table 1: channel flows, the cavity, "
                                    "the dam break) and write summary.md, errors.json and the figures into --out, "
-                                   "each run's files under --out/runs/. Takes tens of minutes and writes about "
-                                   "160 MB.")
+                                   "each run's files under --out/runs/. Takes about 6 CPU-minutes and writes "
+                                   "about 170 MB.")
     p.add_argument("--out", required=True, type=Path, help="output directory")
     p.add_argument("--quiet", action="store_true", help="no progress lines")
     p.set_defaults(func=_cmd_validate)
