@@ -179,7 +179,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("run", help="run a case (spec file or preset) and write results",
                        description="Run a case, a spec file or a preset (fpmflow presets lists them), writing "
-                                   "results.vtkhdf, results.pvd and frames/*.vtu into --out (docs/output.md).")
+                                   "results.vtkhdf, and results.pvd with frames/*.vtu unless output.vtu is false, "
+                                   "into --out (docs/output.md).")
     p.add_argument("case", help="SPEC.json or a preset name")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="preset parameter (re=0.1) or spec field (time.t_end=0.1); repeatable")
