@@ -107,7 +107,7 @@ def test_validate_prints_each_runs_label_and_its_step_progress(tmp_path, capsys,
     assert capsys.readouterr().err == ""
 
 
-@pytest.mark.slow  # 8 small runs: ~10 s on an idle machine, a minute on a loaded one
+@pytest.mark.slow  # 9 small runs: ~10 s on an idle machine, a minute on a loaded one
 def test_the_report_numbers_its_runs_and_measures_the_cavitys_rms(tmp_path, monkeypatch):
     # Every run of write_report, at small sizes (10 across; the cavity and dam break briefly): the
     # report's plumbing, not its accuracy (that is tests/validation).
@@ -124,8 +124,8 @@ def test_the_report_numbers_its_runs_and_measures_the_cavitys_rms(tmp_path, monk
         started.append((index, total, label))
         return lambda p: steps.add(index) if p.step > 0 else None
 
-    summary = validation.write_report(tmp_path, resolutions=(10,), methods=("fpm",), progress=progress)
-    total = 4 + 1 + 1 + 2  # Figs. 3-6, one resolution, the dam break; the cavity with FPM and CSPM
+    summary = validation.write_report(tmp_path, resolutions=(10, 12), methods=("fpm",), progress=progress)
+    total = 4 + 2 + 1 + 2  # Figs. 3-6, two resolutions, the dam break; the cavity with FPM and CSPM
     assert [(i, n) for i, n, _ in started] == [(i, total) for i in range(1, total + 1)]
     assert steps == set(range(1, total + 1))
     assert [label for *_, label in started][4:6] == ["cavity Re 1 FPM", "cavity Re 1 CSPM"]
