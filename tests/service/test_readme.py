@@ -49,7 +49,7 @@ def test_curl_commands_name_routes_and_send_valid_jobs(shared_server: Server):
         method, path, body = _request(argv)
         concrete = path.replace("$ID", "0" * 32)
         assert any(rx.match(concrete) and method in methods for rx, methods in routes), f"README: {method} {path}"
-        if body is not None:
+        if body is not None and path.endswith("/v1/jobs"):
             JobCreate.model_validate(json.loads(body))
 
 
