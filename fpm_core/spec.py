@@ -31,7 +31,8 @@ FIELD_NAMES = ("density", "pressure", "kind", "volume", "free_surface", "conditi
 
 
 class _Model(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    # Every float finite: an overflowing value (1e308 squared) is an error, never inf (JSON null).
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
 
 
 class FluidBlock(_Model):

@@ -27,7 +27,7 @@ from starlette.responses import FileResponse, JSONResponse, Response, StreamingR
 from . import __version__, artifacts
 from .executor import Executor, LocalProcessExecutor
 from .locks import FileLock, LockBusy
-from .middleware import BodyLimit
+from .middleware import BodyLimit, InternalErrors
 from .models import ArtifactList, HealthView, JobPage, JobView, Problem
 from .problems import PROBLEM_JSON, PROBLEM_TYPES, ProblemError, field_error, problem_response
 from .settings import Settings, load_settings
@@ -159,11 +159,6 @@ def create_app(settings: Settings | None = None,
         detail = "; ".join(f"{e['path']}: {e['message']}" for e in errors)
         return problem_response(422, "validation-error", detail, request.url.path, errors=errors)
 
-    @app.exception_handler(Exception)
-    async def _internal(request: Request, exc: Exception) -> Response:
-        log.exception("unhandled error on %s %s", request.method, request.url.path)
-        return problem_response(500, "internal-error", "unexpected error; see the service log", request.url.path)
-
     # -- helpers -------------------------------------------------------------------------
     def get_job(job_id: str) -> JobRecord:
         if not artifacts.JOB_ID.match(job_id):
@@ -210,19 +205,17 @@ def create_app(settings: Settings | None = None,
 
         if name not in fpm_core.preset_names():
             raise _not_found(f"no preset {name!r}; known: {', '.join(fpm_core.preset_names())}")
-        from .cases import parse_json
+        from .cases import build_preset, parse_json
 
         params: dict[str, Any] = {}
         for key, value in request.query_params.items():
             try:  # ?re=0.1&method=sph: JSON values where they parse, else strings
-                params[key] = parse_json(value.encode())
-            except ProblemError:
+                params[key] = parse_json(value.encode(), where=["query", key])
+            except ProblemError as exc:
+                if exc.status != 400:  # a number out of range: 422 naming it
+                    raise
                 params[key] = value
-        try:
-            spec = fpm_core.preset(name, **params)
-        except Exception as exc:  # bad parameter
-            raise ProblemError(422, "validation-error", f"{type(exc).__name__}: {exc}",
-                               errors=[field_error(["query"], str(exc), "value_error")])
+        spec = build_preset(name, params, ["query"])
         return Response(spec.model_dump_json(indent=2), media_type="application/json")
 
     # -- jobs ------------------------------------------------------------------------------
@@ -548,5 +541,6 @@ def create_app(settings: Settings | None = None,
         return schema
 
     app.openapi = openapi  # type: ignore[method-assign]
+    app.add_middleware(InternalErrors)
     app.add_middleware(BodyLimit, max_bytes=settings.max_body_bytes)
     return app

@@ -11,7 +11,7 @@ import hashlib
 import json
 import math
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Callable
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
@@ -55,23 +55,61 @@ class ResolvedCase:
     t_end: float | None = None
 
 
+INT64_MIN, INT64_MAX = -(2**63), 2**63 - 1
+
+
 class _NonFinite(ValueError):
     pass
+
+
+@dataclass(frozen=True)
+class _OutOfRange:
+    """A JSON number that does not fit a 64-bit integer or a finite float, kept as its text so
+    that the error can name its field."""
+
+    text: str
 
 
 def _reject_constant(name: str) -> Any:
     raise _NonFinite(name)
 
 
-def _finite_float(text: str) -> float:
+def _int64(text: str) -> int | _OutOfRange:
+    if len(text.lstrip("-")) > 19:  # before int(): it refuses literals beyond 4300 digits
+        return _OutOfRange(text)
+    value = int(text)
+    return value if INT64_MIN <= value <= INT64_MAX else _OutOfRange(text)
+
+
+def _finite_float(text: str) -> float | _OutOfRange:
     value = float(text)
-    if not math.isfinite(value):
-        raise _NonFinite(text)
-    return value
+    return value if math.isfinite(value) else _OutOfRange(text)
 
 
-def parse_json(body: bytes) -> Any:
-    """Strict JSON: UTF-8, no NaN/Infinity, no number that overflows to infinity."""
+def _out_of_range(document: Any) -> list[tuple[list[str | int], str]]:
+    """(path, literal) of every out-of-range number in a parsed document (iterative: no depth limit)."""
+    found, stack = [], [([], document)]
+    while stack:
+        path, node = stack.pop()
+        if isinstance(node, _OutOfRange):
+            found.append((path, node.text))
+        elif isinstance(node, dict):
+            stack.extend(([*path, k], v) for k, v in node.items())
+        elif isinstance(node, list):
+            stack.extend(([*path, i], v) for i, v in enumerate(node))
+    return sorted(found, key=lambda item: [str(p) for p in item[0]])
+
+
+def _out_of_range_message(text: str) -> str:
+    shown = text if len(text) <= 24 else f"{text[:12]}...{text[-6:]} ({len(text)} characters)"
+    if any(c in text for c in ".eE"):
+        return f"{shown} is outside the range of a 64-bit float (|x| < 1.8e308)"
+    return f"{shown} does not fit a 64-bit integer ({INT64_MIN} to {INT64_MAX})"
+
+
+def parse_json(body: bytes, where: list[str | int] = ()) -> Any:
+    """Strict JSON: UTF-8, no NaN/Infinity (400: not JSON); a number that overflows a float or an
+    integer beyond 64 bits is a 422 naming its field (``where`` + its path in the document)."""
     if not body.strip():
         raise ProblemError(400, "malformed-json", "the request body is empty; send a JSON object")
     try:
@@ -79,7 +117,7 @@ def parse_json(body: bytes) -> Any:
     except UnicodeDecodeError as exc:
         raise ProblemError(400, "malformed-json", f"the request body is not UTF-8 ({exc.reason} at byte {exc.start})")
     try:
-        return json.loads(text, parse_constant=_reject_constant, parse_float=_finite_float)
+        document = json.loads(text, parse_constant=_reject_constant, parse_int=_int64, parse_float=_finite_float)
     except _NonFinite as exc:
         raise ProblemError(400, "malformed-json",
                            f"{exc.args[0]!r} is not a finite number; JSON has no NaN or Infinity")
@@ -87,8 +125,11 @@ def parse_json(body: bytes) -> Any:
         raise ProblemError(400, "malformed-json", f"invalid JSON: {exc.msg} at line {exc.lineno} column {exc.colno}")
     except RecursionError:
         raise ProblemError(400, "malformed-json", "invalid JSON: nested too deeply")
-    except ValueError as exc:  # e.g. an integer literal with thousands of digits
-        raise ProblemError(400, "malformed-json", f"invalid JSON: {exc}")
+    bad = _out_of_range(document)
+    if bad:
+        raise _validation_problem([field_error([*where, *path], _out_of_range_message(literal), "number_out_of_range")
+                                   for path, literal in bad])
+    return document
 
 
 def request_hash(document: Any) -> str:
@@ -131,14 +172,7 @@ def resolve(document: Any, settings: Settings) -> ResolvedCase:
             raise _validation_problem([field_error(["preset"], f"unknown preset {name!r}; known: {', '.join(names)}",
                                                    "unknown_preset")])
         params = req.params or {}
-        try:
-            spec = fpm_core.preset(name, **params)
-        except ValidationError as exc:
-            errors = [field_error(["params"], f"{'.'.join(map(str, e.get('loc', ()))) or 'case'}: {e.get('msg')}",
-                                  str(e.get("type", "value_error"))) for e in exc.errors(include_url=False)]
-            raise _validation_problem(errors)
-        except (TypeError, ValueError, KeyError) as exc:
-            raise _validation_problem([field_error(["params"], str(exc) or type(exc).__name__, "value_error")])
+        spec = build_preset(name, params, ["params"])
         prefix = ["params"]
         source = {"preset": name, "params": params}
 
@@ -153,8 +187,12 @@ def resolve(document: Any, settings: Settings) -> ResolvedCase:
     try:
         size = fpm_core.case_size(spec)
         particles, steps, frames = int(size.particles), int(size.steps), int(size.frames)
-    except (ValueError, OverflowError, ZeroDivisionError, ArithmeticError) as exc:
-        raise _validation_problem([field_error(prefix, f"cannot size this case: {exc}", "value_error")])
+    except (ValueError, ArithmeticError) as exc:
+        message = f"cannot size this case: {exc}"
+        if req.case is not None:  # the counts are ints; what overflows is the step count t_end / dt
+            raise _validation_problem([field_error(["case", "time"], message, "value_error")])
+        raise _validation_problem(_blame(params, ["params"], message, "value_error",
+                                         lambda one: fpm_core.case_size(fpm_core.preset(name, **one))))
 
     over = []
     is_case = req.case is not None
@@ -175,6 +213,56 @@ def resolve(document: Any, settings: Settings) -> ResolvedCase:
 
     return ResolvedCase(spec=spec, source=source, particles=particles, steps=steps, frames=frames,
                         request_hash=request_hash(document), name=spec.name, t_end=float(spec.time.t_end))
+
+
+_PRESET_FAILURES = (ValidationError, TypeError, ValueError, KeyError, ArithmeticError)
+
+
+def build_preset(name: str, params: dict[str, Any], where: list[str | int]) -> Any:
+    """``fpm_core.preset(name, **params)``; any failure, a derived quantity that overflows
+    included, is a 422 naming ``<where>.<key>`` of the parameter(s) responsible."""
+    try:
+        return fpm_core.preset(name, **params)
+    except _PRESET_FAILURES as exc:
+        raise _validation_problem(_preset_errors(name, params, where, exc)) from None
+
+
+def _preset_errors(name: str, params: dict[str, Any], where: list[str | int], exc: Exception) -> list[dict[str, Any]]:
+    def build(one: dict[str, Any]) -> None:
+        fpm_core.preset(name, **one)
+
+    if not isinstance(exc, ValidationError):
+        if isinstance(exc, ArithmeticError):
+            return _blame(params, where, f"out of range for preset {name!r} ({type(exc).__name__}: {exc})",
+                          "out_of_range", build)
+        return _blame(params, where, str(exc) or type(exc).__name__, "value_error", build)
+    errors, derived = [], []
+    for e in exc.errors(include_url=False):
+        loc = list(e.get("loc", ()))
+        if loc and loc[0] in params:  # the parameter itself (or the spec field it is passed to as is)
+            errors.append(field_error([*where, *loc], str(e.get("msg")), str(e.get("type", "value_error"))))
+        else:
+            derived.append(f"{'.'.join(map(str, loc)) or 'case'}: {e.get('msg')}")
+    if derived:
+        errors += _blame(params, where, "gives an invalid case: " + "; ".join(derived), "value_error", build)
+    return errors
+
+
+def _blame(params: dict[str, Any], where: list[str | int], message: str, type_: str,
+           fails_with: Callable[[dict[str, Any]], Any]) -> list[dict[str, Any]]:
+    """Errors naming each parameter that fails on its own (the others at their defaults), or
+    every given parameter when none does."""
+    def fails(key: str) -> bool:
+        try:
+            fails_with({key: params[key]})
+        except _PRESET_FAILURES:
+            return True
+        return False
+
+    keys = [k for k in params if fails(k)] or list(params)
+    if not keys:
+        return [field_error(where, message, type_)]
+    return [field_error([*where, k], message, type_) for k in keys]
 
 
 def _resolve_study(study: StudySpec, document: Any, settings: Settings) -> ResolvedCase:

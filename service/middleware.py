@@ -1,10 +1,13 @@
-"""ASGI middleware: cap request bodies before anything parses them."""
+"""ASGI middleware: cap request bodies before anything parses them; answer unhandled errors."""
 
 from __future__ import annotations
 
+import logging
 from typing import Any
 
 from .problems import problem_response
+
+log = logging.getLogger("fpmflow.service")
 
 _DRAIN_LIMIT = 64 * 1024 * 1024  # read and discard up to this much of an oversized body
 
@@ -81,3 +84,36 @@ class BodyLimit:
             seen += len(message.get("body", b""))
             if not message.get("more_body", False):
                 return
+
+
+class InternalErrors:
+    """Answer an unhandled exception with a 500 problem+json and keep the connection open.
+
+    Starlette's outermost handler re-raises after answering, and uvicorn then resets the
+    client's keep-alive connection; this one answers and returns. An exception after the
+    response has started cannot be answered and is re-raised.
+    """
+
+    def __init__(self, app: Any):
+        self.app = app
+
+    async def __call__(self, scope: dict, receive: Any, send: Any) -> None:
+        if scope["type"] != "http":
+            await self.app(scope, receive, send)
+            return
+        started = False
+
+        async def tracking_send(message: dict) -> None:
+            nonlocal started
+            if message["type"] == "http.response.start":
+                started = True
+            await send(message)
+
+        try:
+            await self.app(scope, receive, tracking_send)
+        except Exception:
+            if started:
+                raise
+            log.exception("unhandled error on %s %s", scope.get("method"), scope.get("path"))
+            response = problem_response(500, "internal-error", "unexpected error; see the service log", scope.get("path"))
+            await response(scope, receive, send)

@@ -95,8 +95,8 @@ def test_malformed_json_says_where(srv):
     assert "line 1 column" in body["detail"]
 
 
-@pytest.mark.parametrize("literal", ["NaN", "Infinity", "-Infinity", "1e999", "-1e400"])
-def test_non_finite_numbers_are_rejected(srv, literal):
+@pytest.mark.parametrize("literal", ["NaN", "Infinity", "-Infinity"])
+def test_non_finite_literals_are_not_json(srv, literal):
     body = post_raw(srv, '{"preset": "poiseuille", "params": {"re": %s}}' % literal, 400)
     assert "finite" in body["detail"] or "NaN" in body["detail"]
 
@@ -107,8 +107,62 @@ def test_non_finite_inside_a_case(srv, case):
     post_raw(srv, text, 400)
 
 
-def test_huge_integer_literal(srv):
-    post_raw(srv, '{"preset": "poiseuille", "params": {"resolution": %s}}' % ("9" * 6000), 400)
+BIG = "1" + "0" * 400  # the audit's 401-digit integer (issue 10)
+
+
+@pytest.mark.parametrize("literal, where", [
+    ("1e999", "params.re"), ("-1e400", "params.re"), (BIG, "params.re"), (BIG, "params.resolution"),
+    ("-" + BIG, "params.t_end"), ("9" * 6000, "params.resolution"), (str(2**63), "params.resolution"),
+])
+def test_numbers_out_of_range_name_their_field(srv, literal, where):
+    """Issue 10: a number that overflows a float, or an integer beyond 64 bits, is a 422 naming
+    the field (it was a 500 that reset the connection, or a 400 naming nothing)."""
+    body = post_raw(srv, '{"preset": "poiseuille", "params": {"%s": %s}}' % (where.split(".")[1], literal), 422)
+    assert paths(body) == [where], body
+    assert body["errors"][0]["type"] == "number_out_of_range"
+
+
+@pytest.mark.parametrize("field", ["wall_force.strength", "time.t_end", "geometry.fluid.0.seed",
+                                   "geometry.fluid.0.counts.0", "geometry.walls.1.velocity.0"])
+def test_huge_integers_in_a_case_name_their_field(srv, case, field):
+    """The audit's 401-digit ``wall_force.strength`` was accepted and stored as null."""
+    marker = 123456789.25
+    text = json.dumps(with_(case, field, marker)).replace(repr(marker), BIG)
+    assert paths(post_raw(srv, text, 422)) == ["case." + field]
+
+
+@pytest.mark.parametrize("preset, params, where", [
+    ("poiseuille", {"re": 1e200}, "params.re"),
+    ("poiseuille", {"re": 1e308}, "params.re"),
+    ("couette", {"re": 1e308}, "params.re"),
+    ("cavity", {"re": 1e308}, "params.re"),
+    ("dam_break", {"sound_speed_factor": 0}, "params.sound_speed_factor"),
+    ("dam_break", {"height": 0}, "params.height"),
+    ("dam_break", {"height": 1e308}, "params.height"),
+    ("dam_break", {"height": 1e308, "resolution": 20}, "params.height"),  # the one that fails on its own
+    ("poiseuille", {"t_end": 1e308}, "params.t_end"),  # the step count overflows when sized
+])
+def test_preset_values_whose_case_overflows_are_named(srv, preset, params, where):
+    """Issue 10: each was a 500 (OverflowError / ZeroDivisionError in the preset, or an inf that
+    pydantic let through); a follow-up request on the same keep-alive connection must work."""
+    body = post(srv, {"preset": preset, "params": params}, 422)
+    assert paths(body) == [where], body
+    assert srv.client.get("/healthz").status_code == 200
+
+
+@pytest.mark.parametrize("query, where", [
+    ("t_end=Infinity", "query.t_end"), ("t_end=1e400", "query.t_end"), ("re=1e308", "query.re"),
+    (f"resolution={BIG}", "query.resolution"),
+])
+def test_preset_query_out_of_range_is_422(srv, query, where):
+    """``GET /v1/presets/poiseuille?t_end=Infinity`` answered 200 with ``"t_end": null``."""
+    body = problem(srv.client.get(f"/v1/presets/poiseuille?{query}"), 422)
+    assert paths(body) == [where], body
+
+
+def test_preset_query_wrong_value_names_the_parameter(srv):
+    body = problem(srv.client.get("/v1/presets/poiseuille?resolution=5"), 422)
+    assert paths(body) == ["query.resolution"], body
 
 
 @pytest.mark.parametrize("doc, where", [
@@ -158,7 +212,7 @@ def test_union_errors_name_the_real_path(srv, case):
 
 @pytest.mark.parametrize("doc, where", [
     ({"preset": "poiseuille", "colour": "red"}, "colour"),
-    ({"preset": "poiseuille", "params": {"resolution": 10, "viscosity": 1}}, "params"),
+    ({"preset": "poiseuille", "params": {"resolution": 10, "viscosity": 1}}, "params.viscosity"),
 ])
 def test_unknown_fields(srv, doc, where):
     assert where in paths(post(srv, doc, 422))

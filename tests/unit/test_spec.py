@@ -46,6 +46,9 @@ def test_unknown_fields_and_inapplicable_settings_are_rejected():
 
 @pytest.mark.parametrize("path,value,message", [
     (("body_force",), [math.nan, 0.0], "finite"),
+    (("time", "t_end"), math.inf, "finite"),  # every float of a spec, not only vectors (issue 10)
+    (("wall_force", "strength"), math.inf, "finite"),
+    (("eos", "sound_speed"), math.inf, "finite"),
     (("fluid", "rho0"), -1.0, "greater than 0"),
     (("geometry", "fluid", 0, "counts"), [0, 4], "greater than 0"),
     (("output", "fields"), ["density", "density"], "twice"),
