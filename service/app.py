@@ -23,6 +23,7 @@ from fastapi.openapi.utils import get_openapi
 from starlette.background import BackgroundTask
 from starlette.exceptions import HTTPException as StarletteHTTPException
 from starlette.responses import FileResponse, JSONResponse, Response, StreamingResponse
+from starlette.routing import Match
 
 from . import __version__, artifacts
 from .executor import Executor, LocalProcessExecutor
@@ -35,10 +36,28 @@ from .store import TERMINAL, IdempotencyMismatch, JobRecord, QueueFull, Store, U
 
 log = logging.getLogger("fpmflow.service")
 
+def _problem_doc(description: str) -> dict[str, Any]:
+    return {"model": Problem, "content": {PROBLEM_JSON: {}}, "description": description}
+
+
 _PROBLEM_RESPONSES: dict[int | str, dict[str, Any]] = {
-    code: {"model": Problem, "content": {PROBLEM_JSON: {}}, "description": desc}
-    for code, desc in ((404, "No such job or artifact"), (422, "Invalid request"))
-}
+    404: _problem_doc("No such job or artifact"), 422: _problem_doc("Invalid request")}
+
+
+def _download_responses(media_type: str, not_ready: str | None = None) -> dict[int | str, dict[str, Any]]:
+    """A file download: Range requests (206, or 400/416 for a bad Range), 409 while not ready."""
+    docs: dict[int | str, dict[str, Any]] = {
+        200: {"content": {media_type: {}}},
+        206: {"description": "partial content (a Range request)",
+              "content": {media_type: {}, "multipart/byteranges": {}}},
+        400: _problem_doc("malformed Range header"), 416: _problem_doc("Range outside the file")}
+    if not_ready is not None:
+        docs[409] = _problem_doc(not_ready)
+    return docs
+
+
+_RANGE_HEADER = {"parameters": [{"name": "Range", "in": "header", "required": False,
+                                 "schema": {"type": "string"}, "description": "e.g. bytes=0-1023"}]}
 
 
 def _iso(ts: float | None) -> str | None:
@@ -148,6 +167,10 @@ def create_app(settings: Settings | None = None,
             slug, detail = "not-found", f"no resource at {request.url.path}"
         elif exc.status_code == 405:
             slug, detail = "method-not-allowed", f"{request.method} is not allowed on {request.url.path}"
+            # Starlette's Allow names the first route on the path only (GET of /v1/jobs/{id}, not DELETE)
+            allowed = sorted({m for route in app.router.routes if route.matches(request.scope)[0] != Match.NONE
+                              for m in getattr(route, "methods", None) or ()})
+            return problem_response(405, slug, detail, request.url.path, headers={"Allow": ", ".join(allowed)})
         else:
             slug, detail = "http-error", str(exc.detail)
         return problem_response(exc.status_code, slug, detail, request.url.path, headers=getattr(exc, "headers", None))
@@ -170,6 +193,23 @@ def create_app(settings: Settings | None = None,
 
     def jdir(job: JobRecord) -> Path:
         return artifacts.job_dir(settings.jobs_dir, job.id)
+
+    def not_a_case(job: JobRecord, name: str) -> None:
+        """404 for a case artifact of a study job (which never has one)."""
+        if job.kind == "study":
+            raise _not_found(f"job {job.id} is a study; it has no {name} (its results: "
+                             f"{', '.join(artifacts.STUDY_FILES)})")
+
+    def case_frames(job: JobRecord, name: str) -> dict[int, artifacts.FileInfo]:
+        """The complete VTU frames of a case job: 409 until a running job has written its first."""
+        not_a_case(job, name)
+        found = artifacts.frames(jdir(job))
+        if found:
+            return found
+        if job.terminal or not json.loads(job.spec_json).get("output", {}).get("vtu", True):
+            raise _not_found(f"job {job.id} has no VTU frames")
+        raise ProblemError(409, "results-not-ready", f"job {job.id} is {job.state} and has written no frame yet; "
+                           f"{name} is available once it has")
 
     # -- service -------------------------------------------------------------------------
     @app.get("/healthz", response_model=HealthView, tags=["service"],
@@ -222,9 +262,9 @@ def create_app(settings: Settings | None = None,
     @app.post("/v1/jobs", status_code=202, response_model=JobView, tags=["jobs"],
               openapi_extra={"requestBody": {"required": True, "content": {"application/json": {
                   "schema": {"$ref": "#/components/schemas/JobCreate"}}}}},
-              responses={400: {"model": Problem, "content": {PROBLEM_JSON: {}}, "description": "Malformed JSON"},
-                         413: {"model": Problem, "content": {PROBLEM_JSON: {}}, "description": "Body too large"},
-                         415: {"model": Problem, "content": {PROBLEM_JSON: {}}, "description": "Not JSON"}},
+              responses={400: _problem_doc("Malformed JSON, or a bad Idempotency-Key"),
+                         413: _problem_doc("Body too large"), 415: _problem_doc("Not JSON"),
+                         503: _problem_doc("Queue full (FPMFLOW_MAX_QUEUED); see Retry-After")},
               description="Submit a case (`{\"case\": CaseSpec}`) or a preset (`{\"preset\": name, \"params\": "
                           "{...}}`). Answers 202 with the queued job and `Location`. With an `Idempotency-Key` "
                           "header, the same key and body return the same job (never a second run).")
@@ -268,12 +308,12 @@ def create_app(settings: Settings | None = None,
 
     @app.get("/v1/jobs", response_model=JobPage, tags=["jobs"])
     def list_jobs(limit: int = Query(20, ge=1, le=100, description="jobs per page"),
-                  after: str | None = Query(None, description="id of the last job of the previous page"),
+                  after: str | None = Query(None, pattern=r"^([0-9a-f]{32})?$",
+                                            description="id of the last job of the previous page (empty: the "
+                                                        "first page)"),
                   state_: Literal["queued", "running", "succeeded", "failed", "cancelled"] | None = Query(
                       None, alias="state", description="only jobs in this state")) -> Response:
-        if after is not None and not artifacts.JOB_ID.match(after):
-            raise ProblemError(422, "validation-error", f"after: no job {after!r}",
-                               errors=[field_error(["query", "after"], "not a job id", "value_error")])
+        after = after or None
         try:
             jobs, more = store.list(limit, after, state_)
         except UnknownCursor:
@@ -301,7 +341,7 @@ def create_app(settings: Settings | None = None,
 
     @app.post("/v1/jobs/{job_id}/cancel", response_model=JobView, tags=["jobs"],
               responses={202: {"model": JobView, "description": "running: stops at its next step batch"},
-                         409: {"model": Problem, "content": {PROBLEM_JSON: {}}, "description": "already ended"}},
+                         409: _problem_doc("already ended")},
               description="A queued job is cancelled at once (200); a running job stops at its next step "
                           "batch and keeps the frames written so far (202).")
     def cancel_job(job_id: str) -> Response:
@@ -317,7 +357,7 @@ def create_app(settings: Settings | None = None,
         return JSONResponse(job_view(job), status_code=202 if action == "requested" else 200)
 
     @app.delete("/v1/jobs/{job_id}", status_code=204, tags=["jobs"],
-                responses={409: {"model": Problem, "content": {PROBLEM_JSON: {}}, "description": "not ended yet"}})
+                responses={409: _problem_doc("not ended yet")})
     def delete_job(job_id: str) -> Response:
         get_job(job_id)
         try:
@@ -432,12 +472,12 @@ def create_app(settings: Settings | None = None,
         return FileResponse(info.path, media_type=media_type, filename=filename, background=background)
 
     @app.get("/v1/jobs/{job_id}/results/results.vtkhdf", tags=["results"], response_class=FileResponse,
-             responses={200: {"content": {"application/x-hdf5": {}}}, 206: {"description": "partial content"},
-                        409: {"model": Problem, "content": {PROBLEM_JSON: {}},
-                              "description": "the job is still writing it"}},
+             responses=_download_responses("application/x-hdf5", "the job is still writing it"),
+             openapi_extra=_RANGE_HEADER,
              description="The whole run as one VTKHDF (HDF5) file; Range requests supported.")
     def get_hdf5(job_id: str, request: Request) -> Response:
         job = get_job(job_id)
+        not_a_case(job, artifacts.HDF5_NAME)
         info = artifacts.hdf5_file(jdir(job))
         if info is None:
             if not job.terminal:
@@ -450,20 +490,21 @@ def create_app(settings: Settings | None = None,
         return _file(request, info, "application/x-hdf5", f"{job.name}-{job.id[:8]}.vtkhdf")
 
     @app.get("/v1/jobs/{job_id}/results/results.pvd", tags=["results"],
-             responses={200: {"content": {"application/xml": {}}}},
-             description="ParaView collection of the complete frames (their paths are frames/{k}.vtu).")
+             responses={200: {"content": {"application/xml": {}}},
+                        409: _problem_doc("the job has written no frame yet")},
+             description="ParaView collection of the complete frames (their paths are frames/{k}.vtu). "
+                         "Case jobs only (a study job has none: 404).")
     def get_pvd(job_id: str) -> Response:
         job = get_job(job_id)
         d = jdir(job)
-        found = artifacts.frames(d)
-        if not found:
-            raise _not_found(f"job {job_id} has no VTU frames")
+        found = case_frames(job, artifacts.PVD_NAME)
         return Response(artifacts.pvd_text(found, artifacts.frame_times(d, found)), media_type="application/xml",
                         headers={"Content-Disposition": 'attachment; filename="results.pvd"'})
 
     @app.get("/v1/jobs/{job_id}/results/frames/{name}", tags=["results"], response_class=FileResponse,
-             responses={200: {"content": {"application/xml": {}}}},
-             description="Frame `k` (counting from 0) as VTU, e.g. `.../frames/0.vtu`.")
+             responses=_download_responses("application/xml"),
+             openapi_extra=_RANGE_HEADER,
+             description="Frame `k` (counting from 0) as VTU, e.g. `.../frames/0.vtu`; Range requests supported.")
     def get_frame(job_id: str, name: str, request: Request) -> Response:
         job = get_job(job_id)
         m = artifacts.FRAME_FILE.match(name)
@@ -476,26 +517,41 @@ def create_app(settings: Settings | None = None,
         return _file(request, info, "application/xml", f"{job.name}-{job.id[:8]}-{k}.vtu")
 
     @app.get("/v1/jobs/{job_id}/results/vtu.zip", tags=["results"], response_class=FileResponse,
-             responses={200: {"content": {"application/zip": {}}}},
+             responses=_download_responses("application/zip", "the job has written no frame yet"),
+             openapi_extra=_RANGE_HEADER,
              description="`results.pvd` and `frames/*.vtu`: unzip and open results.pvd in ParaView (a time "
-                         "series). For a job still running it holds the frames written so far.")
+                         "series). For a job still running it holds the frames written so far. Case jobs only "
+                         "(a study job has none: 404).")
     async def get_zip(job_id: str, request: Request) -> Response:
         job = await run_in_threadpool(get_job, job_id)
         d = jdir(job)
-        if not await run_in_threadpool(artifacts.frames, d):
-            raise _not_found(f"job {job_id} has no VTU frames" + ("" if job.terminal else " yet"))
+        await run_in_threadpool(case_frames, job, artifacts.ZIP_NAME)
         filename = f"{job.name}-{job.id[:8]}-vtu.zip"
         if job.terminal:
-            dest = settings.cache_dir / job.id / artifacts.ZIP_NAME
-            info = artifacts.regular_file(dest)
-            if info is None:
-                await run_in_threadpool(artifacts.build_zip, d, dest)
-                info = artifacts.regular_file(dest)
-            return _file(request, info, "application/zip", filename)
+            return _file(request, await terminal_zip(job), "application/zip", filename)
         tmp = settings.cache_dir / "tmp" / f"{job.id}-{uuid.uuid4().hex[:8]}.zip"
         await run_in_threadpool(artifacts.build_zip, d, tmp)
         return _file(request, artifacts.regular_file(tmp), "application/zip", filename,
                      background=BackgroundTask(tmp.unlink, missing_ok=True))
+
+    async def terminal_zip(job: JobRecord) -> artifacts.FileInfo:
+        """The cached vtu.zip of an ended job, built on first request; 404 if a DELETE comes
+        meanwhile (it moves the frames away mid-build, or removes the cache before the zip lands)."""
+        dest = settings.cache_dir / job.id / artifacts.ZIP_NAME
+        info = artifacts.regular_file(dest)
+        if info is not None:
+            return info
+        try:
+            await run_in_threadpool(artifacts.build_zip, jdir(job), dest)
+        except OSError:
+            if await run_in_threadpool(store.get, job.id) is not None:
+                raise
+        info = artifacts.regular_file(dest)
+        if info is None or await run_in_threadpool(store.get, job.id) is None:
+            await run_in_threadpool(artifacts.remove_job_files, settings.data_dir, settings.jobs_dir,
+                                    settings.cache_dir, job.id)
+            raise _not_found(f"job {job.id} was deleted")
+        return info
 
     def study_file_route(name: str, media_type: str) -> None:
         """``GET /v1/jobs/{id}/results/<name>`` for one report file of a study job (one route per
@@ -503,9 +559,8 @@ def create_app(settings: Settings | None = None,
 
         @app.get(f"/v1/jobs/{{job_id}}/results/{name}", tags=["results"], response_class=FileResponse,
                  name=f"get_study_{name.replace('.', '_')}",
-                 responses={200: {"content": {media_type.split(";")[0]: {}}}, 206: {"description": "partial content"},
-                            409: {"model": Problem, "content": {PROBLEM_JSON: {}},
-                                  "description": "the study is still running"}},
+                 responses=_download_responses(media_type.split(";")[0], "the study is still running"),
+                 openapi_extra=_RANGE_HEADER,
                  description=f"A study job's `{name}`, once the job has ended (a stopped study has the "
                              "results.csv of its finished runs). Range supported.")
         def get_study_file(job_id: str, request: Request) -> Response:

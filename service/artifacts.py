@@ -195,10 +195,11 @@ def remove_job_files(data_dir: Path, jobs_dir: Path, cache_dir: Path, job_id: st
     trash = data_dir / "trash"
     trash.mkdir(parents=True, exist_ok=True)
     for src in (job_dir(jobs_dir, job_id), cache_dir / job_id):
-        if not os.path.lexists(src):
-            continue
         target = trash / f"{job_id}-{uuid.uuid4().hex[:8]}"
-        os.replace(src, target)
+        try:
+            os.replace(src, target)
+        except FileNotFoundError:  # none, or a concurrent request moved it first
+            continue
         shutil.rmtree(target, ignore_errors=True)
 
 

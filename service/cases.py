@@ -26,7 +26,10 @@ class JobCreate(BaseModel):
     """Body of ``POST /v1/jobs``: a full case, a preset name with its parameters, or a
     speed-vs-error study (every case × method × resolution, with a report)."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", json_schema_extra={"oneOf": [
+        {"required": [key], "properties": {key: {"not": {"type": "null"}},
+                                           **({} if key == "preset" else {"params": {"type": "null"}})}}
+        for key in ("case", "preset", "study")]})  # the schema of _one_of: {} or two of them are invalid
 
     case: fpm_core.CaseSpec | None = Field(None, description="a complete case specification")
     preset: str | None = Field(None, min_length=1, max_length=64, description="a preset name, see GET /v1/presets")

@@ -1,9 +1,10 @@
-"""A test-only job function (FPMFLOW_JOB_FUNCTION=tests.service.fake_jobs:dispatch).
+"""Test-only job functions (FPMFLOW_JOB_FUNCTION=tests.service.fake_jobs:dispatch).
 
-Every run appends its out_dir's name (the job id) to ``<data dir>/runs.log`` before it
+``dispatch``: every run appends its out_dir's name (the job id) to ``<data dir>/runs.log`` before it
 starts, so a test can count how often each job ran. A case named ``hang`` reports progress
 once and then never again, like a solver kernel that does not return; every other case runs
-the real solver.
+the real solver. ``instant_case`` / ``instant_study`` run no solver at all: they write
+stand-in result files and end at once (the schema fuzzing of test_schema_fuzz.py).
 """
 
 from __future__ import annotations
@@ -33,3 +34,28 @@ def dispatch(spec, out_dir: Path, progress) -> None:
         while True:  # ignores cancellation: only the supervisor's kill ends this
             time.sleep(0.05)
     run_case(spec, out_dir, progress)
+
+
+_VTU = ('<?xml version="1.0"?>\n<VTKFile type="UnstructuredGrid" version="1.0" byte_order="LittleEndian">\n'
+        '<UnstructuredGrid><Piece NumberOfPoints="0" NumberOfCells="0"/></UnstructuredGrid>\n</VTKFile>\n')
+
+
+def instant_case(spec, out_dir: Path, progress) -> None:
+    """No solver (for the schema fuzzing): two complete VTU frames and a results.vtkhdf stand-in, at once."""
+    frames = Path(out_dir) / "frames"
+    frames.mkdir(parents=True, exist_ok=True)
+    for k in range(2):
+        (frames / f"{k}.vtu").write_text(_VTU)
+    (Path(out_dir) / "results.vtkhdf").write_bytes(b"\x89HDF\r\n\x1a\n" + bytes(1016))
+    t_end = spec.time.t_end
+    progress(_P(step=1, n_steps=1, t=t_end, t_end=t_end, wall_s=0.0, eta_s=0.0, frames=2))
+
+
+def instant_study(spec, out_dir: Path, progress) -> None:
+    """No solver: a study's three report files, at once."""
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    (out_dir / "results.csv").write_text("case,method,resolution,max_error\npoiseuille,fpm,20,0.01\n")
+    (out_dir / "summary.md").write_text("# Speed vs error (fake)\n")
+    (out_dir / "pareto.png").write_bytes(b"\x89PNG\r\n\x1a\n" + bytes(56))
+    progress(_P(step=1, n_steps=1, t=0.5, t_end=0.5, wall_s=0.0, eta_s=0.0, frames=0))
