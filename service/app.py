@@ -56,6 +56,13 @@ def _download_responses(media_type: str, not_ready: str | None = None) -> dict[i
     return docs
 
 
+_JOB_EXAMPLES = {
+    "preset": {"summary": "a preset with parameters",
+               "value": {"preset": "poiseuille", "params": {"resolution": 10, "t_end": 0.002}}},
+    "study": {"summary": "a small speed-vs-error study",
+              "value": {"study": {"cases": ["poiseuille"], "methods": ["fpm"], "channel_resolutions": [10]}}},
+}
+
 _RANGE_HEADER = {"parameters": [{"name": "Range", "in": "header", "required": False,
                                  "schema": {"type": "string"}, "description": "e.g. bytes=0-1023"}]}
 
@@ -261,7 +268,7 @@ def create_app(settings: Settings | None = None,
     # -- jobs ------------------------------------------------------------------------------
     @app.post("/v1/jobs", status_code=202, response_model=JobView, tags=["jobs"],
               openapi_extra={"requestBody": {"required": True, "content": {"application/json": {
-                  "schema": {"$ref": "#/components/schemas/JobCreate"}}}}},
+                  "schema": {"$ref": "#/components/schemas/JobCreate"}, "examples": _JOB_EXAMPLES}}}},
               responses={400: _problem_doc("Malformed JSON, or a bad Idempotency-Key"),
                          413: _problem_doc("Body too large"), 415: _problem_doc("Not JSON"),
                          503: _problem_doc("Queue full (FPMFLOW_MAX_QUEUED); see Retry-After")},
