@@ -192,8 +192,9 @@ def resolve(document: Any, settings: Settings) -> ResolvedCase:
         particles, steps, frames = int(size.particles), int(size.steps), int(size.frames)
     except (ValueError, ArithmeticError) as exc:
         message = f"cannot size this case: {exc}"
-        if req.case is not None:  # the counts are ints; what overflows is the step count t_end / dt
-            raise _validation_problem([field_error(["case", "time"], message, "value_error")])
+        if req.case is not None:  # the counts are ints: what overflows is the step count t_end / dt
+            where = ["case", "time"] if isinstance(exc, ArithmeticError) else ["case"]
+            raise _validation_problem([field_error(where, message, "value_error")])
         raise _validation_problem(_blame(params, ["params"], message, "value_error",
                                          lambda one: fpm_core.case_size(fpm_core.preset(name, **one))))
 

@@ -150,6 +150,11 @@ def test_preset_values_whose_case_overflows_are_named(srv, preset, params, where
     assert srv.client.get("/healthz").status_code == 200
 
 
+def test_a_case_whose_step_count_overflows_names_its_time(srv, case):
+    body = post(srv, with_(case, "time.t_end", 1e308), 422)  # t_end / dt = inf
+    assert paths(body) == ["case.time"] and "cannot size" in body["detail"], body
+
+
 @pytest.mark.parametrize("query, where", [
     ("t_end=Infinity", "query.t_end"), ("t_end=1e400", "query.t_end"), ("re=1e308", "query.re"),
     (f"resolution={BIG}", "query.resolution"),

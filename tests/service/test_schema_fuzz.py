@@ -7,12 +7,15 @@ No solver runs: the service's job functions are ``tests.service.fake_jobs.instan
 ``instant_study`` (they write stand-in result files at once), so the stateful phase can
 follow POST /v1/jobs to real results, ranges and deletions. Bounded for the default test
 run: a fixed seed, ``EXAMPLES`` cases per operation and phase, ``STATEFUL_STEPS`` steps per
-scenario (measured ~1 min on the shared 2-core machine), and a hard timeout. A longer hunt
+scenario (measured 80 s on the shared 2-core machine), and a hard timeout. A longer hunt
 by hand: ``st run http://127.0.0.1:8000/openapi.json --checks all -n 500`` against a server
 started the same way.
 
 Not asserted: ``positive_data_acceptance`` (a schema-valid body may still be refused: equal
-x/y spacing, the size limits, even channel resolutions cannot be written in JSON Schema).
+x/y spacing, the size limits, even channel resolutions cannot be written in JSON Schema), and
+``ensure_resource_availability``, which takes every route under a created job's Location for
+one of its resources: a study job has no results.vtkhdf, results.pvd or vtu.zip (404 by
+design, test_openapi_drift.py), nor a case job the study's files.
 """
 
 from __future__ import annotations
@@ -27,7 +30,7 @@ EXAMPLES = 25
 STATEFUL_STEPS = 10
 CHECKS = ["not_a_server_error", "status_code_conformance", "content_type_conformance",
           "response_headers_conformance", "response_schema_conformance", "negative_data_rejection",
-          "unsupported_method", "allow_header_conformance", "use_after_free", "ensure_resource_availability"]
+          "unsupported_method", "allow_header_conformance", "use_after_free"]
 
 
 def test_schemathesis_finds_nothing(tmp_path):
@@ -41,7 +44,7 @@ def test_schemathesis_finds_nothing(tmp_path):
         run = subprocess.run(
             [sys.executable, "-m", "schemathesis.cli", "--config-file", str(config), "run",
              f"{server.url}/openapi.json", "--checks", ",".join(CHECKS), "--max-examples", str(EXAMPLES),
-             "--seed", str(SEED), "--workers", "2", "--request-timeout", "30", "--generation-database", "none",
+             "--seed", str(SEED), "--workers", "1", "--request-timeout", "30", "--generation-database", "none",
              "--no-color"],
             cwd=tmp_path, capture_output=True, text=True, timeout=400)
     finally:
