@@ -36,6 +36,7 @@ from .store import TERMINAL, IdempotencyMismatch, JobRecord, QueueFull, Store, U
 
 log = logging.getLogger("fpmflow.service")
 
+
 def _problem_doc(description: str) -> dict[str, Any]:
     return {"model": Problem, "content": {PROBLEM_JSON: {}}, "description": description}
 
