@@ -116,6 +116,11 @@ def job_view(job: JobRecord, service_phase: str = "ready") -> dict[str, Any]:
     }
 
 
+def is_json(content_type: str) -> bool:
+    ctype = content_type.split(";")[0].strip().lower()
+    return ctype == "application/json" or (ctype.startswith("application/") and ctype.endswith("+json"))
+
+
 def _not_found(what: str) -> ProblemError:
     return ProblemError(404, "not-found", what)
 
@@ -215,6 +220,14 @@ def create_app(settings: Settings | None = None,
     def who(request: Request) -> Principal:
         return request.state.principal
 
+    def refuse_simple_post(request: Request) -> None:
+        """A POST must be JSON or carry an Authorization header: a cross-site form can send only
+        simple content types and no such header, so it cannot change anything here."""
+        if not (is_json(request.headers.get("content-type", "")) or "authorization" in request.headers):
+            raise ProblemError(415, "unsupported-media-type",
+                               "a POST needs 'Content-Type: application/json' (with curl: --json '{}' where there is "
+                               "nothing to send); form posts are refused")
+
     def get_job(job_id: str, request: Request) -> JobRecord:
         """The job, if this request's owner may see it (another owner's job does not exist for it)."""
         if not artifacts.JOB_ID.match(job_id):
@@ -307,7 +320,7 @@ def create_app(settings: Settings | None = None,
         from .cases import parse_json, resolve
 
         ctype = request.headers.get("content-type", "").split(";")[0].strip().lower()
-        if ctype != "application/json" and not (ctype.startswith("application/") and ctype.endswith("+json")):
+        if not is_json(ctype):
             raise ProblemError(415, "unsupported-media-type",
                                f"send the body as JSON with 'Content-Type: application/json' (got {ctype or 'none'}; "
                                "with curl use --json or -H 'Content-Type: application/json')")
@@ -383,10 +396,12 @@ def create_app(settings: Settings | None = None,
 
     @app.post("/v1/jobs/{job_id}/cancel", response_model=JobView, tags=["jobs"],
               responses={202: {"model": JobView, "description": "running: stops at its next step batch"},
-                         409: _problem_doc("already ended")},
+                         409: _problem_doc("already ended"),
+                         415: _problem_doc("not JSON and no Authorization header (no form posts)")},
               description="A queued job is cancelled at once (200); a running job stops at its next step "
                           "batch and keeps the frames written so far (202).")
     def cancel_job(job_id: str, request: Request) -> Response:
+        refuse_simple_post(request)
         get_job(job_id, request)
         try:
             job, action = store.request_cancel(job_id)

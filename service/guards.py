@@ -2,9 +2,7 @@
 
 1. the Host header must name this service (DNS rebinding: a page served from elsewhere that
    resolves its own name to 127.0.0.1 sends its own name as Host);
-2. a POST must be JSON or carry an Authorization header, so that no cross-site form (which can
-   send only simple content types and no such header) can change anything;
-3. with a tokens file, every route but the public ones needs ``Authorization: Bearer <token>``;
+2. with a tokens file, every route but the public ones needs ``Authorization: Bearer <token>``;
    the request's :class:`~service.auth.Principal` goes to ``request.state.principal``.
 """
 
@@ -36,11 +34,6 @@ def host_allowed(name: str, allowed: tuple[str, ...]) -> bool:
     return False
 
 
-def _is_json(content_type: str) -> bool:
-    ctype = content_type.split(";")[0].strip().lower()
-    return ctype == "application/json" or (ctype.startswith("application/") and ctype.endswith("+json"))
-
-
 class Guards:
     def __init__(self, app: Any, tokens: Tokens | None, allowed_hosts: tuple[str, ...]):
         self.app = app
@@ -53,23 +46,19 @@ class Guards:
             return
         headers = {k.decode("latin-1"): v.decode("latin-1") for k, v in scope.get("headers", ())}
         path = scope.get("path", "")
-        problem = self._screen(scope["method"], path, headers, scope)
+        problem = self._screen(path, headers, scope)
         if problem is not None:
             await problem(scope, receive, send)
             return
         await self.app(scope, receive, send)
 
-    def _screen(self, method: str, path: str, headers: dict[str, str], scope: dict):
+    def _screen(self, path: str, headers: dict[str, str], scope: dict):
         host = host_name(headers.get("host", ""))
         if not host_allowed(host, self.allowed_hosts):
             return problem_response(400, "host-not-allowed",
                                     f"Host {host or '(none)'!r} is not one of this service's names; the operator "
                                     "adds names with FPMFLOW_ALLOWED_HOSTS", path, headers={"Connection": "close"})
         authorization = headers.get("authorization")
-        if method == "POST" and not (_is_json(headers.get("content-type", "")) or authorization):
-            return problem_response(415, "unsupported-media-type",
-                                    "a POST needs 'Content-Type: application/json' (with curl: --json '{}' where "
-                                    "there is nothing to send); form posts are refused", path)
         public = path in PUBLIC_PATHS or path.startswith(PUBLIC_PREFIXES)
         if self.tokens is None:
             principal = OPEN

@@ -295,7 +295,7 @@ def test_preset_parameters_are_not_coerced(srv, params):
     """"20" is not a resolution: a preset parameter of the wrong JSON type is refused, not read."""
     (key,) = params
     body = post(srv, {"preset": "poiseuille", "params": params}, 422)
-    assert f"params: {key}:" in body["detail"], body
+    assert f"params.{key}:" in body["detail"], body
 
 
 def test_wall_time_budget(tmp_path, warm_numba):

@@ -161,7 +161,7 @@ def test_cli_download_of_an_unfinished_job_names_the_flag(shared_server: Server,
         code, _, err = _cli(capsys, "--url", shared_server.url, "download", job_id, str(tmp_path))
         assert code == 2 and "--partial" in err and "partial=True" not in err and f"wait {job_id}" in err
     finally:
-        shared_server.client.post(f"/v1/jobs/{job_id}/cancel")
+        shared_server.client.post(f"/v1/jobs/{job_id}/cancel", json={})
 
 
 def test_cli_into_a_closed_pipe_ends_quietly(shared_server: Server):

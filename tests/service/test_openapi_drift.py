@@ -37,7 +37,7 @@ def body_is_valid(doc: dict, body: object) -> bool:
 
 def ended_job(srv: Server) -> str:
     job_id = srv.submit(TINY)["id"]
-    assert srv.client.post(f"/v1/jobs/{job_id}/cancel").status_code == 200  # queued: cancelled at once
+    assert srv.client.post(f"/v1/jobs/{job_id}/cancel", json={}).status_code == 200  # queued: cancelled at once
     return job_id
 
 
@@ -120,7 +120,7 @@ def test_frames_of_a_job_not_started_yet_are_not_ready(srv):
     for name in ("results.pvd", "vtu.zip", "results.vtkhdf"):
         r = srv.client.get(f"/v1/jobs/{job_id}/results/{name}")
         assert r.status_code == 409 and r.json()["type"] == "/problems/results-not-ready", (name, r.text)
-    srv.client.post(f"/v1/jobs/{job_id}/cancel")
+    srv.client.post(f"/v1/jobs/{job_id}/cancel", json={})
     assert srv.client.get(f"/v1/jobs/{job_id}/results/vtu.zip").status_code == 404  # ended with none
 
 
