@@ -29,6 +29,11 @@ the HDF5 1.8 format (``libver="v108"``): superblock v3 (libver >= v110, and SWMR
 "open for writing" flag on disk after a crash that makes every non-SWMR reader, VTK included,
 refuse the file. Flushing hands data to the OS, which survives a killed process (not a power
 cut: there is no fsync).
+
+Full disks: HDF5 cannot close a file whose last flush met ENOSPC, and the handle then crashes the
+process (SIGSEGV) when it is freed or at exit. So a writer keeps ``.headroom``, a file of allocated
+bytes beside the results, sized for one frame's data and chunks, and deletes it before closing:
+the close then has room even on a disk that a write (or another process) has filled.
 """
 
 from __future__ import annotations
@@ -55,6 +60,7 @@ from fpm_core.spec import FIELD_NAMES
 RESULTS_NAME = "results.vtkhdf"
 PVD_NAME = "results.pvd"
 FRAMES_DIR = "frames"
+HEADROOM_NAME = ".headroom"
 FORMAT_VERSION = 1
 VTKHDF_VERSION = (2, 2)
 TOPOLOGIES = ("Vertices", "Lines", "Polygons", "Strips")
@@ -64,6 +70,7 @@ INTEGER_FIELDS = frozenset({"kind", "free_surface"})
 _LIBVER = ("v108", "v108")
 _PARTICLE_CHUNK = 16384  # rows per chunk of per-particle datasets (384 KiB for vectors)
 _FRAME_CHUNK = 256  # rows per chunk of per-frame datasets
+_HEADROOM_MARGIN = 1 << 20  # bytes beyond one frame's data and chunks, for the metadata written at close
 
 
 class ResultWriter:
@@ -101,6 +108,8 @@ class ResultWriter:
         if vtu:
             _prepare_frames_dir(self._dir / FRAMES_DIR)
             _write_pvd(self._dir / PVD_NAME, self._pvd_entries)
+        self._headroom = self._dir / HEADROOM_NAME
+        _allocate(self._headroom, _HEADROOM_MARGIN)
         # No HDF5 file lock, so that readers (Result, ParaView) can follow a running job, in
         # this process or another. One output directory takes one writer at a time.
         self._file = h5py.File(self._dir / RESULTS_NAME, "w", libver=_LIBVER, locking=False)
@@ -149,8 +158,11 @@ class ResultWriter:
         frame = self._n_frames
         if frame == 0:
             self._create_diagnostics(tuple(diag))
-        for path, start, rows in self._frame_rows(step, arrays, diag):
-            self._appendable(path).put(start, rows)
+        rows = self._frame_rows(step, arrays, diag)
+        if frame == 0:
+            self._size_headroom(rows)
+        for path, start, values in rows:
+            self._appendable(path).put(start, values)
         self._file.flush()
         self._file["VTKHDF/Steps"].attrs.modify("NSteps", np.int64(frame + 1))
         self._file.flush()
@@ -163,6 +175,12 @@ class ResultWriter:
         if self._vtu:
             self._write_vtu_frame(frame, t, arrays)
 
+    def _size_headroom(self, rows: list[tuple[str, int, Any]]) -> None:
+        """Room to flush a failed frame's data and its new chunks at close (frames keep their size)."""
+        data = sum(np.asarray(values).nbytes for _, _, values in rows)
+        chunks = sum(self._appendable(path).chunk_bytes for path, _, _ in rows)
+        _allocate(self._headroom, _HEADROOM_MARGIN + data + chunks)
+
     def _appendable(self, path: str) -> _Appendable:
         if path not in self._appendables:
             self._appendables[path] = _Appendable(self._file[path])
@@ -173,6 +191,7 @@ class ResultWriter:
         if not self._file:
             return
         self._metadata = {**self._metadata, "status": "ok", **(metadata or {})}
+        self._headroom.unlink(missing_ok=True)  # first: the close below may need the room
         self._file["fpmflow"].attrs["metadata"] = _to_json(self._metadata)
         self._file.close()
 
@@ -264,8 +283,12 @@ class ResultWriter:
         )
         target = self._dir / relative
         tmp = target.with_name(f".{target.name}.tmp")
-        meshio.write(tmp, mesh, file_format="vtu")
-        os.replace(tmp, target)
+        try:
+            meshio.write(tmp, mesh, file_format="vtu")
+            os.replace(tmp, target)
+        except BaseException:
+            tmp.unlink(missing_ok=True)  # e.g. a full disk: leave no torn file taking space
+            raise
         self._pvd_entries.append((t, relative))
         _write_pvd(self._dir / PVD_NAME, self._pvd_entries)
 
@@ -416,6 +439,7 @@ class _Appendable:
         self._id = dataset.id
         self._dtype = dataset.dtype
         self._tail = dataset.shape[1:]
+        self.chunk_bytes = math.prod(dataset.chunks) * dataset.dtype.itemsize
 
     def put(self, start: int, rows: Any) -> None:
         """Write ``rows`` from row ``start`` on, making ``start + len(rows)`` the new length."""
@@ -554,6 +578,13 @@ def _prepare_frames_dir(frames: Path) -> None:
             old.unlink()
 
 
+def _allocate(path: Path, size: int) -> None:
+    """Make ``path`` hold at least ``size`` allocated bytes (OSError ENOSPC when the disk has not the room)."""
+    with open(path, "ab") as f:
+        if os.fstat(f.fileno()).st_size < size:
+            os.posix_fallocate(f.fileno(), 0, size)
+
+
 def _write_pvd(path: Path, entries: Sequence[tuple[float, str]]) -> None:
     """Write the ParaView collection atomically, so readers never see a partial file."""
     root = ET.Element("VTKFile", type="Collection", version="0.1", byte_order="LittleEndian")
@@ -562,5 +593,9 @@ def _write_pvd(path: Path, entries: Sequence[tuple[float, str]]) -> None:
         ET.SubElement(collection, "DataSet", timestep=repr(t), group="", part="0", file=file)
     ET.indent(root)
     tmp = path.with_name(f".{path.name}.tmp")
-    ET.ElementTree(root).write(tmp, encoding="utf-8", xml_declaration=True)
-    os.replace(tmp, path)
+    try:
+        ET.ElementTree(root).write(tmp, encoding="utf-8", xml_declaration=True)
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise

@@ -322,3 +322,68 @@ def _check_vtk_particles(data: vtk.vtkDataSet, expected: dict[str, np.ndarray]) 
         np.testing.assert_array_equal(vtk_to_numpy(array), expected[name], err_msg=name)
     if "kind" in expected:
         assert point_data.GetArray("kind").GetDataType() in (vtk.VTK_INT, vtk.VTK_LONG_LONG, vtk.VTK_LONG)
+
+
+# --- full disk ----------------------------------------------------------------------------
+
+FILL_CHILD = textwrap.dedent(
+    """
+    import errno, os, sys
+    import numpy as np
+    from fpm_core.output import ResultWriter
+
+    out_dir, filler, n, vtu = sys.argv[1], sys.argv[2], int(sys.argv[3]), sys.argv[4] == "vtu"
+    rng = np.random.default_rng(0)
+    writer = ResultWriter(out_dir, spec_json="{}", dim=2, fields=["density"], vtu=vtu)
+    k = 0
+    try:
+        while k < 100_000:
+            if k == 3 and filler != "-":  # another process takes every free byte
+                with open(filler, "wb") as f:
+                    try:
+                        while True:
+                            f.write(b"x" * 65536)
+                            f.flush()
+                    except OSError as exc:
+                        assert exc.errno == errno.ENOSPC
+            writer.write_frame(k, float(k), {"position": rng.random((n, 2)), "velocity": rng.random((n, 2)),
+                                             "density": rng.random(n)}, {"e": 1.0})
+            k += 1
+    except (OSError, RuntimeError) as exc:
+        print("failed after", k, "ENOSPC" if "No space left on device" in str(exc) or "errno = 28" in str(exc)
+              else repr(exc), flush=True)
+    writer.close({"status": "stopped"})
+    del writer
+    import gc; gc.collect()
+    print("closed", flush=True)
+    """
+)
+
+
+@pytest.mark.parametrize("n, vtu, filler", [(300, True, False), (3000, False, False), (300, True, True),
+                                            (3000, False, True)])
+def test_a_full_disk_stops_the_writer_cleanly(small_disk, tmp_path, n, vtu, filler):
+    """Frames written until ENOSPC (by this writer or by another process) stay readable, the file
+    closes with its metadata (HDF5 alone segfaults the process here: it cannot close a file whose
+    flush met ENOSPC), and no helper file is left behind."""
+    disk = small_disk(4)
+    script = tmp_path / "fill.py"
+    script.write_text(FILL_CHILD)
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(filter(None, [str(REPO), os.environ.get("PYTHONPATH")]))}
+    out = disk / "run"
+    proc = subprocess.run([sys.executable, str(script), str(out), str(disk / "filler") if filler else "-", str(n),
+                           "vtu" if vtu else "hdf5"], capture_output=True, text=True, env=env, timeout=120)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    failed_line, closed_line = proc.stdout.splitlines()
+    assert failed_line.endswith("ENOSPC") and closed_line == "closed", proc.stdout
+    written = int(failed_line.split()[2])
+    assert written >= (3 if filler else 1)
+    result = Result.open(out)
+    assert result.metadata["status"] == "stopped"
+    assert written <= result.n_frames <= written + 1  # the failed frame may be complete in HDF5 but not as VTU
+    assert result.frame(written - 1)["density"].shape == (n,)
+    assert not (out / ".headroom").exists()
+    if vtu:
+        names = sorted(os.listdir(out / "frames"))
+        assert names == sorted(f"{k}.vtu" for k in range(written))  # no torn .tmp file
+        assert ET.parse(out / "results.pvd").getroot().find("Collection") is not None
