@@ -24,14 +24,14 @@ from starlette.background import BackgroundTask
 from starlette.exceptions import HTTPException as StarletteHTTPException
 from starlette.responses import FileResponse, JSONResponse, Response, StreamingResponse
 
-from . import __version__, artifacts
+from . import __version__, artifacts, disk
 from .executor import Executor, LocalProcessExecutor
 from .locks import FileLock, LockBusy
 from .middleware import BodyLimit
 from .models import ArtifactList, HealthView, JobPage, JobView, Problem
 from .problems import PROBLEM_JSON, PROBLEM_TYPES, ProblemError, field_error, problem_response
 from .settings import Settings, load_settings
-from .store import TERMINAL, IdempotencyMismatch, JobRecord, QueueFull, Store, UnknownCursor, WrongState
+from .store import TERMINAL, IdempotencyMismatch, JobRecord, QueueFull, Store, StoreFull, UnknownCursor, WrongState
 
 log = logging.getLogger("fpmflow.service")
 
@@ -39,6 +39,9 @@ _PROBLEM_RESPONSES: dict[int | str, dict[str, Any]] = {
     code: {"model": Problem, "content": {PROBLEM_JSON: {}}, "description": desc}
     for code, desc in ((404, "No such job or artifact"), (422, "Invalid request"))
 }
+_FULL_DISK_RESPONSE: dict[int | str, dict[str, Any]] = {
+    507: {"model": Problem, "content": {PROBLEM_JSON: {}},
+          "description": "The data dir's disk is too full (problem type insufficient-storage)"}}
 
 
 def _iso(ts: float | None) -> str | None:
@@ -81,7 +84,8 @@ def _not_found(what: str) -> ProblemError:
 def create_app(settings: Settings | None = None,
                executor_factory: Callable[[Settings, Store], Executor] | None = None) -> FastAPI:
     settings = settings or load_settings()
-    store = Store(settings.db_path)
+    guard = disk.DiskGuard(settings.data_dir, settings.min_free_bytes, settings.reserve_bytes)
+    store = Store(settings.db_path, on_full=guard.ballast.release)
     executor_factory = executor_factory or LocalProcessExecutor
     state: dict[str, Any] = {}
 
@@ -96,8 +100,9 @@ def create_app(settings: Settings | None = None,
             raise RuntimeError(f"another fpmflow service (pid {lock.holder_pid()}) is using {settings.data_dir}"
                                ) from None
         try:
-            store.init()
             artifacts.empty_trash(settings.data_dir)
+            guard.start()
+            store.init()
             import fpm_core  # noqa: F401  (import once here, not during the first request)
 
             from .worker import import_function
@@ -120,6 +125,7 @@ def create_app(settings: Settings | None = None,
             ex = state.pop("executor", None)
             if ex is not None:
                 await run_in_threadpool(ex.shutdown)
+            guard.stop()
             lock.release()
 
     app = FastAPI(
@@ -159,12 +165,23 @@ def create_app(settings: Settings | None = None,
         detail = "; ".join(f"{e['path']}: {e['message']}" for e in errors)
         return problem_response(422, "validation-error", detail, request.url.path, errors=errors)
 
+    @app.exception_handler(StoreFull)
+    async def _store_full(request: Request, exc: StoreFull) -> Response:
+        return await _problem(request, _full_disk_problem("the job store cannot record this"))
+
     @app.exception_handler(Exception)
     async def _internal(request: Request, exc: Exception) -> Response:
         log.exception("unhandled error on %s %s", request.method, request.url.path)
         return problem_response(500, "internal-error", "unexpected error; see the service log", request.url.path)
 
     # -- helpers -------------------------------------------------------------------------
+    def _full_disk_problem(what: str) -> ProblemError:
+        free = guard.free_bytes()
+        return ProblemError(507, "insufficient-storage",
+                            f"{what}: {disk.NO_SPACE} ({disk.mib(free)} free in the data dir; new jobs need "
+                            f"{disk.mib(settings.min_free_bytes)}, FPMFLOW_MIN_FREE_BYTES); delete finished jobs "
+                            "to free space", free_bytes=free, min_free_bytes=settings.min_free_bytes)
+
     def get_job(job_id: str) -> JobRecord:
         if not artifacts.JOB_ID.match(job_id):
             raise _not_found(f"no job {job_id!r}")
@@ -178,13 +195,19 @@ def create_app(settings: Settings | None = None,
 
     # -- service -------------------------------------------------------------------------
     @app.get("/healthz", response_model=HealthView, tags=["service"],
-             responses={503: {"model": HealthView, "description": "no worker alive"}})
+             responses={503: {"model": HealthView, "description": "no worker alive"}},
+             description="`status` is `degraded` when no worker is alive (503) or when the data dir has less "
+                         "than `disk.min_free_bytes` free (200: the service serves results and deletes, but "
+                         "refuses new jobs).")
     def healthz() -> Response:
         counts = store.counts()
         workers = executor().health() if "executor" in state else {}
-        ok = not settings.workers or workers.get("alive", 0) > 0
-        body = {"status": "ok" if ok else "degraded", "version": __version__, "jobs": counts, "workers": workers}
-        return JSONResponse(body, status_code=200 if ok else 503)
+        alive = not settings.workers or workers.get("alive", 0) > 0
+        space = guard.status()
+        ok = alive and space["accepting_jobs"]
+        body = {"status": "ok" if ok else "degraded", "version": __version__, "jobs": counts, "workers": workers,
+                "disk": space}
+        return JSONResponse(body, status_code=200 if alive else 503)
 
     @app.get("/problems/{slug}", tags=["service"], include_in_schema=False)
     def problem_type(slug: str) -> dict[str, Any]:
@@ -231,7 +254,8 @@ def create_app(settings: Settings | None = None,
                   "schema": {"$ref": "#/components/schemas/JobCreate"}}}}},
               responses={400: {"model": Problem, "content": {PROBLEM_JSON: {}}, "description": "Malformed JSON"},
                          413: {"model": Problem, "content": {PROBLEM_JSON: {}}, "description": "Body too large"},
-                         415: {"model": Problem, "content": {PROBLEM_JSON: {}}, "description": "Not JSON"}},
+                         415: {"model": Problem, "content": {PROBLEM_JSON: {}}, "description": "Not JSON"},
+                         **_FULL_DISK_RESPONSE},
               description="Submit a case (`{\"case\": CaseSpec}`) or a preset (`{\"preset\": name, \"params\": "
                           "{...}}`). Answers 202 with the queued job and `Location`. With an `Idempotency-Key` "
                           "header, the same key and body return the same job (never a second run).")
@@ -250,6 +274,8 @@ def create_app(settings: Settings | None = None,
                                                    "value_error")])
         document = parse_json(await request.body())
         resolved = await run_in_threadpool(resolve, document, settings)
+        if not await run_in_threadpool(guard.room_for_jobs):
+            raise _full_disk_problem("the service takes no new jobs")
         job_id = uuid.uuid4().hex
         try:
             job, created = await run_in_threadpool(
@@ -308,7 +334,8 @@ def create_app(settings: Settings | None = None,
 
     @app.post("/v1/jobs/{job_id}/cancel", response_model=JobView, tags=["jobs"],
               responses={202: {"model": JobView, "description": "running: stops at its next step batch"},
-                         409: {"model": Problem, "content": {PROBLEM_JSON: {}}, "description": "already ended"}},
+                         409: {"model": Problem, "content": {PROBLEM_JSON: {}}, "description": "already ended"},
+                         **_FULL_DISK_RESPONSE},
               description="A queued job is cancelled at once (200); a running job stops at its next step "
                           "batch and keeps the frames written so far (202).")
     def cancel_job(job_id: str) -> Response:
@@ -324,16 +351,18 @@ def create_app(settings: Settings | None = None,
         return JSONResponse(job_view(job), status_code=202 if action == "requested" else 200)
 
     @app.delete("/v1/jobs/{job_id}", status_code=204, tags=["jobs"],
-                responses={409: {"model": Problem, "content": {PROBLEM_JSON: {}}, "description": "not ended yet"}})
+                responses={409: {"model": Problem, "content": {PROBLEM_JSON: {}}, "description": "not ended yet"},
+                           **_FULL_DISK_RESPONSE})
     def delete_job(job_id: str) -> Response:
-        get_job(job_id)
-        try:
-            store.delete(job_id)
-        except WrongState as exc:
+        job = get_job(job_id)
+        if not job.terminal:
             raise ProblemError(409, "job-state-conflict",
-                               f"job {job_id} is {exc.job.state}; cancel it first and delete it once it has ended",
-                               state=exc.job.state)
+                               f"job {job_id} is {job.state}; cancel it first and delete it once it has ended",
+                               state=job.state)
+        # Files first (an ended job never runs again): on a full disk, that frees the room the
+        # store needs to delete the row.
         artifacts.remove_job_files(settings.data_dir, settings.jobs_dir, settings.cache_dir, job_id)
+        store.delete(job_id)
         log.info("job %s deleted", job_id)
         return Response(status_code=204)
 
@@ -483,7 +512,7 @@ def create_app(settings: Settings | None = None,
         return _file(request, info, "application/xml", f"{job.name}-{job.id[:8]}-{k}.vtu")
 
     @app.get("/v1/jobs/{job_id}/results/vtu.zip", tags=["results"], response_class=FileResponse,
-             responses={200: {"content": {"application/zip": {}}}},
+             responses={200: {"content": {"application/zip": {}}}, **_FULL_DISK_RESPONSE},
              description="`results.pvd` and `frames/*.vtu`: unzip and open results.pvd in ParaView (a time "
                          "series). For a job still running it holds the frames written so far.")
     async def get_zip(job_id: str, request: Request) -> Response:
@@ -492,15 +521,25 @@ def create_app(settings: Settings | None = None,
         if not await run_in_threadpool(artifacts.frames, d):
             raise _not_found(f"job {job_id} has no VTU frames" + ("" if job.terminal else " yet"))
         filename = f"{job.name}-{job.id[:8]}-vtu.zip"
+
+        async def build(dest: Path) -> None:
+            try:
+                await run_in_threadpool(artifacts.build_zip, d, dest)
+            except OSError as exc:
+                if disk.is_disk_full(exc):
+                    raise _full_disk_problem("no room to build vtu.zip (the frames are at "
+                                             f"/v1/jobs/{job.id}/results/frames/{{k}}.vtu)") from None
+                raise
+
         if job.terminal:
             dest = settings.cache_dir / job.id / artifacts.ZIP_NAME
             info = artifacts.regular_file(dest)
             if info is None:
-                await run_in_threadpool(artifacts.build_zip, d, dest)
+                await build(dest)
                 info = artifacts.regular_file(dest)
             return _file(request, info, "application/zip", filename)
         tmp = settings.cache_dir / "tmp" / f"{job.id}-{uuid.uuid4().hex[:8]}.zip"
-        await run_in_threadpool(artifacts.build_zip, d, tmp)
+        await build(tmp)
         return _file(request, artifacts.regular_file(tmp), "application/zip", filename,
                      background=BackgroundTask(tmp.unlink, missing_ok=True))
 

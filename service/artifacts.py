@@ -20,6 +20,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from xml.sax.saxutils import quoteattr
 
+from .disk import is_disk_full
+
 HDF5_NAME = "results.vtkhdf"
 PVD_NAME = "results.pvd"
 FRAMES_DIR = "frames"
@@ -193,12 +195,17 @@ def build_zip(jdir: Path, dest: Path) -> Path:
 def remove_job_files(data_dir: Path, jobs_dir: Path, cache_dir: Path, job_id: str) -> None:
     """Delete a job's directory (renamed into trash/ first, so a crash leaves no half tree)."""
     trash = data_dir / "trash"
-    trash.mkdir(parents=True, exist_ok=True)
     for src in (job_dir(jobs_dir, job_id), cache_dir / job_id):
         if not os.path.lexists(src):
             continue
         target = trash / f"{job_id}-{uuid.uuid4().hex[:8]}"
-        os.replace(src, target)
+        try:
+            trash.mkdir(parents=True, exist_ok=True)
+            os.replace(src, target)
+        except OSError as exc:
+            if not is_disk_full(exc):
+                raise
+            target = src  # no room for trash/'s new entry: delete in place
         shutil.rmtree(target, ignore_errors=True)
 
 

@@ -21,6 +21,8 @@ import uuid
 from dataclasses import dataclass, field
 from typing import Any
 
+from . import disk
+from .errorlog import RepeatedErrorLog
 from .locks import FileLock, LockBusy
 from .settings import Settings
 from .store import JobRecord, Store
@@ -101,6 +103,17 @@ def _exit_reason(pid: int | None, code: int | None) -> str:
     return f"worker process {pid} {how} while running the job; the frames written before are kept"
 
 
+def _disk_note(settings: Settings) -> str:
+    """Why a worker may have died: a full disk (HDF5 can crash the process on ENOSPC)."""
+    try:
+        free = disk.free_bytes(settings.jobs_dir)
+    except OSError:
+        return ""
+    if free >= max(settings.reserve_bytes, 1):
+        return ""
+    return f" ({disk.NO_SPACE}: {disk.mib(free)} free in the data dir when it died)"
+
+
 class LocalProcessExecutor(Executor):
     """N spawned worker processes, each claiming one job at a time from the SQLite store."""
 
@@ -120,6 +133,8 @@ class LocalProcessExecutor(Executor):
         self._boot = uuid.uuid4().hex[:8]
         self._spawned = 0
         self._workers_lock_path = settings.data_dir / "workers.lock"
+        self._unrecorded: dict[str, tuple[str, str]] = {}  # dead worker id -> (reason, cancel reason)
+        self._errors = RepeatedErrorLog(log)
         self.interrupted_at_start: list[str] = []
 
     # -- Executor interface --------------------------------------------------------------
@@ -181,6 +196,7 @@ class LocalProcessExecutor(Executor):
             progress_interval_s=self.settings.progress_interval_s, poll_interval_s=self.settings.poll_interval_s,
             parent_pid=os.getpid(), log_level=self.settings.log_level,
             numba_threads=self._numba_threads(),
+            min_free_bytes=self.settings.min_free_bytes, reserve_bytes=self.settings.reserve_bytes,
         )
         proc = self._ctx.Process(target=worker_main, args=(cfg.to_dict(), self._stop_event, self._wake_event),
                                  name=f"fpmflow-worker-{slot}", daemon=True)
@@ -205,11 +221,14 @@ class LocalProcessExecutor(Executor):
         finally:
             self._started.set()
         while not self._stopping.is_set():
-            try:
-                self._check_workers()
-                self._check_cancel_deadlines()
-            except Exception:  # never let the supervisor die
-                log.exception("supervisor check failed")
+            # Each check on its own: one failing (e.g. the store on a full disk) must not stop the others.
+            for check in (self._check_workers, self._record_deaths, self._check_cancel_deadlines):
+                try:
+                    check()
+                except Exception as exc:  # never let the supervisor die
+                    self._errors.failed(f"supervisor: {check.__name__}", exc)
+                else:
+                    self._errors.ok(f"supervisor: {check.__name__}")
             self._stopping.wait(self.settings.supervise_interval_s)
         self._stop_workers()
 
@@ -228,14 +247,13 @@ class LocalProcessExecutor(Executor):
                 continue
             w.process.join(timeout=0)
             code = w.process.exitcode
-            ended = self.store.fail_jobs_of_worker(
-                w.worker_id, _exit_reason(w.pid, code),
-                cancel_reason=f"cancelled; worker process {w.pid} was stopped before the job reached its next "
-                              f"step batch (cancel grace {self.settings.cancel_grace_s:g} s); the frames written "
-                              "before are kept",
+            log.error("worker %s (pid %s) died (exit code %s)", w.worker_id, w.pid, code)
+            # Recorded by _record_deaths (retried while the store cannot write); the slot is refilled now.
+            self._unrecorded[w.worker_id] = (
+                _exit_reason(w.pid, code) + _disk_note(self.settings),
+                f"cancelled; worker process {w.pid} was stopped before the job reached its next step batch "
+                f"(cancel grace {self.settings.cancel_grace_s:g} s); the frames written before are kept",
             )
-            log.error("worker %s (pid %s) died (exit code %s)%s", w.worker_id, w.pid, code,
-                      f"; ended job(s) {', '.join(ended)}" if ended else "")
             with self._lock:
                 del self._workers[slot]
             # A worker that dies right after starting is probably broken: back off.
@@ -246,6 +264,14 @@ class LocalProcessExecutor(Executor):
             else:
                 self._respawn_at[slot] = now
                 self._spawn(slot)
+
+    def _record_deaths(self) -> None:
+        """End the jobs of dead workers in the store."""
+        for worker_id, (reason, cancel_reason) in list(self._unrecorded.items()):
+            ended = self.store.fail_jobs_of_worker(worker_id, reason, cancel_reason=cancel_reason)
+            del self._unrecorded[worker_id]
+            if ended:
+                log.error("ended job(s) %s of dead worker %s: %s", ", ".join(ended), worker_id, reason)
 
     def _check_cancel_deadlines(self) -> None:
         if not self.settings.workers:
@@ -275,7 +301,10 @@ class LocalProcessExecutor(Executor):
                             self.settings.shutdown_grace_s)
                 w.process.kill()
                 w.process.join(timeout=5)
-            self.store.fail_jobs_of_worker(w.worker_id, "interrupted by service shutdown; the frames written "
-                                                        "before are kept")
+            try:
+                self.store.fail_jobs_of_worker(w.worker_id, "interrupted by service shutdown; the frames written "
+                                                            "before are kept")
+            except Exception:  # e.g. a full disk: the next start marks the job as interrupted
+                log.exception("could not record the end of worker %s's job", w.worker_id)
         with self._lock:
             self._workers.clear()

@@ -69,11 +69,21 @@ class ArtifactList(BaseModel):
     artifacts: list[Artifact]
 
 
+class DiskView(BaseModel):
+    free_bytes: int = Field(description="free bytes on the data dir's filesystem")
+    total_bytes: int
+    min_free_bytes: int = Field(description="below this, new jobs are refused (FPMFLOW_MIN_FREE_BYTES)")
+    reserve_bytes: int = Field(description="ballast size; running jobs stop below this (FPMFLOW_RESERVE_BYTES)")
+    ballast: bool = Field(description="the ballast file is in place (false: released on a full disk)")
+    accepting_jobs: bool = Field(description="free_bytes >= min_free_bytes")
+
+
 class HealthView(BaseModel):
     status: Literal["ok", "degraded"]
     version: str
     jobs: dict[str, int]
     workers: dict[str, Any]
+    disk: DiskView
 
 
 class FieldError(BaseModel):

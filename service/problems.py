@@ -35,6 +35,11 @@ PROBLEM_TYPES: dict[str, tuple[str, str]] = {
                                "An Idempotency-Key identifies one request body; send a new key for a new job."),
     "results-not-ready": ("Result not ready", "The artifact is not (yet) available for this job."),
     "queue-full": ("Too many queued jobs", "The queue is full (FPMFLOW_MAX_QUEUED); retry later."),
+    "insufficient-storage": ("No space left on device",
+                             "The disk of the service's data dir is too full: new jobs are refused below "
+                             "FPMFLOW_MIN_FREE_BYTES free (`free_bytes` and `min_free_bytes` say how far), and an "
+                             "operation that must write (the job store, a vtu.zip) found no room. Delete "
+                             "finished jobs (DELETE /v1/jobs/{id} works on a full disk) and retry."),
     "bad-range": ("Bad Range header", "The Range header is malformed."),
     "range-not-satisfiable": ("Range not satisfiable", "The requested byte range lies outside the file."),
     "internal-error": ("Internal server error", "An unexpected error; the service log has the details."),

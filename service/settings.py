@@ -7,7 +7,7 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-from pydantic import Field, field_validator
+from pydantic import Field, field_validator, model_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 
@@ -36,6 +36,15 @@ class Settings(BaseSettings):
     max_study_particle_steps: int = Field(10_000_000_000, ge=1,
                                           description="sum over a study's runs of particles x time steps")
 
+    # Disk space of the data dir (see service/disk.py).
+    min_free_bytes: int = Field(256 * 2**20, ge=0,
+                                description="free bytes in the data dir below which new jobs are refused (507) "
+                                            "and idle workers take no queued job")
+    reserve_bytes: int = Field(16 * 2**20, ge=0,
+                               description="size of the ballast file kept in the data dir for the job store "
+                                           "(released when the disk is full); running jobs stop as failed 'no "
+                                           "space left on device' below this much free space (0: neither)")
+
     # Execution.
     job_function: str = Field("service.jobs:run_case",
                               description="'module:function' a worker calls as f(spec, out_dir, progress)")
@@ -53,6 +62,13 @@ class Settings(BaseSettings):
 
     log_level: str = Field("info", pattern=r"^(critical|error|warning|info|debug|trace)$")
     access_log: bool = True
+
+    @model_validator(mode="after")
+    def _reserve_below_threshold(self) -> "Settings":
+        if self.min_free_bytes < self.reserve_bytes:
+            raise ValueError(f"min_free_bytes ({self.min_free_bytes}) must be at least reserve_bytes "
+                             f"({self.reserve_bytes}): a job taken below the reserve would stop at once")
+        return self
 
     @field_validator("data_dir")
     @classmethod

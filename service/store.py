@@ -12,6 +12,7 @@ States::
 
 from __future__ import annotations
 
+import functools
 import json
 import sqlite3
 import threading
@@ -19,7 +20,9 @@ import time
 from contextlib import contextmanager
 from dataclasses import dataclass, fields
 from pathlib import Path
-from typing import Any, Iterator
+from typing import Any, Callable, Iterator
+
+from .disk import NO_SPACE, is_disk_full
 
 QUEUED, RUNNING, SUCCEEDED, FAILED, CANCELLED = "queued", "running", "succeeded", "failed", "cancelled"
 STATES = (QUEUED, RUNNING, SUCCEEDED, FAILED, CANCELLED)
@@ -145,6 +148,31 @@ class WrongState(StoreError):
         self.job = job
 
 
+class StoreFull(StoreError):
+    """SQLite could not write: the disk is full (also after ``on_full`` freed what it could)."""
+
+    def __init__(self) -> None:
+        super().__init__(f"the job store cannot write: {NO_SPACE}")
+
+
+def _retry_when_full(method: Callable[..., Any]) -> Callable[..., Any]:
+    """A write that meets a full disk is tried once more if ``store.on_full()`` freed space;
+    otherwise (or if it fails again) it raises :class:`StoreFull`."""
+
+    @functools.wraps(method)
+    def write(self: "Store", *args: Any, **kwargs: Any) -> Any:
+        for attempt in (1, 2):
+            try:
+                return method(self, *args, **kwargs)
+            except sqlite3.OperationalError as exc:
+                if not is_disk_full(exc):
+                    raise
+                if attempt == 2 or self.on_full is None or not self.on_full():
+                    raise StoreFull() from exc
+
+    return write
+
+
 def _record(row: sqlite3.Row | None) -> JobRecord | None:
     return None if row is None else JobRecord(**{k: row[k] for k in _COLUMNS})
 
@@ -152,9 +180,11 @@ def _record(row: sqlite3.Row | None) -> JobRecord | None:
 class Store:
     """Thread-safe (one connection per thread) and process-safe (SQLite locking)."""
 
-    def __init__(self, path: str | Path, *, busy_timeout_s: float = 30.0):
+    def __init__(self, path: str | Path, *, busy_timeout_s: float = 30.0,
+                 on_full: Callable[[], bool] | None = None):
         self.path = Path(path)
         self.busy_timeout_s = busy_timeout_s
+        self.on_full = on_full  # frees disk space when a write meets a full disk; True if it did
         self._local = threading.local()
 
     # -- connections -------------------------------------------------------------------
@@ -181,10 +211,16 @@ class Store:
         try:
             yield conn
         except BaseException:
-            conn.execute("ROLLBACK")
+            if conn.in_transaction:  # SQLite may have rolled back itself (e.g. on a full disk)
+                conn.execute("ROLLBACK")
             raise
         else:
-            conn.execute("COMMIT")
+            try:
+                conn.execute("COMMIT")
+            except BaseException:
+                if conn.in_transaction:
+                    conn.execute("ROLLBACK")
+                raise
 
     def init(self) -> None:
         self.path.parent.mkdir(parents=True, exist_ok=True)
@@ -232,6 +268,7 @@ class Store:
         return [_record(r) for r in rows]
 
     # -- web process ---------------------------------------------------------------------
+    @_retry_when_full
     def create(
         self,
         *,
@@ -274,6 +311,7 @@ class Store:
             job = _record(c.execute("SELECT * FROM jobs WHERE id = ?", (job_id,)).fetchone())
         return job, True
 
+    @_retry_when_full
     def request_cancel(self, job_id: str) -> tuple[JobRecord, str]:
         """Cancel a queued job at once, or flag a running one for its worker.
 
@@ -305,6 +343,7 @@ class Store:
             job = _record(c.execute("SELECT * FROM jobs WHERE id = ?", (job_id,)).fetchone())
         return job, action
 
+    @_retry_when_full
     def delete(self, job_id: str) -> JobRecord:
         """Remove a finished job's record (its files are the caller's business)."""
         with self._write() as c:
@@ -317,6 +356,7 @@ class Store:
         return job
 
     # -- workers -------------------------------------------------------------------------
+    @_retry_when_full
     def claim(self, worker_id: str, pid: int) -> JobRecord | None:
         """Atomically move the oldest queued job to ``running`` for this worker."""
         now = time.time()
@@ -331,6 +371,7 @@ class Store:
             )
             return _record(c.execute("SELECT * FROM jobs WHERE id = ?", (row["id"],)).fetchone())
 
+    @_retry_when_full
     def report_progress(
         self, job_id: str, worker_id: str, *, step: int, n_steps: int, t: float, t_end: float,
         eta_s: float | None, wall_s: float | None, frames: int,
@@ -347,6 +388,7 @@ class Store:
             return "lost"
         return "cancel" if rows[0][0] is not None else "run"
 
+    @_retry_when_full
     def finish(self, job_id: str, worker_id: str, state: str, error: str | None = None,
                frames: int | None = None) -> bool:
         """End this worker's running job. False if it was not (any longer) this worker's."""
@@ -364,6 +406,7 @@ class Store:
             return cur.rowcount == 1
 
     # -- supervisor ----------------------------------------------------------------------
+    @_retry_when_full
     def fail_jobs_of_worker(self, worker_id: str, reason: str, cancel_reason: str | None = None) -> list[str]:
         """The worker is gone: its running job ends now (``cancelled`` if a cancel had been
         requested, else ``failed``). Returns the ids of the jobs ended."""
@@ -379,6 +422,7 @@ class Store:
             ).fetchall()
         return [r[0] for r in rows]
 
+    @_retry_when_full
     def interrupt_running(self, reason: str) -> list[str]:
         """On start-up: every job still marked running was cut off by the last shutdown."""
         now = time.time()

@@ -22,8 +22,9 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any, Callable
 
+from . import disk
 from .locks import FileLock
-from .store import CANCELLED, FAILED, SUCCEEDED, JobRecord, Store
+from .store import CANCELLED, FAILED, SUCCEEDED, JobRecord, Store, StoreFull
 
 log = logging.getLogger("fpmflow.worker")
 
@@ -43,6 +44,8 @@ class WorkerConfig:
     log_level: str = "info"
     numba_threads: int | None = None
     study_function: str = "service.jobs:run_study"
+    min_free_bytes: int = 0  # no queued job is taken with less free space in jobs_dir
+    reserve_bytes: int = 0  # a running job stops, failed, with less free space in jobs_dir
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -57,6 +60,10 @@ class JobCancelled(JobStopped):
 
 
 class JobInterrupted(JobStopped):
+    pass
+
+
+class JobOutOfSpace(JobStopped):
     pass
 
 
@@ -115,6 +122,16 @@ class Reporter:
     def frames(self) -> int | None:
         return None if self.last is None else int(getattr(self.last, "frames", 0) or 0)
 
+    def kept(self) -> str:
+        kept = getattr(self.last, "kept", None)
+        if isinstance(kept, str):
+            return kept
+        frames = self.frames() or 0
+        return f"{frames} frame{'s' if frames != 1 else ''} kept"
+
+    def out_of_space(self) -> str:
+        return f"{disk.NO_SPACE} {self._where()}; {self.kept()}"
+
     def _stop(self, exc_type: type[JobStopped], state: str, message: str) -> None:
         self.stopped = (state, message)
         raise exc_type(message)
@@ -125,6 +142,9 @@ class Reporter:
             self._stop(JobInterrupted, FAILED, f"interrupted by service shutdown {self._where()}")
         if os.getppid() != self.cfg.parent_pid:
             self._stop(JobInterrupted, FAILED, f"interrupted: the service process died {self._where()}")
+        if self.cfg.reserve_bytes and disk.free_bytes(Path(self.cfg.jobs_dir)) < self.cfg.reserve_bytes:
+            self._stop(JobOutOfSpace, FAILED, f"{self.out_of_space()} (less than the "
+                       f"{disk.mib(self.cfg.reserve_bytes)} reserve free; FPMFLOW_RESERVE_BYTES)")
         now = time.monotonic()
         if now - self.last_write < self.cfg.progress_interval_s:
             return
@@ -143,11 +163,7 @@ class Reporter:
             frames=int(getattr(p, "frames", 0) or 0),
         )
         if answer == "cancel":
-            frames = self.frames() or 0
-            kept = getattr(p, "kept", None)
-            if not isinstance(kept, str):
-                kept = f"{frames} frame{'s' if frames != 1 else ''} kept"
-            self._stop(JobCancelled, CANCELLED, f"cancelled by request {self._where()}; {kept}")
+            self._stop(JobCancelled, CANCELLED, f"cancelled by request {self._where()}; {self.kept()}")
         if answer == "lost":  # someone else ended the job (e.g. a restarted service): just stop
             self.lost = True
             self._stop(JobInterrupted, FAILED, "the job is no longer assigned to this worker")
@@ -181,15 +197,50 @@ def run_one(store: Store, job: JobRecord, cfg: WorkerConfig, functions: dict[str
         functions[job.kind](spec, out_dir, reporter)
     except JobStopped:
         pass
-    except Exception as exc:  # the solver failed (RunError) or the job function is broken
-        state, error = FAILED, _describe(exc)
-        log.warning("job %s failed: %s\n%s", job.id, error, traceback.format_exc())
+    except Exception as exc:  # the solver failed (RunError), the disk is full, or the job function is broken
+        if disk.is_disk_full(exc):
+            state, error = FAILED, reporter.out_of_space()
+            log.warning("job %s failed: %s (%s)", job.id, error, _describe(exc))
+        else:
+            state, error = FAILED, _describe(exc)
+            log.warning("job %s failed: %s\n%s", job.id, error, traceback.format_exc())
     if reporter.stopped is not None:  # wins even if the job function re-wrapped our exception
         state, error = reporter.stopped
     if not reporter.lost:
-        store.finish(job.id, cfg.worker_id, state, error, frames=reporter.frames())
+        _record_end(store, job, cfg, stop_event, state, error, reporter.frames())
     log.info("job %s: %s%s", job.id, state, f" ({error})" if error else "")
     return state
+
+
+def _record_end(store: Store, job: JobRecord, cfg: WorkerConfig, stop_event: Any, state: str, error: str | None,
+                frames: int | None) -> None:
+    """store.finish, waiting (bounded by a service stop) while the disk is too full to record it:
+    deleting finished jobs frees space, and then the job's end is recorded."""
+    waiting_since = None
+    while True:
+        try:
+            store.finish(job.id, cfg.worker_id, state, error, frames=frames)
+        except StoreFull:
+            if waiting_since is None:
+                waiting_since = time.monotonic()
+                log.error("job %s ended (%s) but the store cannot record it: %s; retrying every %g s until space "
+                          "is freed (delete finished jobs)", job.id, state, disk.NO_SPACE, cfg.poll_interval_s)
+        else:
+            if waiting_since is not None:
+                log.info("job %s: end recorded after %.0f s", job.id, time.monotonic() - waiting_since)
+            return
+        if stop_event.wait(cfg.poll_interval_s) or _TERMINATE.is_set():
+            return  # the service records it as interrupted at its next start
+
+
+def _claim(store: Store, cfg: WorkerConfig) -> JobRecord | None:
+    """The next queued job, unless the disk is too full to run one (then the job stays queued)."""
+    if cfg.min_free_bytes and disk.free_bytes(Path(cfg.jobs_dir)) < cfg.min_free_bytes:
+        return None
+    try:
+        return store.claim(cfg.worker_id, os.getpid())
+    except StoreFull:
+        return None
 
 
 def worker_main(cfg_dict: dict[str, Any], stop_event: Any, wake_event: Any) -> None:
@@ -205,13 +256,13 @@ def worker_main(cfg_dict: dict[str, Any], stop_event: Any, wake_event: Any) -> N
     if cfg.numba_threads:  # before numba is imported
         os.environ["NUMBA_NUM_THREADS"] = str(cfg.numba_threads)
     lock = FileLock(cfg.workers_lock).acquire(shared=True, timeout_s=10.0)
-    store = Store(cfg.db_path)
+    store = Store(cfg.db_path, on_full=disk.Ballast(Path(cfg.db_path).parent, cfg.reserve_bytes).release)
     functions = {"case": import_function(cfg.job_function), "study": import_function(cfg.study_function)}
     log.info("ready")
     try:
         while not (stop_event.is_set() or _TERMINATE.is_set()) and os.getppid() == cfg.parent_pid:
             wake_event.clear()
-            job = store.claim(cfg.worker_id, os.getpid())
+            job = _claim(store, cfg)
             if job is None:
                 wake_event.wait(cfg.poll_interval_s)
                 continue

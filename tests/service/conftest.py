@@ -28,6 +28,9 @@ TINY = {"preset": "poiseuille", "params": {"resolution": 10, "t_end": 0.002}}
 LONG = {"preset": "poiseuille", "params": {"resolution": 20, "t_end": 10.0}}
 """220 particles, 100 000 steps, a frame every 100: runs for a minute or more, writing frames all along."""
 
+DISK_ENV = {"FPMFLOW_MIN_FREE_BYTES": str(32 * 2**20), "FPMFLOW_RESERVE_BYTES": str(2**20)}
+"""Free-space thresholds of the test servers: independent of the defaults, small enough for any CI disk."""
+
 HANG_CASE_NAME = "hang"
 """A case of this name makes tests.service.fake_jobs.dispatch stop calling progress."""
 
@@ -68,7 +71,7 @@ class Server:
     def start(self, timeout: float = 90.0) -> "Server":
         self.port = free_port()
         env = {**os.environ, "FPMFLOW_LOG_LEVEL": "info", "PYTHONUNBUFFERED": "1",
-               "FPMFLOW_SHUTDOWN_GRACE_S": "5", "FPMFLOW_ORPHAN_WAIT_S": "15", **self.extra_env}
+               "FPMFLOW_SHUTDOWN_GRACE_S": "5", "FPMFLOW_ORPHAN_WAIT_S": "15", **DISK_ENV, **self.extra_env}
         env["PYTHONPATH"] = os.pathsep.join(filter(None, [str(REPO), env.get("PYTHONPATH")]))
         log = open(self.log_path, "ab")
         self.proc = subprocess.Popen(

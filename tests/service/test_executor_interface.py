@@ -55,7 +55,8 @@ def app_server(tmp_path):
         holder["ex"] = RecordingExecutor(settings, store)
         return holder["ex"]
 
-    settings = Settings(data_dir=tmp_path / "data", workers=0, access_log=False, log_level="warning")
+    settings = Settings(data_dir=tmp_path / "data", workers=0, access_log=False, log_level="warning",
+                        min_free_bytes=32 * 2**20, reserve_bytes=2**20)  # as DISK_ENV
     app = create_app(settings, executor_factory=factory)
     port = free_port()
     server = uvicorn.Server(uvicorn.Config(app, host="127.0.0.1", port=port, log_level="warning", lifespan="on"))
