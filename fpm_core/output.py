@@ -38,6 +38,7 @@ the close then has room even on a disk that a write (or another process) has fil
 
 from __future__ import annotations
 
+import errno
 import json
 import math
 import operator
@@ -109,7 +110,7 @@ class ResultWriter:
             _prepare_frames_dir(self._dir / FRAMES_DIR)
             _write_pvd(self._dir / PVD_NAME, self._pvd_entries)
         self._headroom = self._dir / HEADROOM_NAME
-        _allocate(self._headroom, _HEADROOM_MARGIN)
+        allocate(self._headroom, _HEADROOM_MARGIN)
         # No HDF5 file lock, so that readers (Result, ParaView) can follow a running job, in
         # this process or another. One output directory takes one writer at a time.
         self._file = h5py.File(self._dir / RESULTS_NAME, "w", libver=_LIBVER, locking=False)
@@ -179,7 +180,7 @@ class ResultWriter:
         """Room to flush a failed frame's data and its new chunks at close (frames keep their size)."""
         data = sum(np.asarray(values).nbytes for _, _, values in rows)
         chunks = sum(self._appendable(path).chunk_bytes for path, _, _ in rows)
-        _allocate(self._headroom, _HEADROOM_MARGIN + data + chunks)
+        allocate(self._headroom, _HEADROOM_MARGIN + data + chunks)
 
     def _appendable(self, path: str) -> _Appendable:
         if path not in self._appendables:
@@ -578,11 +579,20 @@ def _prepare_frames_dir(frames: Path) -> None:
             old.unlink()
 
 
-def _allocate(path: Path, size: int) -> None:
+def allocate(path: str | os.PathLike[str], size: int) -> None:
     """Make ``path`` hold at least ``size`` allocated bytes (OSError ENOSPC when the disk has not the room)."""
     with open(path, "ab") as f:
-        if os.fstat(f.fileno()).st_size < size:
+        have = os.fstat(f.fileno()).st_size
+        if have >= size:
+            return
+        try:
             os.posix_fallocate(f.fileno(), 0, size)
+        except OSError as err:
+            if err.errno not in (errno.EOPNOTSUPP, errno.EINVAL, errno.ENOSYS):
+                raise
+            while have < size:  # a filesystem (or libc) without fallocate: write the bytes
+                have += f.write(b"\0" * min(size - have, 1 << 20))
+            f.flush()
 
 
 def _write_pvd(path: Path, entries: Sequence[tuple[float, str]]) -> None:

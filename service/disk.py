@@ -60,6 +60,7 @@ class Ballast:
     def __init__(self, data_dir: Path, size: int):
         self.path = Path(data_dir) / BALLAST_NAME
         self.size = size
+        self._warned = False
 
     def present(self) -> bool:
         try:
@@ -81,15 +82,20 @@ class Ballast:
         """Put the ballast (back) if it is missing and the disk has twice its size free."""
         if self.size <= 0 or self.present() or free_bytes(self.path.parent) < 2 * self.size:
             return False
+        from fpm_core.output import allocate  # h5py with it: only where a ballast is made
+
         tmp = self.path.with_name(f".{BALLAST_NAME}.tmp")
         try:
-            with open(tmp, "wb") as f:
-                os.posix_fallocate(f.fileno(), 0, self.size)
+            tmp.unlink(missing_ok=True)
+            allocate(tmp, self.size)
             os.replace(tmp, self.path)
         except OSError as exc:
             tmp.unlink(missing_ok=True)
-            log.warning("could not create the %s ballast %s: %s", mib(self.size), self.path, exc)
+            if not self._warned:  # tried every second: say it once
+                log.warning("could not create the %s ballast %s: %s", mib(self.size), self.path, exc)
+                self._warned = True
             return False
+        self._warned = False
         return True
 
 
