@@ -101,6 +101,11 @@ def disk_server(small_disk, tmp_path):
     server.stop()  # before small_disk unmounts
 
 
+def test_the_reserve_must_fit_under_the_threshold(tmp_path):
+    with pytest.raises(ValueError, match="min_free_bytes .* must be at least reserve_bytes"):
+        Settings(data_dir=tmp_path, min_free_bytes=2**20, reserve_bytes=2**21)
+
+
 def test_store_writes_on_a_full_disk_by_releasing_the_ballast(small_disk):
     """SQLite reports SQLITE_FULL for a write that needs new pages on a full disk; with the ballast
     released (on_full) the same write succeeds."""
@@ -162,6 +167,11 @@ def test_a_job_that_fills_the_disk(disk_server, tmp_path):
     assert health["disk"]["free_bytes"] < MIN_FREE
     body = insufficient_storage(s.client.post("/v1/jobs", json=TINY))
     assert body["free_bytes"] < body["min_free_bytes"] == MIN_FREE
+    assert s.client.get("/problems/insufficient-storage").json()["title"] == "No space left on device"
+    paths = s.client.get("/openapi.json").json()["paths"]
+    for path, method in (("/v1/jobs", "post"), ("/v1/jobs/{job_id}", "delete"),
+                         ("/v1/jobs/{job_id}/cancel", "post"), ("/v1/jobs/{job_id}/results/vtu.zip", "get")):
+        assert "507" in paths[path][method]["responses"], (method, path)
 
     assert s.client.delete(f"/v1/jobs/{job['id']}").status_code == 204
     health = wait_for(lambda: (h := s.client.get("/healthz").json())["disk"]["ballast"] and h, 10,

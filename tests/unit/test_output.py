@@ -387,3 +387,21 @@ def test_a_full_disk_stops_the_writer_cleanly(small_disk, tmp_path, n, vtu, fill
         names = sorted(os.listdir(out / "frames"))
         assert names == sorted(f"{k}.vtu" for k in range(written))  # no torn .tmp file
         assert ET.parse(out / "results.pvd").getroot().find("Collection") is not None
+
+
+def test_allocate_writes_the_bytes_where_fallocate_is_unsupported(tmp_path, monkeypatch):
+    """Some filesystems (and libcs) answer posix_fallocate with EOPNOTSUPP: the bytes are written instead."""
+    import errno
+
+    from fpm_core.output import allocate
+
+    def unsupported(fd, offset, length):
+        raise OSError(errno.EOPNOTSUPP, "Operation not supported")
+
+    monkeypatch.setattr(os, "posix_fallocate", unsupported)
+    path = tmp_path / "room"
+    allocate(path, 3 * 2**20 + 5)
+    assert path.stat().st_size == 3 * 2**20 + 5
+    assert path.stat().st_blocks * 512 >= 3 * 2**20  # real blocks, not a sparse file
+    allocate(path, 1024)  # already large enough: unchanged
+    assert path.stat().st_size == 3 * 2**20 + 5
