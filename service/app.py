@@ -25,7 +25,7 @@ from starlette.exceptions import HTTPException as StarletteHTTPException
 from starlette.responses import FileResponse, JSONResponse, Response, StreamingResponse
 from starlette.routing import Match
 
-from . import __version__, artifacts
+from . import __version__, artifacts, disk
 from .executor import Executor, LocalProcessExecutor
 from .auth import Principal, Tokens
 from .guards import Guards
@@ -41,6 +41,7 @@ from .store import (
     OwnerQueueFull,
     QueueFull,
     Store,
+    StoreFull,
     UnknownCursor,
     WrongState,
 )
@@ -74,6 +75,9 @@ _JOB_EXAMPLES = {
     "study": {"summary": "a small speed-vs-error study",
               "value": {"study": {"cases": ["poiseuille"], "methods": ["fpm"], "channel_resolutions": [10]}}},
 }
+_FULL_DISK_RESPONSE: dict[int | str, dict[str, Any]] = {
+    507: {"model": Problem, "content": {PROBLEM_JSON: {}},
+          "description": "The data dir's disk is too full (problem type insufficient-storage)"}}
 
 _RANGE_HEADER = {"parameters": [{"name": "Range", "in": "header", "required": False,
                                  "schema": {"type": "string"}, "description": "e.g. bytes=0-1023"}]}
@@ -129,7 +133,8 @@ def create_app(settings: Settings | None = None,
                executor_factory: Callable[[Settings, Store], Executor] | None = None) -> FastAPI:
     settings = settings or load_settings()
     tokens = Tokens.load(settings.tokens_file) if settings.tokens_file is not None else None
-    store = Store(settings.db_path)
+    guard = disk.DiskGuard(settings.data_dir, settings.min_free_bytes, settings.reserve_bytes)
+    store = Store(settings.db_path, on_full=guard.ballast.release)
     streams: dict[str, int] = {}  # open event streams per owner
     executor_factory = executor_factory or LocalProcessExecutor
     state: dict[str, Any] = {}
@@ -145,8 +150,9 @@ def create_app(settings: Settings | None = None,
             raise RuntimeError(f"another fpmflow service (pid {lock.holder_pid()}) is using {settings.data_dir}"
                                ) from None
         try:
-            store.init()
             artifacts.empty_trash(settings.data_dir)
+            guard.start()
+            store.init()
             import fpm_core  # noqa: F401  (import once here, not during the first request)
 
             from .worker import import_function
@@ -169,6 +175,7 @@ def create_app(settings: Settings | None = None,
             ex = state.pop("executor", None)
             if ex is not None:
                 await run_in_threadpool(ex.shutdown)
+            guard.stop()
             lock.release()
 
     app = FastAPI(
@@ -216,6 +223,10 @@ def create_app(settings: Settings | None = None,
         detail = "; ".join(f"{e['path']}: {e['message']}" for e in errors)
         return problem_response(422, "validation-error", detail, request.url.path, errors=errors)
 
+    @app.exception_handler(StoreFull)
+    async def _store_full(request: Request, exc: StoreFull) -> Response:
+        return await _problem(request, _full_disk_problem("the job store cannot record this"))
+
     # -- helpers -------------------------------------------------------------------------
     def who(request: Request) -> Principal:
         return request.state.principal
@@ -259,15 +270,20 @@ def create_app(settings: Settings | None = None,
 
     # -- service -------------------------------------------------------------------------
     @app.get("/healthz", response_model=HealthView, tags=["service"],
-             responses={503: {"model": HealthView, "description": "no worker alive"}})
+             responses={503: {"model": HealthView, "description": "no worker alive"}},
+             description="`status` is `degraded` when no worker is alive (503) or when the data dir has less "
+                         "than `disk.min_free_bytes` free (200: the service serves results and deletes, but "
+                         "refuses new jobs).")
     def healthz() -> Response:
         counts = store.counts()
         workers = executor().health() if "executor" in state else {}
-        ok = not settings.workers or workers.get("alive", 0) > 0
+        alive = not settings.workers or workers.get("alive", 0) > 0
+        space = guard.status()
+        ok = alive and space["accepting_jobs"]
         phase = executor().phase() if "executor" in state else "starting"
         body = {"status": "ok" if ok else "degraded", "phase": phase, "version": __version__, "jobs": counts,
-                "workers": workers}
-        return JSONResponse(body, status_code=200 if ok else 503)
+                "workers": workers, "disk": space}
+        return JSONResponse(body, status_code=200 if alive else 503)
 
     @app.get("/problems/{slug}", tags=["service"], include_in_schema=False)
     def problem_type(slug: str) -> dict[str, Any]:
@@ -312,7 +328,8 @@ def create_app(settings: Settings | None = None,
                   "schema": {"$ref": "#/components/schemas/JobCreate"}, "examples": _JOB_EXAMPLES}}}},
               responses={400: _problem_doc("Malformed JSON, or a bad Idempotency-Key"),
                          413: _problem_doc("Body too large"), 415: _problem_doc("Not JSON"),
-                         503: _problem_doc("Queue full (FPMFLOW_MAX_QUEUED); see Retry-After")},
+                         503: _problem_doc("Queue full (FPMFLOW_MAX_QUEUED); see Retry-After"),
+                         **_FULL_DISK_RESPONSE},
               description="Submit a case (`{\"case\": CaseSpec}`) or a preset (`{\"preset\": name, \"params\": "
                           "{...}}`). Answers 202 with the queued job and `Location`. With an `Idempotency-Key` "
                           "header, the same key and body return the same job (never a second run).")
@@ -331,6 +348,8 @@ def create_app(settings: Settings | None = None,
                                                    "value_error")])
         document = parse_json(await request.body())
         resolved = await run_in_threadpool(resolve, document, settings)
+        if not await run_in_threadpool(guard.room_for_jobs):
+            raise _full_disk_problem("the service takes no new jobs")
         job_id = uuid.uuid4().hex
         try:
             job, created = await run_in_threadpool(
@@ -397,7 +416,8 @@ def create_app(settings: Settings | None = None,
     @app.post("/v1/jobs/{job_id}/cancel", response_model=JobView, tags=["jobs"],
               responses={202: {"model": JobView, "description": "running: stops at its next step batch"},
                          409: _problem_doc("already ended"),
-                         415: _problem_doc("not JSON and no Authorization header (no form posts)")},
+                         415: _problem_doc("not JSON and no Authorization header (no form posts)"),
+                         **_FULL_DISK_RESPONSE},
               description="A queued job is cancelled at once (200); a running job stops at its next step "
                           "batch and keeps the frames written so far (202).")
     def cancel_job(job_id: str, request: Request) -> Response:
@@ -414,16 +434,17 @@ def create_app(settings: Settings | None = None,
         return JSONResponse(view(job), status_code=202 if action == "requested" else 200)
 
     @app.delete("/v1/jobs/{job_id}", status_code=204, tags=["jobs"],
-                responses={409: _problem_doc("not ended yet")})
+                responses={409: _problem_doc("not ended yet"), **_FULL_DISK_RESPONSE})
     def delete_job(job_id: str, request: Request) -> Response:
-        get_job(job_id, request)
-        try:
-            store.delete(job_id)
-        except WrongState as exc:
+        job = get_job(job_id, request)
+        if not job.terminal:
             raise ProblemError(409, "job-state-conflict",
-                               f"job {job_id} is {exc.job.state}; cancel it first and delete it once it has ended",
-                               state=exc.job.state)
+                               f"job {job_id} is {job.state}; cancel it first and delete it once it has ended",
+                               state=job.state)
+        # Files first (an ended job never runs again): on a full disk, that frees the room the
+        # store needs to delete the row.
         artifacts.remove_job_files(settings.data_dir, settings.jobs_dir, settings.cache_dir, job_id)
+        store.delete(job_id)
         log.info("job %s deleted", job_id)
         return Response(status_code=204)
 
@@ -601,7 +622,8 @@ def create_app(settings: Settings | None = None,
         return _file(request, info, "application/xml", f"{job.name}-{job.id[:8]}-{k}.vtu")
 
     @app.get("/v1/jobs/{job_id}/results/vtu.zip", tags=["results"], response_class=FileResponse,
-             responses=_download_responses("application/zip", "the job has written no frame yet"),
+             responses={**_download_responses("application/zip", "the job has written no frame yet"),
+                        **_FULL_DISK_RESPONSE},
              openapi_extra=_RANGE_HEADER,
              description="`results.pvd` and `frames/*.vtu`: unzip and open results.pvd in ParaView (a time "
                          "series). For a job still running it holds the frames written so far. Case jobs only "
@@ -611,12 +633,22 @@ def create_app(settings: Settings | None = None,
         d = jdir(job)
         await run_in_threadpool(case_frames, job, artifacts.ZIP_NAME)
         filename = f"{job.name}-{job.id[:8]}-vtu.zip"
+
         if job.terminal:
             return _file(request, await terminal_zip(job), "application/zip", filename)
         tmp = settings.cache_dir / "tmp" / f"{job.id}-{uuid.uuid4().hex[:8]}.zip"
-        await run_in_threadpool(artifacts.build_zip, d, tmp)
+        try:
+            await run_in_threadpool(artifacts.build_zip, d, tmp)
+        except OSError as exc:
+            if disk.is_disk_full(exc):
+                raise zip_full_disk(job) from None
+            raise
         return _file(request, artifacts.regular_file(tmp), "application/zip", filename,
                      background=BackgroundTask(tmp.unlink, missing_ok=True))
+
+    def zip_full_disk(job: JobRecord) -> ProblemError:
+        return _full_disk_problem(f"no room to build vtu.zip (the frames are at /v1/jobs/{job.id}/results/frames/"
+                                  "{k}.vtu)")
 
     async def terminal_zip(job: JobRecord) -> artifacts.FileInfo:
         """The cached vtu.zip of an ended job, built on first request; 404 if a DELETE comes
@@ -627,7 +659,9 @@ def create_app(settings: Settings | None = None,
             return info
         try:
             await run_in_threadpool(artifacts.build_zip, jdir(job), dest)
-        except OSError:
+        except OSError as exc:
+            if disk.is_disk_full(exc):
+                raise zip_full_disk(job) from None
             if await run_in_threadpool(store.get, job.id) is not None:
                 raise
         info = artifacts.regular_file(dest)

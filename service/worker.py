@@ -22,8 +22,9 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any, Callable
 
+from . import disk
 from .locks import FileLock, LockBusy
-from .store import CANCELLED, FAILED, SUCCEEDED, JobRecord, Store
+from .store import CANCELLED, FAILED, SUCCEEDED, JobRecord, Store, StoreFull
 
 log = logging.getLogger("fpmflow.worker")
 
@@ -47,6 +48,8 @@ class WorkerConfig:
     compile_lock: str = ""
     max_running_per_owner: int = 0
     max_job_wall_s: float = math.inf
+    min_free_bytes: int = 0  # no queued job is taken with less free space in jobs_dir
+    reserve_bytes: int = 0  # a running job stops, failed, with less free space in jobs_dir
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -61,6 +64,10 @@ class JobCancelled(JobStopped):
 
 
 class JobInterrupted(JobStopped):
+    pass
+
+
+class JobOutOfSpace(JobStopped):
     pass
 
 
@@ -120,6 +127,16 @@ class Reporter:
     def frames(self) -> int | None:
         return None if self.last is None else int(getattr(self.last, "frames", 0) or 0)
 
+    def kept(self) -> str:
+        kept = getattr(self.last, "kept", None)
+        if isinstance(kept, str):
+            return kept
+        frames = self.frames() or 0
+        return f"{frames} frame{'s' if frames != 1 else ''} kept"
+
+    def out_of_space(self) -> str:
+        return f"{disk.NO_SPACE} {self._where()}; {self.kept()}"
+
     def _stop(self, exc_type: type[JobStopped], state: str, message: str) -> None:
         self.stopped = (state, message)
         raise exc_type(message)
@@ -130,6 +147,9 @@ class Reporter:
             self._stop(JobInterrupted, FAILED, f"interrupted by service shutdown {self._where()}")
         if os.getppid() != self.cfg.parent_pid:
             self._stop(JobInterrupted, FAILED, f"interrupted: the service process died {self._where()}")
+        if self.cfg.reserve_bytes and disk.free_bytes(Path(self.cfg.jobs_dir)) < self.cfg.reserve_bytes:
+            self._stop(JobOutOfSpace, FAILED, f"{self.out_of_space()} (less than the "
+                       f"{disk.mib(self.cfg.reserve_bytes)} reserve free; FPMFLOW_RESERVE_BYTES)")
         now = time.monotonic()
         if now - self.started > self.cfg.max_job_wall_s:
             self._stop(JobStopped, FAILED, f"budget exceeded: the job ran longer than this service's wall-clock "
@@ -152,11 +172,7 @@ class Reporter:
             frames=int(getattr(p, "frames", 0) or 0),
         )
         if answer == "cancel":
-            frames = self.frames() or 0
-            kept = getattr(p, "kept", None)
-            if not isinstance(kept, str):
-                kept = f"{frames} frame{'s' if frames != 1 else ''} kept"
-            self._stop(JobCancelled, CANCELLED, f"cancelled by request {self._where()}; {kept}")
+            self._stop(JobCancelled, CANCELLED, f"cancelled by request {self._where()}; {self.kept()}")
         if answer == "lost":  # someone else ended the job (e.g. a restarted service): just stop
             self.lost = True
             self._stop(JobInterrupted, FAILED, "the job is no longer assigned to this worker")
@@ -190,13 +206,17 @@ def run_one(store: Store, job: JobRecord, cfg: WorkerConfig, functions: dict[str
         functions[job.kind](spec, out_dir, reporter)
     except JobStopped:
         pass
-    except Exception as exc:  # the solver failed (RunError) or the job function is broken
-        state, error = FAILED, _describe(exc)
-        log.warning("job %s failed: %s\n%s", job.id, error, traceback.format_exc())
+    except Exception as exc:  # the solver failed (RunError), the disk is full, or the job function is broken
+        if disk.is_disk_full(exc):
+            state, error = FAILED, reporter.out_of_space()
+            log.warning("job %s failed: %s (%s)", job.id, error, _describe(exc))
+        else:
+            state, error = FAILED, _describe(exc)
+            log.warning("job %s failed: %s\n%s", job.id, error, traceback.format_exc())
     if reporter.stopped is not None:  # wins even if the job function re-wrapped our exception
         state, error = reporter.stopped
     if not reporter.lost:
-        store.finish(job.id, cfg.worker_id, state, error, frames=reporter.frames())
+        _record_end(store, job, cfg, stop_event, state, error, reporter.frames())
     log.info("job %s: %s%s", job.id, state, f" ({error})" if error else "")
     return state
 
@@ -230,6 +250,37 @@ def _compile(cfg: WorkerConfig) -> None:
     log.info("solver kernels ready in %.1f s", time.monotonic() - t0)
 
 
+def _record_end(store: Store, job: JobRecord, cfg: WorkerConfig, stop_event: Any, state: str, error: str | None,
+                frames: int | None) -> None:
+    """store.finish, waiting (bounded by a service stop) while the disk is too full to record it:
+    deleting finished jobs frees space, and then the job's end is recorded."""
+    waiting_since = None
+    while True:
+        try:
+            store.finish(job.id, cfg.worker_id, state, error, frames=frames)
+        except StoreFull:
+            if waiting_since is None:
+                waiting_since = time.monotonic()
+                log.error("job %s ended (%s) but the store cannot record it: %s; retrying every %g s until space "
+                          "is freed (delete finished jobs)", job.id, state, disk.NO_SPACE, cfg.poll_interval_s)
+        else:
+            if waiting_since is not None:
+                log.info("job %s: end recorded after %.0f s", job.id, time.monotonic() - waiting_since)
+            return
+        if stop_event.wait(cfg.poll_interval_s) or _TERMINATE.is_set():
+            return  # the service records it as interrupted at its next start
+
+
+def _claim(store: Store, cfg: WorkerConfig) -> JobRecord | None:
+    """The next queued job, unless the disk is too full to run one (then the job stays queued)."""
+    if cfg.min_free_bytes and disk.free_bytes(Path(cfg.jobs_dir)) < cfg.min_free_bytes:
+        return None
+    try:
+        return store.claim(cfg.worker_id, os.getpid(), cfg.max_running_per_owner)
+    except StoreFull:
+        return None
+
+
 def worker_main(cfg_dict: dict[str, Any], stop_event: Any, wake_event: Any, compiled: Any = None) -> None:
     cfg = WorkerConfig(**cfg_dict)
     _die_with_parent()
@@ -243,7 +294,7 @@ def worker_main(cfg_dict: dict[str, Any], stop_event: Any, wake_event: Any, comp
     if cfg.numba_threads:
         _use_threads(cfg.numba_threads)
     lock = FileLock(cfg.workers_lock).acquire(shared=True, timeout_s=10.0)
-    store = Store(cfg.db_path)
+    store = Store(cfg.db_path, on_full=disk.Ballast(Path(cfg.db_path).parent, cfg.reserve_bytes).release)
     functions = {"case": import_function(cfg.job_function), "study": import_function(cfg.study_function)}
     if cfg.warm_up:
         _compile(cfg)
@@ -253,7 +304,7 @@ def worker_main(cfg_dict: dict[str, Any], stop_event: Any, wake_event: Any, comp
     try:
         while not (stop_event.is_set() or _TERMINATE.is_set()) and os.getppid() == cfg.parent_pid:
             wake_event.clear()
-            job = store.claim(cfg.worker_id, os.getpid(), cfg.max_running_per_owner)
+            job = _claim(store, cfg)
             if job is None:
                 wake_event.wait(cfg.poll_interval_s)
                 continue
