@@ -231,6 +231,13 @@ def create_app(settings: Settings | None = None,
     def who(request: Request) -> Principal:
         return request.state.principal
 
+    def _full_disk_problem(what: str) -> ProblemError:
+        free = guard.free_bytes()
+        return ProblemError(507, "insufficient-storage",
+                            f"{what}: {disk.NO_SPACE} ({disk.mib(free)} free in the data dir; new jobs need "
+                            f"{disk.mib(settings.min_free_bytes)}, FPMFLOW_MIN_FREE_BYTES); delete finished jobs "
+                            "to free space", free_bytes=free, min_free_bytes=settings.min_free_bytes)
+
     def refuse_simple_post(request: Request) -> None:
         """A POST must be JSON or carry an Authorization header: a cross-site form can send only
         simple content types and no such header, so it cannot change anything here."""

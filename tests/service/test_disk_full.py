@@ -204,7 +204,7 @@ def test_a_disk_filled_by_something_else(disk_server):
     assert health["workers"]["alive"] == 1 and not health["disk"]["accepting_jobs"]
 
     fill(filler)  # whatever the ballast or the job's headroom gave back
-    r = s.client.post(f"/v1/jobs/{queued['id']}/cancel")
+    r = s.client.post(f"/v1/jobs/{queued['id']}/cancel", json={})
     assert r.status_code == 200 and r.json()["state"] == "cancelled", r.text
     fill(filler)
     insufficient_storage(s.client.get(f"/v1/jobs/{running['id']}/results/vtu.zip"))
