@@ -14,6 +14,7 @@ from pydantic import validate_call
 
 from .kernels import SUPPORT
 from .physics import sound_speed_estimate
+from .references import elliptical_drop_pressure
 from .spec import (
     ArtificialViscosity,
     CaseSpec,
@@ -22,10 +23,12 @@ from .spec import (
     Fluid,
     FreeSurface,
     FluidBlock,
+    FluidDisc,
     Geometry,
     LinearEOS,
     NormalisedTime,
     OutputSpec,
+    ParticleShifting,
     RepulsiveForce,
     SoundSpeedEstimate,
     Stabilisers,
@@ -237,11 +240,75 @@ def dam_break(method: str = "fpm", resolution: int = 50, t_end: float = 5.2, hei
     )
 
 
+def taylor_green(re: float = 100.0, method: str = "fpm", resolution: int = 50, t_end: float = 2.0) -> CaseSpec:
+    """Taylor–Green vortex on the periodic unit square, U = 1 m/s, ρ0 = 1 kg/m³, ν = 1/Re, Lagrangian.
+
+    Velocity and pressure start from the exact field (references.taylor_green_velocity;
+    p = −U²(cos 4πx + cos 4πy)/4). Linear EOS with c = 10 U (M = 0.1). The moving particles
+    cluster along the stagnation lines: particle shifting (Lind et al. 2012) keeps them
+    spread; the viscous term is the direct Laplacian (viscous_blend = 1): the nested term
+    cannot see the grid-scale modes the shifting feeds.
+    """
+    if resolution < 10:
+        raise ValueError("resolution must be >= 10 (particles along each side)")
+    speed, side = 1.0, 1.0
+    k = "2*pi"
+    return CaseSpec(
+        name=f"taylor_green_re{re:g}",
+        geometry=Geometry(
+            fluid=[FluidBlock(origin=(0.0, 0.0), size=(side, side), counts=(resolution, resolution),
+                              velocity=(f"-cos({k}*x)*sin({k}*y)", f"sin({k}*x)*cos({k}*y)"),
+                              pressure="-0.25*(cos(4*pi*x) + cos(4*pi*y))")],
+            periodic=((0.0, side), (0.0, side)),
+        ),
+        fluid=Fluid(rho0=1.0, nu=speed * side / re),
+        eos=LinearEOS(sound_speed=10.0 * speed),
+        stabilisers=Stabilisers(particle_shifting=ParticleShifting()),
+        discretisation=Discretisation(method=method, h_over_dx=H_OVER_DX, viscous_blend=1.0),
+        time=TimeSpec(t_end=t_end),
+        output=OutputSpec(every=max(1, round(0.1 / (AUTO["acoustic"] * H_OVER_DX * side / resolution / 10.0))),
+                          fields=["density", "pressure"], vtu=False),
+    )
+
+
+DROP_RATE = -100.0
+"""A in v = (A x, −A y), 1/s (Monaghan 1994: v = (−100x, 100y))."""
+
+
+def elliptical_drop(method: str = "fpm", resolution: int = 40, t_end: float = 0.0076) -> CaseSpec:
+    """Monaghan's (1994) elliptical drop: a free disc of radius 1 m, v = (−100x, 100y), inviscid.
+
+    ``resolution``: particles per metre of radius (40: dx = 0.025 m). Water-like ρ0 = 1000 kg/m³
+    is not needed: ρ0 = 1, Tait EOS (γ = 7) with c = 1400 m/s (as PySPH's example; M = 0.14 at
+    the end). The drop starts in the pressure the analytic flow needs,
+    p = ρ0 A²/2 (1 − r²) (references.elliptical_drop_pressure), not from p = 0 (an acoustic
+    start-up). Free surface p = 0 (coverage < 0.75); h = 1.3 dx.
+    """
+    if resolution < 5:
+        raise ValueError("resolution must be >= 5 (particles per metre of radius)")
+    rho0, radius = 1.0, 1.0
+    dx = radius / resolution
+    return CaseSpec(
+        name="elliptical_drop",
+        geometry=Geometry(fluid=[FluidDisc(centre=(0.0, 0.0), radius=radius, spacing=dx,
+                                           velocity=(f"{DROP_RATE:g}*x", f"{-DROP_RATE:g}*y"),
+                                           pressure=elliptical_drop_pressure(rho0, DROP_RATE, radius))]),
+        fluid=Fluid(rho0=rho0, nu=0.0),
+        eos=TaitEOS(sound_speed=1400.0, gamma=7.0),
+        free_surface=FreeSurface(),
+        discretisation=Discretisation(method=method, h_over_dx=1.3),
+        time=TimeSpec(t_end=t_end),
+        output=OutputSpec(every=100, fields=["density", "pressure", "free_surface"], vtu=False),
+    )
+
+
 PRESETS: dict[str, Callable[..., CaseSpec]] = {
     "dam_break": dam_break,
     "poiseuille": poiseuille,
     "couette": couette,
     "cavity": cavity,
+    "taylor_green": taylor_green,
+    "elliptical_drop": elliptical_drop,
 }
 
 

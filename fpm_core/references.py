@@ -248,3 +248,59 @@ def _rows(filename: str) -> tuple[dict[str, str], ...]:
     text = resources.files("fpm_core").joinpath("reference_data").joinpath(filename).read_text(encoding="utf-8")
     body = io.StringIO("".join(line for line in text.splitlines(keepends=True) if not line.startswith("#")))
     return tuple(csv.DictReader(body))
+
+
+def taylor_green_velocity(x: np.ndarray, t: float, re: float, speed: float = 1.0, length: float = 1.0) -> np.ndarray:
+    """Taylor–Green vortex on the periodic square of side L: velocity (N, 2) m/s at positions x (N, 2) m.
+
+    u = −U e^{bt} cos(2πx/L) sin(2πy/L), v = U e^{bt} sin(2πx/L) cos(2πy/L), b = −8π²/Re
+    (Re = U L/ν; an exact solution of the incompressible Navier–Stokes equations).
+    """
+    k = 2.0 * math.pi / length
+    decay = speed * taylor_green_decay(t, re, speed, length)
+    px, py = k * x[:, 0], k * x[:, 1]
+    return decay * np.column_stack([-np.cos(px) * np.sin(py), np.sin(px) * np.cos(py)])
+
+
+def taylor_green_decay(t: float, re: float, speed: float = 1.0, length: float = 1.0) -> float:
+    """max |v| / U of the Taylor–Green vortex: exp(−8π² ν t / L²) = exp(−8π² t U/(L Re))."""
+    return math.exp(-8.0 * math.pi**2 * t * speed / (length * re))
+
+
+class DropAxes(NamedTuple):
+    t: np.ndarray  # s
+    a: np.ndarray  # semi-axis along x, m
+    b: np.ndarray  # semi-axis along y, m
+    rate: np.ndarray  # A = ȧ/a = −ḃ/b, 1/s
+
+
+def _drop_rhs(state: np.ndarray) -> np.ndarray:
+    """Monaghan (1994) drop: u = A x, v = −A y, p = P0(1 − x²/a² − y²/b²) in the Euler equations give
+    Ȧ = A² (b² − a²)/(a² + b²), ȧ = A a, ḃ = −A b."""
+    a, b, rate = state
+    return np.array([rate * a, -rate * b, rate**2 * (b * b - a * a) / (a * a + b * b)])
+
+
+def elliptical_drop_axes(t_end: float, initial_rate: float = -100.0, radius: float = 1.0,
+                         steps: int = 20_000) -> DropAxes:
+    """Semi-axes of the inviscid elliptical drop (Monaghan 1994), classical RK4 from a disc of ``radius``.
+
+    Initial velocity (A x, −A y) with A = ``initial_rate`` (−100/s: v = (−100x, 100y)). The
+    flow keeps a b = R² (incompressible) and A² (a² + b²) (kinetic energy: p = 0 on the surface).
+    """
+    dt = t_end / steps
+    out = np.empty((steps + 1, 3))
+    out[0] = (radius, radius, initial_rate)
+    for n in range(steps):
+        s = out[n]
+        k1 = _drop_rhs(s)
+        k2 = _drop_rhs(s + 0.5 * dt * k1)
+        k3 = _drop_rhs(s + 0.5 * dt * k2)
+        k4 = _drop_rhs(s + dt * k3)
+        out[n + 1] = s + dt / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+    return DropAxes(np.linspace(0.0, t_end, steps + 1), out[:, 0], out[:, 1], out[:, 2])
+
+
+def elliptical_drop_pressure(rho0: float, initial_rate: float = -100.0, radius: float = 1.0) -> str:
+    """The drop's initial pressure p = ρ0 A²/2 (1 − r²/R²) as an expression of x, y (from Ȧ = 0 at a = b)."""
+    return f"{0.5 * rho0 * initial_rate**2:.17g}*(1 - (x**2 + y**2)/{radius**2:.17g})"

@@ -10,7 +10,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .spec import CaseSpec, FluidBlock, MeshFluid, WallSegment
+from .expressions import evaluate
+from .spec import CaseSpec, FluidBlock, FluidDisc, FluidPolygon, MeshFluid, WallCircle, WallPolyline, WallSegment
 
 FLUID, WALL, MOVING_WALL = 0, 1, 2
 """Values of the ``kind`` field."""
@@ -27,6 +28,7 @@ class Scene:
     spacing: float  # nominal fluid particle spacing dx, m
     bounds: np.ndarray  # (2, 2) [[xlo, xhi], [ylo, yhi]]: a fluid particle outside has left the domain
     depth: np.ndarray  # (fluid_count,) m below the top of a hydrostatic block (0 elsewhere)
+    pressure: np.ndarray  # (fluid_count,) Pa, initial pressure above p(ρ0) (the parts' ``pressure``)
 
     @property
     def count(self) -> int:
@@ -43,6 +45,42 @@ def block_particles(block: FluidBlock) -> tuple[np.ndarray, np.ndarray]:
     if block.jitter:
         x += np.random.default_rng(block.seed).uniform(-block.jitter, block.jitter, x.shape) * dx
     return x, np.full(len(x), dx * (ly / ny))
+
+
+def _lattice(lo: np.ndarray, hi: np.ndarray, spacing: float) -> np.ndarray:
+    """Points lo + (i + ½, j + ½)·spacing of the square lattice that fall in the box [lo, hi]."""
+    counts = np.maximum(1, np.floor((hi - lo) / spacing + 1e-9).astype(int))
+    axes = [lo[a] + (np.arange(counts[a]) + 0.5) * spacing for a in range(2)]
+    return np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 2)
+
+
+def disc_particles(disc: FluidDisc) -> tuple[np.ndarray, np.ndarray]:
+    """Lattice points (centred on the disc) with |x − centre| < radius, volume spacing²."""
+    centre, dx = np.asarray(disc.centre), disc.spacing
+    half = math.ceil(disc.radius / dx)  # lattice from centre − half·dx: symmetric about the centre
+    x = _lattice(centre - half * dx, centre + half * dx, dx)
+    x = x[np.sum((x - centre) ** 2, axis=1) < disc.radius**2]
+    return x, np.full(len(x), dx * dx)
+
+
+def inside_polygon(x: np.ndarray, vertices: np.ndarray) -> np.ndarray:
+    """Even–odd rule: True where a ray from x along +x crosses the polygon's edges an odd number of times."""
+    inside = np.zeros(len(x), dtype=bool)
+    px, py = x[:, 0], x[:, 1]
+    for (ax, ay), (bx, by) in zip(vertices, np.roll(vertices, -1, axis=0)):
+        straddles = (ay > py) != (by > py)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            cross_x = ax + (py - ay) * (bx - ax) / (by - ay)
+        inside ^= straddles & (px < cross_x)
+    return inside
+
+
+def polygon_particles(polygon: FluidPolygon) -> tuple[np.ndarray, np.ndarray]:
+    """Lattice points (from the bounding box's lower left corner) inside the polygon, volume spacing²."""
+    vertices, dx = np.asarray(polygon.vertices, dtype=float), polygon.spacing
+    x = _lattice(vertices.min(axis=0), vertices.max(axis=0), dx)
+    x = x[inside_polygon(x, vertices)]
+    return x, np.full(len(x), dx * dx)
 
 
 def mesh_particles(path: str) -> tuple[np.ndarray, np.ndarray]:
@@ -74,7 +112,48 @@ def mesh_particles(path: str) -> tuple[np.ndarray, np.ndarray]:
     return np.concatenate(centres), area
 
 
-def wall_particles(wall: WallSegment) -> tuple[np.ndarray, np.ndarray, float]:
+def fluid_particles(part) -> tuple[np.ndarray, np.ndarray]:
+    """Positions (N, 2) m and volumes (N,) m² of one fluid part."""
+    if isinstance(part, FluidBlock):
+        return block_particles(part)
+    if isinstance(part, FluidDisc):
+        return disc_particles(part)
+    if isinstance(part, FluidPolygon):
+        return polygon_particles(part)
+    return mesh_particles(part.path)
+
+
+def circle_wall_particles(wall: WallCircle) -> tuple[np.ndarray, np.ndarray, float]:
+    """``count`` particles at the centres of equal sub-arcs; spacing = the arc length between them."""
+    step = (wall.end_angle - wall.start_angle) / wall.count
+    theta = wall.start_angle + (np.arange(wall.count) + 0.5) * step
+    x = np.asarray(wall.centre) + wall.radius * np.column_stack([np.cos(theta), np.sin(theta)])
+    spacing = wall.radius * step
+    vol = wall.volume if wall.volume is not None else spacing * spacing
+    return x, np.full(wall.count, vol), spacing
+
+
+def polyline_wall_particles(wall: WallPolyline) -> tuple[np.ndarray, np.ndarray, float]:
+    """Particles at every vertex and evenly between them (WallPolyline); volume = spacing² by default."""
+    pts = np.asarray(wall.points + (wall.points[:1] if wall.closed else []), dtype=float)
+    pieces = [a + (np.arange(n) / n)[:, None] * (b - a) for a, b, n in zip(pts[:-1], pts[1:], wall.piece_counts())]
+    if not wall.closed:
+        pieces.append(pts[-1:])
+    x = np.concatenate(pieces)
+    vol = wall.volume if wall.volume is not None else wall.spacing**2
+    return x, np.full(len(x), vol), wall.spacing
+
+
+def wall_particles(wall) -> tuple[np.ndarray, np.ndarray, float]:
+    """Positions, volumes and spacing of one wall (segment, circle or polyline)."""
+    if isinstance(wall, WallCircle):
+        return circle_wall_particles(wall)
+    if isinstance(wall, WallPolyline):
+        return polyline_wall_particles(wall)
+    return segment_wall_particles(wall)
+
+
+def segment_wall_particles(wall: WallSegment) -> tuple[np.ndarray, np.ndarray, float]:
     start, end = np.asarray(wall.start), np.asarray(wall.end)
     length = float(np.linalg.norm(end - start))
     if wall.include_ends:
@@ -95,27 +174,28 @@ def fluid_count(spec: CaseSpec) -> int:
         if isinstance(part, FluidBlock):
             total += part.counts[0] * part.counts[1]
         else:
-            total += len(mesh_particles(part.path)[1])
+            total += len(fluid_particles(part)[1])
     return total
 
 
 def nominal_spacing(spec: CaseSpec) -> float:
-    """The fluid spacing dx that sets h = h_over_dx · dx: the first block's, or √(mean cell area)."""
+    """The fluid spacing dx that sets h = h_over_dx · dx: the first part's, or √(mean cell area) of a mesh."""
     first = spec.geometry.fluid[0]
-    if isinstance(first, FluidBlock):
+    if not isinstance(first, MeshFluid):
         return first.spacing
     return math.sqrt(float(np.mean(mesh_particles(first.path)[1])))
 
 
 def build_scene(spec: CaseSpec) -> Scene:
-    xs, vs, vols, depths = [], [], [], []
+    xs, vs, vols, depths, pressures = [], [], [], [], []
     for part in spec.geometry.fluid:
-        x, vol = block_particles(part) if isinstance(part, FluidBlock) else mesh_particles(part.path)
+        x, vol = fluid_particles(part)
         top = part.origin[1] + part.size[1] if isinstance(part, FluidBlock) and part.hydrostatic else None
         depths.append(top - x[:, 1] if top is not None else np.zeros(len(x)))
         xs.append(x)
         vols.append(vol)
-        vs.append(np.broadcast_to(np.asarray(part.velocity, dtype=float), x.shape))
+        vs.append(np.column_stack([evaluate(component, x) for component in part.velocity]))
+        pressures.append(evaluate(part.pressure, x))
     n_fluid = sum(len(x) for x in xs)
     kinds = [np.full(n_fluid, FLUID, dtype=np.int8)]
     for wall in spec.geometry.walls:
@@ -145,4 +225,5 @@ def build_scene(spec: CaseSpec) -> Scene:
         spacing=dx,
         bounds=bounds,
         depth=np.concatenate(depths),
+        pressure=np.concatenate(pressures),
     )

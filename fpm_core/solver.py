@@ -127,7 +127,8 @@ class FlowSolver:
         self.v = scene.v.copy()
         self.rho = np.full(n, self.rho0)
         self.p_ref = float(self.pressure(np.array([self.rho0]))[0])
-        self.rho[:nf] = self.density(self.p_ref + self.rho0 * np.hypot(*spec.body_force) * scene.depth)
+        self.rho[:nf] = self.density(self.p_ref + self.rho0 * np.hypot(*spec.body_force) * scene.depth
+                                     + scene.pressure)
         self.mass = self.rho0 * scene.volume[:nf]
         self.volume = scene.volume.copy()
         self.h = scene.h

@@ -17,14 +17,38 @@ from pydantic import (
     Field,
     NonNegativeFloat,
     PositiveFloat,
+    PlainValidator,
     PositiveInt,
     Tag,
+    WithJsonSchema,
     model_validator,
 )
+
+from .expressions import MAX_LENGTH, checked
 
 FiniteFloat = Annotated[float, Field(allow_inf_nan=False)]
 Vec2 = tuple[FiniteFloat, FiniteFloat]
 Interval = tuple[FiniteFloat, FiniteFloat]
+
+
+def _initial_value(value: object) -> float | str:
+    """A finite number, or a safe arithmetic expression of x, y (m) and t0 (s) (:mod:`fpm_core.expressions`)."""
+    if isinstance(value, (int, float)) and not isinstance(value, bool):
+        if not math.isfinite(value):
+            raise ValueError("the number must be finite")
+        return float(value)
+    if isinstance(value, str) and value.strip():
+        return checked(value)
+    raise ValueError("expected a finite number or an expression of x, y, t0 such as \"-100*x\"")
+
+
+InitialValue = Annotated[float | str, PlainValidator(_initial_value),
+                         WithJsonSchema({"anyOf": [{"type": "number"}, {"type": "string", "maxLength": MAX_LENGTH}]})]
+"""One error per bad value (a plain union would report a float error beside the expression's)."""
+InitialVelocity = tuple[InitialValue, InitialValue]
+"""Initial velocity (m/s): two numbers, or expressions such as ("-100*x", "100*y")."""
+MAX_LATTICE_POINTS = 50_000_000
+"""Lattice points a disc or polygon may cover (its bounding box): refused before any array is made."""
 
 FIELD_NAMES = ("density", "pressure", "kind", "volume", "free_surface", "condition")
 """Optional per-particle output fields; ``position`` and ``velocity`` are always written."""
@@ -34,14 +58,21 @@ class _Model(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True)
 
 
-class FluidBlock(_Model):
+class _InitialFields(_Model):
+    """The initial state of a fluid part: velocity and pressure, numbers or expressions of x, y."""
+
+    velocity: InitialVelocity = (0.0, 0.0)
+    pressure: InitialValue = 0.0
+    """Initial pressure above p(ρ0), Pa (ρ follows from the EOS); e.g. "5000*(1 - x**2 - y**2)"."""
+
+
+class FluidBlock(_InitialFields):
     """A rectangle of fluid particles on the centres of an ``counts[0] x counts[1]`` grid."""
 
     kind: Literal["block"] = "block"
     origin: Vec2
     size: tuple[PositiveFloat, PositiveFloat]
     counts: tuple[PositiveInt, PositiveInt]
-    velocity: Vec2 = (0.0, 0.0)
     hydrostatic: bool = False
     """Start at rest in hydrostatic balance: ρ from the EOS with p = p(ρ0) + ρ0 |F| depth below the top."""
     jitter: float = Field(0.0, ge=0.0, le=0.45)
@@ -57,15 +88,61 @@ class FluidBlock(_Model):
         dx, dy = self.size[0] / self.counts[0], self.size[1] / self.counts[1]
         if not math.isclose(dx, dy, rel_tol=1e-9):
             raise ValueError(f"particle spacing must be equal along x and y (got {dx:g} and {dy:g} m)")
+        if self.hydrostatic and self.pressure != 0.0:
+            raise ValueError("a hydrostatic block sets its own pressure: give hydrostatic or pressure, not both")
         return self
 
 
-class MeshFluid(_Model):
+class MeshFluid(_InitialFields):
     """Fluid particles at the cell centres of a 2D mesh file (Section 2.1); volume = cell area."""
 
     kind: Literal["mesh"] = "mesh"
     path: str = Field(min_length=1)
-    velocity: Vec2 = (0.0, 0.0)
+
+
+class FluidDisc(_InitialFields):
+    """Fluid particles on a square lattice of spacing ``spacing`` inside a disc, volume spacing².
+
+    The lattice is centred on the disc (points at centre + (i + ½, j + ½)·spacing), so the disc
+    holds about π radius²/spacing² particles and is symmetric about both axes through its centre.
+    """
+
+    kind: Literal["disc"] = "disc"
+    centre: Vec2
+    radius: PositiveFloat
+    spacing: PositiveFloat
+
+    @model_validator(mode="after")
+    def _resolved(self) -> "FluidDisc":
+        if self.radius < self.spacing:
+            raise ValueError(f"disc radius {self.radius:g} m is below its particle spacing {self.spacing:g} m")
+        if (2.0 * self.radius / self.spacing) ** 2 > MAX_LATTICE_POINTS:
+            raise ValueError(f"a disc of radius {self.radius:g} m at spacing {self.spacing:g} m covers more than "
+                             f"{MAX_LATTICE_POINTS} lattice points")
+        return self
+
+
+class FluidPolygon(_InitialFields):
+    """Fluid particles on a square lattice of spacing ``spacing`` inside a simple polygon, volume spacing².
+
+    Lattice points at (i + ½, j + ½)·spacing from the lower left corner of the bounding box; a
+    point is inside by the even–odd rule. Vertices in order (either sense), not repeated at the end.
+    """
+
+    kind: Literal["polygon"] = "polygon"
+    vertices: list[Vec2] = Field(min_length=3, max_length=1000)
+    spacing: PositiveFloat
+
+    @model_validator(mode="after")
+    def _non_degenerate(self) -> "FluidPolygon":
+        xs, ys = zip(*self.vertices)
+        area = 0.5 * abs(sum(xs[i] * ys[i - 1] - xs[i - 1] * ys[i] for i in range(len(xs))))
+        if area < self.spacing**2:
+            raise ValueError(f"polygon area {area:g} m² is below one particle's (spacing² = {self.spacing**2:g} m²)")
+        cells = ((max(xs) - min(xs)) / self.spacing + 1) * ((max(ys) - min(ys)) / self.spacing + 1)
+        if cells > MAX_LATTICE_POINTS:
+            raise ValueError(f"the polygon's bounding box covers more than {MAX_LATTICE_POINTS} lattice points")
+        return self
 
 
 class WallSegment(_Model):
@@ -77,6 +154,7 @@ class WallSegment(_Model):
     (moving plate, cavity lid). ``volume`` defaults to spacing².
     """
 
+    kind: Literal["segment"] = "segment"
     start: Vec2
     end: Vec2
     count: PositiveInt
@@ -93,21 +171,89 @@ class WallSegment(_Model):
         return self
 
 
-def _fluid_kind(value) -> str:
-    if isinstance(value, dict):
-        return value.get("kind", "block")
-    return getattr(value, "kind", "block")
+class WallCircle(_Model):
+    """Fixed virtual particles on a circle or an arc (a cylinder, a curved tank), ``count`` of them at
+    the centres of equal sub-arcs from ``start_angle`` to ``end_angle`` (radians, anticlockwise from +x).
+
+    ``velocity`` is the prescribed wall velocity; ``volume`` defaults to spacing², spacing the arc
+    length between neighbours.
+    """
+
+    kind: Literal["circle"] = "circle"
+    centre: Vec2
+    radius: PositiveFloat
+    count: PositiveInt = Field(le=10_000_000)
+    start_angle: FiniteFloat = 0.0
+    end_angle: FiniteFloat = 2.0 * math.pi
+    velocity: Vec2 = (0.0, 0.0)
+    volume: PositiveFloat | None = None
+
+    @model_validator(mode="after")
+    def _arc(self) -> "WallCircle":
+        if not 0.0 < self.end_angle - self.start_angle <= 2.0 * math.pi + 1e-12:
+            raise ValueError("the arc needs start_angle < end_angle <= start_angle + 2π")
+        return self
+
+
+class WallPolyline(_Model):
+    """Fixed virtual particles along a polyline through ``points`` (``closed``: back to the first).
+
+    Each piece of length L carries round(L/spacing) (at least one) equal sub-intervals with a
+    particle at every vertex, so corners are lined; the last point of an open line is included.
+    """
+
+    kind: Literal["polyline"] = "polyline"
+    points: list[Vec2] = Field(min_length=2, max_length=10_000)
+    spacing: PositiveFloat
+    closed: bool = False
+    velocity: Vec2 = (0.0, 0.0)
+    volume: PositiveFloat | None = None
+
+    def piece_counts(self) -> list[int]:
+        """Particles on each piece (its start vertex included, its end vertex not)."""
+        pts = self.points + (self.points[:1] if self.closed else [])
+        return [max(1, round(math.dist(a, b) / self.spacing)) for a, b in zip(pts[:-1], pts[1:])]
+
+    @property
+    def count(self) -> int:
+        return sum(self.piece_counts()) + (0 if self.closed else 1)
+
+    @model_validator(mode="after")
+    def _pieces(self) -> "WallPolyline":
+        pts = self.points + (self.points[:1] if self.closed else [])
+        if any(a == b for a, b in zip(pts[:-1], pts[1:])):
+            raise ValueError("the polyline repeats a point: a piece of zero length")
+        if self.closed and len(self.points) < 3:
+            raise ValueError("a closed polyline needs at least 3 points")
+        total = sum(math.dist(a, b) for a, b in zip(pts[:-1], pts[1:]))
+        if total / self.spacing > 10_000_000:
+            raise ValueError("the polyline would hold more than 10 000 000 particles")
+        return self
+
+
+def _kind_or(default: str):
+    def kind(value) -> str:
+        if isinstance(value, dict):
+            return value.get("kind", default)
+        return getattr(value, "kind", default)
+    return kind
 
 
 FluidPart = Annotated[
-    Annotated[FluidBlock, Tag("block")] | Annotated[MeshFluid, Tag("mesh")],
-    Discriminator(_fluid_kind),
+    Annotated[FluidBlock, Tag("block")] | Annotated[MeshFluid, Tag("mesh")] | Annotated[FluidDisc, Tag("disc")]
+    | Annotated[FluidPolygon, Tag("polygon")],
+    Discriminator(_kind_or("block")),
+]
+Wall = Annotated[
+    Annotated[WallSegment, Tag("segment")] | Annotated[WallCircle, Tag("circle")]
+    | Annotated[WallPolyline, Tag("polyline")],
+    Discriminator(_kind_or("segment")),
 ]
 
 
 class Geometry(_Model):
     fluid: list[FluidPart] = Field(min_length=1)
-    walls: list[WallSegment] = []
+    walls: list[Wall] = []
     periodic: tuple[Interval | None, Interval | None] = (None, None)
     """Per axis: ``None`` or the periodic interval ``(lo, hi)`` (Section 5.1)."""
 

@@ -24,7 +24,9 @@ from .references import (
     couette_series,
     dam_break_reference,
     dam_break_table1,
+    elliptical_drop_axes,
     poiseuille_series,
+    taylor_green_velocity,
 )
 from .solver import RunError, run
 from .spec import CaseSpec, Stabilisers
@@ -163,6 +165,64 @@ def cavity_case(method: str, resolution: int, out_dir: Path, re: float = 1.0, t_
     row = ProfileError(f"cavity Re {re:g}", method, resolution, float(result.times[-1]), max(errors.values()),
                        float("nan"), wall, int(result.metadata["particles"]), int(result.metadata["n_steps"]))
     return spec, result, row, errors
+
+
+@dataclass(frozen=True)
+class TaylorGreenError:
+    t: float
+    decay_error: float  # max|v| / max|v_exact| − 1 over the particles
+    l1_error: float  # mean |v − v_exact| / max|v_exact|
+    wall_s: float
+    particles: int
+    steps: int
+
+
+def taylor_green_errors(result: Result, spec: CaseSpec, i: int = -1) -> tuple[float, float]:
+    """(decay error, L1 error) of frame i against the exact vortex at the particles' positions.
+
+    Decay error: max|v| over the particles against max|v_exact| over the same positions
+    (the lattice need not hold the field's maximum point); L1: mean |v − v_exact| / max|v_exact|.
+    """
+    frame = result.frame(i)
+    re = 1.0 / spec.fluid.nu  # U = L = 1 in the preset
+    exact = np.linalg.norm(taylor_green_velocity(frame["position"], float(result.times[i]), re), axis=1)
+    ours = frame["velocity"]
+    err = np.linalg.norm(ours - taylor_green_velocity(frame["position"], float(result.times[i]), re), axis=1)
+    peak = float(exact.max())
+    return float(np.linalg.norm(ours, axis=1).max() / peak - 1.0), float(err.mean() / peak)
+
+
+def taylor_green_case(out_dir: Path, progress=None, **params) -> tuple[CaseSpec, Result, TaylorGreenError]:
+    """Run the taylor_green preset (``params``: re, method, resolution, t_end) and measure its last frame."""
+    spec = preset("taylor_green", **params)
+    result, wall = run_measured(spec, out_dir, progress)
+    decay, l1 = taylor_green_errors(result, spec)
+    return spec, result, TaylorGreenError(float(result.times[-1]), decay, l1, wall, int(result.metadata["particles"]),
+                                          int(result.metadata["n_steps"]))
+
+
+def elliptical_drop_errors(result: Result, i: int = -1) -> dict[str, float]:
+    """Semi-axes of frame i against the ODE (references.elliptical_drop_axes), as relative errors.
+
+    Ours: the extreme particles' coordinates scaled by their initial ones, R max y(t)/max y(0)
+    (semi-major, along y) and R max x(t)/max x(0) (semi-minor): in the analytic flow
+    every particle moves as (x0 a/R, y0 b/R), so this follows one material point on each axis.
+    """
+    t = float(result.times[i])
+    ref = elliptical_drop_axes(t) if t > 0.0 else None
+    start, now = result.frame(0)["position"], result.frame(i)["position"]
+    stretch = now.max(axis=0) / start.max(axis=0)
+    a, b = (ref.a[-1], ref.b[-1]) if ref is not None else (1.0, 1.0)
+    return {"t": t, "semi_major": float(stretch[1] / b - 1.0), "semi_minor": float(stretch[0] / a - 1.0),
+            "b_ode": float(b), "a_ode": float(a)}
+
+
+def elliptical_drop_case(out_dir: Path, progress=None, **params) -> tuple[CaseSpec, Result, dict[str, float]]:
+    """Run the elliptical_drop preset (``params``: method, resolution, t_end) and measure its last frame."""
+    spec = preset("elliptical_drop", **params)
+    result, wall = run_measured(spec, out_dir, progress)
+    return spec, result, {**elliptical_drop_errors(result), "wall_s": wall,
+                          "particles": int(result.metadata["particles"]), "steps": int(result.metadata["n_steps"])}
 
 
 DAM_BREAK_FIG9_TIMES = (1.45, 2.0)

@@ -328,3 +328,16 @@ def test_fuzzed_cases_never_5xx(srv, case, data):
     else:
         problem(r, r.status_code)
         assert n_jobs(srv) == before
+
+
+def test_a_bad_initial_field_expression_is_a_422_naming_field_and_token(srv, case):
+    body = post(srv, with_(case, "geometry.fluid.0.velocity", ["-100*x", "__import__('os').getcwd()"]), 422)
+    assert body["type"] == "/problems/validation-error"
+    assert paths(body) == ["case.geometry.fluid.0.velocity.1"], body
+    assert "unknown function: '__import__'" in body["detail"], body
+
+
+def test_an_expression_of_an_unknown_name_is_refused(srv, case):
+    body = post(srv, with_(case, "geometry.fluid.0.pressure", "1000*z"), 422)
+    assert paths(body) == ["case.geometry.fluid.0.pressure"], body
+    assert "'z'" in body["detail"], body

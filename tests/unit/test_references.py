@@ -156,3 +156,48 @@ def test_dam_break_reference_series():
     np.testing.assert_allclose(ko.t_norm, ko.t_raw_s * np.sqrt(2 * 9.81), rtol=1e-3)
     height = series["height_unattributed_jaxsph", "height"]
     assert height.value[0] == 1.0 and np.all(np.diff(height.value) < 0)
+
+
+def test_drop_ode_keeps_its_invariants_and_converges():
+    """Monaghan (1994) drop ODE: a b = R² (incompressible), A²(a² + b²) = 2A0² R² (kinetic energy, p = 0 on
+    the surface); RK4 at 200 steps agrees with 20 000 to fourth order."""
+    from fpm_core.references import elliptical_drop_axes
+
+    fine = elliptical_drop_axes(0.0076)
+    np.testing.assert_allclose(fine.a * fine.b, 1.0, rtol=1e-12)
+    np.testing.assert_allclose(fine.rate**2 * (fine.a**2 + fine.b**2), 2e4, rtol=1e-12)
+    coarse = elliptical_drop_axes(0.0076, steps=200)
+    assert abs(coarse.b[-1] - fine.b[-1]) < 1e-9
+    assert fine.b[-1] > 1.9 and fine.a[-1] < 0.53  # the drop stretches along y to b ≈ 1.94 (v = 100 y)
+
+
+def test_drop_ode_starts_as_its_taylor_series():
+    """At t → 0 (a = b, so Ȧ = 0): a = R(1 + A t + A² t²/2 + O(t³)), b = R(1 − A t + A² t²/2 + O(t³))."""
+    from fpm_core.references import elliptical_drop_axes
+
+    t, rate = 1e-4, -100.0
+    d = elliptical_drop_axes(t, steps=100)
+    assert d.a[-1] == pytest.approx(1 + rate * t + (rate * t) ** 2 / 2, abs=5 * abs(rate * t) ** 3)
+    assert d.b[-1] == pytest.approx(1 - rate * t + (rate * t) ** 2 / 2, abs=5 * abs(rate * t) ** 3)
+
+
+def test_drop_pressure_expression_is_the_analytic_field():
+    from fpm_core.expressions import evaluate
+    from fpm_core.references import elliptical_drop_pressure
+
+    x = np.array([[0.0, 0.0], [0.6, 0.8], [0.5, 0.0]])
+    np.testing.assert_allclose(evaluate(elliptical_drop_pressure(1.0), x), [5000.0, 0.0, 3750.0])
+
+
+def test_taylor_green_field_is_divergence_free_and_decays():
+    from fpm_core.references import taylor_green_decay, taylor_green_velocity
+
+    x = np.random.default_rng(1).uniform(0, 1, (50, 2))
+    eps = 1e-6
+    div = ((taylor_green_velocity(x + [eps, 0], 0.3, 100)[:, 0] - taylor_green_velocity(x - [eps, 0], 0.3, 100)[:, 0])
+           + (taylor_green_velocity(x + [0, eps], 0.3, 100)[:, 1]
+              - taylor_green_velocity(x - [0, eps], 0.3, 100)[:, 1])) / (2 * eps)
+    np.testing.assert_allclose(div, 0.0, atol=1e-7)
+    peak = np.linalg.norm(taylor_green_velocity(np.array([[0.0, 0.25]]), 2.0, 100.0), axis=1)[0]
+    assert peak == pytest.approx(np.exp(-8 * np.pi**2 * 2.0 / 100.0), rel=1e-12) == pytest.approx(
+        taylor_green_decay(2.0, 100.0))

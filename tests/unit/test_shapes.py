@@ -1,0 +1,95 @@
+"""Fluid discs and polygons on the lattice, and walls along circles and polylines (fpm_core.scene)."""
+
+import math
+
+import numpy as np
+import pytest
+from pydantic import ValidationError
+
+from fpm_core.scene import disc_particles, inside_polygon, polygon_particles, wall_particles
+from fpm_core.spec import FluidDisc, FluidPolygon, Geometry, WallCircle, WallPolyline, WallSegment
+
+
+def test_disc_is_the_lattice_inside_the_circle_and_symmetric():
+    disc = FluidDisc(centre=(0.3, -0.2), radius=1.0, spacing=0.025)
+    x, vol = disc_particles(disc)
+    r = np.hypot(x[:, 0] - 0.3, x[:, 1] + 0.2)
+    assert r.max() < 1.0
+    # area within one lattice cell per unit perimeter of πR²
+    assert len(x) * 0.025**2 == pytest.approx(math.pi, rel=2 * 0.025 / 1.0)
+    assert np.all(vol == 0.025**2)
+    # symmetric: every point has its mirror images through the centre lines
+    rel = np.round((x - [0.3, -0.2]) / 0.025, 6)
+    points = {tuple(p) for p in rel}
+    assert all((-a, b) in points and (a, -b) in points for a, b in points)
+    # on the lattice centre + (i + ½, j + ½) dx
+    np.testing.assert_allclose(rel - 0.5 - np.round(rel - 0.5), 0.0, atol=1e-6)
+
+
+def test_polygon_square_matches_a_block_and_triangle_keeps_its_half():
+    square = FluidPolygon(vertices=[(0, 0), (1, 0), (1, 1), (0, 1)], spacing=0.1)
+    x, _ = polygon_particles(square)
+    assert len(x) == 100
+    tri = FluidPolygon(vertices=[(0, 0), (1, 0), (0, 1)], spacing=0.1)
+    xt, _ = polygon_particles(tri)
+    assert np.all(xt.sum(axis=1) < 1.0)
+    assert len(xt) == 45  # cell centres (i+½, j+½)/10 with i + j + 1 < 10
+
+
+def test_inside_polygon_even_odd_with_a_concave_shape():
+    l_shape = np.array([(0, 0), (2, 0), (2, 1), (1, 1), (1, 2), (0, 2)], float)
+    pts = np.array([(0.5, 0.5), (1.5, 0.5), (0.5, 1.5), (1.5, 1.5), (3, 0.5), (-0.1, 1)])
+    assert inside_polygon(pts, l_shape).tolist() == [True, True, True, False, False, False]
+
+
+def test_circle_wall_particles_lie_on_the_circle_evenly():
+    wall = WallCircle(centre=(1.0, 2.0), radius=0.5, count=40)
+    x, vol, spacing = wall_particles(wall)
+    np.testing.assert_allclose(np.hypot(x[:, 0] - 1, x[:, 1] - 2), 0.5)
+    gaps = np.linalg.norm(np.diff(np.vstack([x, x[:1]]), axis=0), axis=1)
+    np.testing.assert_allclose(gaps, gaps[0])
+    assert spacing == pytest.approx(2 * math.pi * 0.5 / 40)
+    assert vol[0] == pytest.approx(spacing**2)
+
+
+def test_arc_stays_inside_its_angles():
+    wall = WallCircle(centre=(0, 0), radius=1.0, count=10, start_angle=math.pi, end_angle=2 * math.pi)
+    x, _, _ = wall_particles(wall)
+    assert np.all(x[:, 1] < 0)
+    with pytest.raises(ValidationError):
+        WallCircle(centre=(0, 0), radius=1.0, count=10, start_angle=1.0, end_angle=0.5)
+
+
+def test_polyline_walls_line_the_corners():
+    tank = WallPolyline(points=[(0, 1), (0, 0), (2, 0), (2, 1)], spacing=0.1)
+    x, vol, spacing = wall_particles(tank)
+    assert len(x) == tank.count == 10 + 20 + 10 + 1
+    for corner in [(0, 0), (2, 0), (0, 1), (2, 1)]:
+        assert np.min(np.linalg.norm(x - corner, axis=1)) < 1e-12
+    gaps = np.linalg.norm(np.diff(x, axis=0), axis=1)
+    np.testing.assert_allclose(gaps, 0.1)
+    closed = WallPolyline(points=[(0, 0), (1, 0), (1, 1), (0, 1)], spacing=0.25, closed=True)
+    assert wall_particles(closed)[0].shape == (16, 2)
+
+
+def test_walls_are_told_apart_by_kind_and_segments_need_none():
+    geo = Geometry.model_validate({
+        "fluid": [{"kind": "disc", "centre": [0, 0], "radius": 1, "spacing": 0.1}],
+        "walls": [{"start": [0, 0], "end": [1, 0], "count": 4},
+                  {"kind": "circle", "centre": [0, 0], "radius": 1.2, "count": 50},
+                  {"kind": "polyline", "points": [[0, 0], [1, 1]], "spacing": 0.1}],
+    })
+    assert [type(w) for w in geo.walls] == [WallSegment, WallCircle, WallPolyline]
+
+
+@pytest.mark.parametrize("make", [
+    lambda: FluidDisc(centre=(0, 0), radius=0.01, spacing=0.1),
+    lambda: FluidDisc(centre=(0, 0), radius=1e4, spacing=1e-3),
+    lambda: FluidPolygon(vertices=[(0, 0), (1, 0), (2, 0)], spacing=0.1),
+    lambda: WallPolyline(points=[(0, 0), (0, 0)], spacing=0.1),
+    lambda: WallPolyline(points=[(0, 0), (1, 0)], spacing=0.1, closed=True),
+    lambda: FluidDisc(centre=(0, 0), radius=1.0, spacing=0.1, colour="red"),
+])
+def test_degenerate_shapes_are_refused(make):
+    with pytest.raises(ValidationError):
+        make()
