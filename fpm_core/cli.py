@@ -100,7 +100,7 @@ def _cmd_presets(args) -> int:
     for name in preset_names():
         params = ", ".join(f"{k}={v!r}" for k, v in preset_parameters(name).items())
         doc = (PRESETS[name].__doc__ or "").strip().splitlines()[0]
-        print(f"{name:<12} {doc}\n{'':<12} params: {params}")
+        print(f"{name:<16} {doc}\n{'':<16} params: {params}")
     return 0
 
 

@@ -278,9 +278,8 @@ DROP_RATE = -100.0
 def elliptical_drop(method: str = "fpm", resolution: int = 40, t_end: float = 0.0076) -> CaseSpec:
     """Monaghan's (1994) elliptical drop: a free disc of radius 1 m, v = (−100x, 100y), inviscid.
 
-    ``resolution``: particles per metre of radius (40: dx = 0.025 m). Water-like ρ0 = 1000 kg/m³
-    is not needed: ρ0 = 1, Tait EOS (γ = 7) with c = 1400 m/s (as PySPH's example; M = 0.14 at
-    the end). The drop starts in the pressure the analytic flow needs,
+    ``resolution``: particles per metre of radius (40: dx = 0.025 m). ρ0 = 1 kg/m³, Tait EOS
+    (γ = 7) with c = 1400 m/s, as PySPH's example (the top speed reaches 194 m/s, M = 0.14). The drop starts in the pressure the analytic flow needs,
     p = ρ0 A²/2 (1 − r²) (references.elliptical_drop_pressure), not from p = 0 (an acoustic
     start-up). Free surface p = 0 (coverage < 0.75); h = 1.3 dx.
     """

@@ -27,22 +27,47 @@ from .bench import machine_description
 from .presets import MIN_CHANNEL_RESOLUTION
 from .references import cavity_reference
 from .solver import Progress, RunError, case_size
-from .validation import cavity_case, cavity_profiles, cavity_spec, channel_case, channel_spec
+from .validation import (
+    cavity_case,
+    cavity_profiles,
+    cavity_spec,
+    channel_case,
+    channel_spec,
+    taylor_green_case,
+    taylor_green_pointwise_errors,
+    taylor_green_spec,
+)
 
 CASES = (("poiseuille", 0.1), ("couette", 0.1), ("cavity", 1.0))
+"""The default study's cases and their Reynolds numbers."""
+OPTIONAL_CASES = (("taylor_green", 100.0),)
+"""Cases a study may ask for beyond the defaults (Taylor–Green: Lagrangian, to t = 2, exact solution)."""
 SCHEMES = {"fpm": ("fpm", 0.0), "fpm-dl": ("fpm", 1.0), "cspm": ("cspm", 0.0), "sph": ("sph", 0.0)}
 """Study method name -> (discretisation.method, discretisation.viscous_blend); "fpm-dl" is FPM
 with the direct quadratic-fit Laplacian instead of the nested viscous term."""
 METHODS = tuple(SCHEMES)
 CHANNEL_RESOLUTIONS = (10, 20, 40, 80)
 CAVITY_RESOLUTIONS = (10, 20, 40)
+VORTEX_RESOLUTIONS = (20, 40)
+MIN_VORTEX_RESOLUTION = 10
 MIN_RESOLUTION, MAX_RESOLUTION = 4, 160
 MAX_RESOLUTIONS = 16
 """At most this many resolutions per list in a :class:`StudySpec`."""
 
 RESULT_FILES = ("summary.md", "results.csv", "pareto.png")
 
-_RE = dict(CASES)
+_RE = dict(CASES + OPTIONAL_CASES)
+
+
+def resolution_field(case: str) -> str:
+    """The :class:`StudySpec` field holding a case's resolutions."""
+    return {"cavity": "cavity_resolutions", "taylor_green": "vortex_resolutions"}.get(case, "channel_resolutions")
+
+
+def _vortex_resolution(n: int) -> int:
+    if n < MIN_VORTEX_RESOLUTION:
+        raise ValueError(f"a Taylor–Green resolution must be >= {MIN_VORTEX_RESOLUTION} (particles along each side)")
+    return n
 
 
 def _channel_resolution(n: int) -> int:
@@ -63,9 +88,9 @@ class StudySpec(BaseModel):
 
     model_config = ConfigDict(extra="forbid")
 
-    cases: list[Literal["poiseuille", "couette", "cavity"]] = Field(
-        default_factory=lambda: [c for c, _ in CASES], min_length=1, max_length=len(CASES),
-        description="cases to run (Re: poiseuille 0.1, couette 0.1, cavity 1)")
+    cases: list[Literal["poiseuille", "couette", "cavity", "taylor_green"]] = Field(
+        default_factory=lambda: [c for c, _ in CASES], min_length=1, max_length=len(_RE),
+        description="cases to run (Re: poiseuille 0.1, couette 0.1, cavity 1, taylor_green 100, not run by default)")
     methods: list[Literal["fpm", "fpm-dl", "cspm", "sph"]] = Field(
         default_factory=lambda: list(METHODS), min_length=1, max_length=len(METHODS),
         description='approximation methods to compare ("fpm-dl": FPM with the direct Laplacian)')
@@ -75,8 +100,11 @@ class StudySpec(BaseModel):
     cavity_resolutions: list[Resolution] = Field(
         default_factory=lambda: list(CAVITY_RESOLUTIONS), min_length=1, max_length=MAX_RESOLUTIONS,
         description=f"particles across the cavity ({MIN_RESOLUTION}..{MAX_RESOLUTION})")
+    vortex_resolutions: list[Annotated[Resolution, AfterValidator(_vortex_resolution)]] = Field(
+        default_factory=lambda: list(VORTEX_RESOLUTIONS), min_length=1, max_length=MAX_RESOLUTIONS,
+        description=f"particles along each side ({MIN_VORTEX_RESOLUTION}..{MAX_RESOLUTION}) for taylor_green")
 
-    @field_validator("cases", "methods", "channel_resolutions", "cavity_resolutions")
+    @field_validator("cases", "methods", "channel_resolutions", "cavity_resolutions", "vortex_resolutions")
     @classmethod
     def _unique(cls, values: list) -> list:
         seen = set()
@@ -119,15 +147,24 @@ class StudySize:
     items: tuple[RunSize, ...]
 
 
-def _plan(cases, methods, channel_resolutions, cavity_resolutions) -> list[RunSize]:
+def _study_spec(case: str, re: float, method: str, n: int):
+    base, blend = SCHEMES[method]
+    if case == "cavity":
+        return cavity_spec(base, n, re=re, viscous_blend=blend)
+    if case == "taylor_green":
+        return taylor_green_spec(base, n, re=re, viscous_blend=blend)
+    return channel_spec(case, re, base, n, viscous_blend=blend)
+
+
+def _plan(cases, methods, channel_resolutions, cavity_resolutions, vortex_resolutions=VORTEX_RESOLUTIONS
+          ) -> list[RunSize]:
     out = []
+    lists = {"channel_resolutions": channel_resolutions, "cavity_resolutions": cavity_resolutions,
+             "vortex_resolutions": vortex_resolutions}
     for case, re in cases:
-        cavity = case == "cavity"
         for method in methods:
-            base, blend = SCHEMES[method]
-            for n in (cavity_resolutions if cavity else channel_resolutions):
-                spec = (cavity_spec(base, n, re=re, viscous_blend=blend) if cavity
-                        else channel_spec(case, re, base, n, viscous_blend=blend))
+            for n in lists[resolution_field(case)]:
+                spec = _study_spec(case, re, method, n)
                 size = case_size(spec)
                 out.append(RunSize(case, re, method, int(n), int(size.particles), int(size.steps),
                                    float(spec.time.t_end)))
@@ -136,7 +173,8 @@ def _plan(cases, methods, channel_resolutions, cavity_resolutions) -> list[RunSi
 
 def study_size(spec: StudySpec) -> StudySize:
     """Runs, particle-steps and the largest run of a study, counted with ``case_size`` (no solver run)."""
-    items = _plan(spec.case_list(), spec.methods, spec.channel_resolutions, spec.cavity_resolutions)
+    items = _plan(spec.case_list(), spec.methods, spec.channel_resolutions, spec.cavity_resolutions,
+                  spec.vortex_resolutions)
     return StudySize(runs=len(items), particle_steps=sum(r.particle_steps for r in items),
                      particles=max(r.particles for r in items), steps=max(r.steps for r in items),
                      items=tuple(items))
@@ -199,6 +237,12 @@ def measure(case: str, re: float, method: str, resolution: int, work: Path,
     out = work / f"{case}_{method}_{resolution}"
     base, blend = SCHEMES[method]
     try:
+        if case == "taylor_green":
+            spec, result, row = taylor_green_case(out, progress=progress, method=base, resolution=resolution,
+                                                  viscous_blend=blend)
+            err = taylor_green_pointwise_errors(result, spec)
+            return StudyRow(case, method, resolution, row.particles, row.steps, row.wall_s, float(err.max()),
+                            float(np.sqrt(np.mean(err**2))))
         if case == "cavity":
             spec, result, row, _ = cavity_case(base, resolution, out, re=re, progress=progress, viscous_blend=blend)
             return StudyRow(case, method, resolution, row.particles, row.steps, row.wall_s, row.max_error,
@@ -221,7 +265,8 @@ def observed_order(rows: list[StudyRow]) -> float:
 
 def speed_vs_error(out_dir, cases=CASES, methods=METHODS, channel_resolutions=CHANNEL_RESOLUTIONS,
                    cavity_resolutions=CAVITY_RESOLUTIONS,
-                   progress: Callable[[StudyProgress], Any] | None = None) -> Path:
+                   progress: Callable[[StudyProgress], Any] | None = None,
+                   vortex_resolutions=VORTEX_RESOLUTIONS) -> Path:
     """Run the study into ``out_dir``; returns the path of ``summary.md``.
 
     ``progress`` gets :class:`StudyProgress` objects (default: print a line per finished run).
@@ -231,7 +276,7 @@ def speed_vs_error(out_dir, cases=CASES, methods=METHODS, channel_resolutions=CH
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     progress = _print_finished if progress is None else progress
-    plan = _plan(cases, methods, channel_resolutions, cavity_resolutions)
+    plan = _plan(cases, methods, channel_resolutions, cavity_resolutions, vortex_resolutions)
     total = sum(r.particle_steps for r in plan) or 1
     start = time.perf_counter()
     done_work = 0
@@ -262,7 +307,7 @@ def speed_vs_error(out_dir, cases=CASES, methods=METHODS, channel_resolutions=CH
 def run_study(spec: StudySpec, out_dir, progress: Callable[[StudyProgress], Any] | None = None) -> Path:
     """:func:`speed_vs_error` of a :class:`StudySpec`."""
     return speed_vs_error(out_dir, spec.case_list(), spec.methods, spec.channel_resolutions,
-                          spec.cavity_resolutions, progress)
+                          spec.cavity_resolutions, progress, spec.vortex_resolutions)
 
 
 def _write_atomic(path: Path, data: bytes) -> None:

@@ -177,24 +177,42 @@ class TaylorGreenError:
     steps: int
 
 
+def _taylor_green_fields(result: Result, spec: CaseSpec, i: int) -> tuple[np.ndarray, np.ndarray]:
+    """Our velocity and the exact one at the particles of frame i (U = L = 1 in the preset, so Re = 1/ν)."""
+    frame = result.frame(i)
+    return frame["velocity"], taylor_green_velocity(frame["position"], float(result.times[i]), 1.0 / spec.fluid.nu)
+
+
+def taylor_green_pointwise_errors(result: Result, spec: CaseSpec, i: int = -1) -> np.ndarray:
+    """|v − v_exact| / max|v_exact| at each particle of frame i."""
+    ours, exact = _taylor_green_fields(result, spec, i)
+    return np.linalg.norm(ours - exact, axis=1) / np.linalg.norm(exact, axis=1).max()
+
+
 def taylor_green_errors(result: Result, spec: CaseSpec, i: int = -1) -> tuple[float, float]:
     """(decay error, L1 error) of frame i against the exact vortex at the particles' positions.
 
     Decay error: max|v| over the particles against max|v_exact| over the same positions
     (the lattice need not hold the field's maximum point); L1: mean |v − v_exact| / max|v_exact|.
     """
-    frame = result.frame(i)
-    re = 1.0 / spec.fluid.nu  # U = L = 1 in the preset
-    exact = np.linalg.norm(taylor_green_velocity(frame["position"], float(result.times[i]), re), axis=1)
-    ours = frame["velocity"]
-    err = np.linalg.norm(ours - taylor_green_velocity(frame["position"], float(result.times[i]), re), axis=1)
-    peak = float(exact.max())
-    return float(np.linalg.norm(ours, axis=1).max() / peak - 1.0), float(err.mean() / peak)
+    ours, exact = _taylor_green_fields(result, spec, i)
+    decay = np.linalg.norm(ours, axis=1).max() / np.linalg.norm(exact, axis=1).max() - 1.0
+    return float(decay), float(taylor_green_pointwise_errors(result, spec, i).mean())
+
+
+def taylor_green_spec(method: str = "fpm", resolution: int = 50, re: float = 100.0, t_end: float = 2.0,
+                      viscous_blend: float | None = None) -> CaseSpec:
+    """The taylor_green preset, optionally with another viscous blend (the study's "fpm" is the nested term)."""
+    spec = preset("taylor_green", method=method, resolution=resolution, re=re, t_end=t_end)
+    if viscous_blend is None:
+        return spec
+    return spec.model_copy(update={"discretisation": spec.discretisation.model_copy(
+        update={"viscous_blend": viscous_blend})})
 
 
 def taylor_green_case(out_dir: Path, progress=None, **params) -> tuple[CaseSpec, Result, TaylorGreenError]:
-    """Run the taylor_green preset (``params``: re, method, resolution, t_end) and measure its last frame."""
-    spec = preset("taylor_green", **params)
+    """Run :func:`taylor_green_spec` (``params``: method, resolution, re, t_end, viscous_blend); measure the last frame."""
+    spec = taylor_green_spec(**params)
     result, wall = run_measured(spec, out_dir, progress)
     decay, l1 = taylor_green_errors(result, spec)
     return spec, result, TaylorGreenError(float(result.times[-1]), decay, l1, wall, int(result.metadata["particles"]),
@@ -334,6 +352,29 @@ def _dam_break_section(out_dir: Path, methods) -> list[str]:
     return lines + [f"- {m.upper()}: {measured[m]['note']}" for m in methods if "note" in measured[m]]
 
 
+def _benchmark_section(out_dir: Path, methods) -> list[str]:
+    """Taylor–Green (Re 100, 50×50, t = 2) and the elliptical drop (dx = 0.025 m, t = 0.0076 s)."""
+    lines = ["## Taylor–Green vortex (Re 100, 50×50, Lagrangian, t = 2) and elliptical drop (dx = 0.025 m, "
+             "t = 0.0076 s)", "",
+             "Taylor–Green: decay = max|v| / max|v_exact| − 1, L1 = mean |v − v_exact| / max|v_exact| "
+             "(exact solution). Drop: semi-axes against the ODE of Monaghan (1994), integrated by RK4.", "",
+             "| case | method | error 1 | error 2 | wall s |", "|---|---|---|---|---|"]
+    for method in methods:
+        try:
+            _, _, tg = taylor_green_case(out_dir / "runs" / f"taylor_green_{method}", method=method)
+            lines.append(f"| taylor_green | {method} | decay {100 * tg.decay_error:+.3f} % | "
+                         f"L1 {100 * tg.l1_error:.3f} % | {tg.wall_s:.1f} |")
+        except RunError as err:
+            lines.append(f"| taylor_green | {method} | stopped: {err} | | |")
+        try:
+            _, _, drop = elliptical_drop_case(out_dir / "runs" / f"elliptical_drop_{method}", method=method)
+            lines.append(f"| elliptical_drop | {method} | semi-major {100 * drop['semi_major']:+.3f} % | "
+                         f"semi-minor {100 * drop['semi_minor']:+.3f} % | {drop['wall_s']:.1f} |")
+        except RunError as err:
+            lines.append(f"| elliptical_drop | {method} | stopped: {err} | | |")
+    return lines
+
+
 def write_report(out_dir: Path, resolutions=(10, 20, 40, 80), methods=("fpm", "sph")) -> Path:
     """Run the validation cases and write ``summary.md`` with PNG plots in the style of Figs. 3–7 and 9, and Table 1
     (each run's files under ``runs/``)."""
@@ -412,6 +453,7 @@ def write_report(out_dir: Path, resolutions=(10, 20, 40, 80), methods=("fpm", "s
     for method, errs in convergence.items():
         order = np.polyfit(np.log(1.0 / np.array(resolutions)), np.log(errs), 1)[0]
         lines.append(f"| {method} | " + " | ".join(f"{100 * e:.3f} %" for e in errs) + f" | {order:.2f} |")
+    lines += ["", *_benchmark_section(out_dir, methods)]
     lines += ["", *_dam_break_section(out_dir, methods)]
     lines += ["", *(f"![{p.stem}]({p.name})" for p in sorted(out_dir.glob("fig*.png")))]
     (out_dir / "summary.md").write_text("\n".join(lines) + "\n")

@@ -16,7 +16,7 @@ from typing import Any
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 import fpm_core
-from fpm_core.report import StudySpec, study_size
+from fpm_core.report import StudySpec, resolution_field, study_size
 
 from .problems import ProblemError, field_error, pydantic_errors
 from .settings import Settings
@@ -195,7 +195,7 @@ def _resolve_study(study: StudySpec, document: Any, settings: Settings) -> Resol
                                     "limit_exceeded"))
     seen: set[tuple[str, int, str]] = set()
     for item in size.items:
-        field = "cavity_resolutions" if item.case == "cavity" else "channel_resolutions"
+        field = resolution_field(item.case)
         index = getattr(study, field).index(item.resolution)
         for what, value, limit, env in (
             ("particle count", item.particles, settings.max_particles, "FPMFLOW_MAX_PARTICLES"),

@@ -89,3 +89,15 @@ def test_an_exception_from_progress_stops_the_study_and_keeps_finished_rows(tmp_
     assert [r["resolution"] for r in rows] == ["10"]
     assert not (tmp_path / "summary.md").exists()
     assert (tmp_path / "runs" / "poiseuille_fpm_12" / "results.vtkhdf").is_file()
+
+
+def test_taylor_green_is_an_optional_study_case_with_its_own_resolutions():
+    from fpm_core.report import resolution_field
+
+    default = StudySpec()
+    assert "taylor_green" not in default.cases
+    size = study_size(StudySpec(cases=["taylor_green"], methods=["fpm-dl"], vortex_resolutions=[20, 40]))
+    assert [(r.resolution, r.particles, r.t_end) for r in size.items] == [(20, 400, 2.0), (40, 1600, 2.0)]
+    assert resolution_field("taylor_green") == "vortex_resolutions"
+    with pytest.raises(ValidationError):
+        StudySpec(cases=["taylor_green"], vortex_resolutions=[5])
