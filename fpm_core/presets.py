@@ -123,9 +123,11 @@ def cavity(re: float = 1.0, method: str = "fpm", resolution: int = PAPER_RESOLUT
     spacing, and with c = 10 V_top (δ = 1 % on l) the corner particles compress by 50 % and the
     run stops (measured). At the paper's resolution this gives c = 0.063 m/s, M = 0.016.
 
-    ``viscous_blend``: default 0 (the paper's nested viscous term) up to Re 1 and 0.5 above:
-    with the nested term alone the top fluid row at Re 100 develops a growing zig-zag (the
-    operator cannot see it) and the run stops near t = 0.01 s (measured at 32² and 64²).
+    ``viscous_blend``: default 0 (the paper's nested viscous term) up to Re 1, 0.5 up to Re 100
+    and 1 (the direct Laplacian alone) above: with the nested term alone the top fluid row at
+    Re 100 develops a growing zig-zag (the operator cannot see it) and the run stops near
+    t = 0.01 s (measured at 32² and 64²); at Re 400, 32², the blend 0.5 stops within 1.6 L/U
+    and the blend 1 runs (measured to 6 L/U). Re 1000 at 32² still stops with it (1.3 L/U).
 
     ``frame="eulerian"`` (default) keeps the particles fixed and adds the convective terms:
     with moving particles the recirculation disorders them near the lid corners, and the
@@ -136,7 +138,7 @@ def cavity(re: float = 1.0, method: str = "fpm", resolution: int = PAPER_RESOLUT
     if resolution < 4:
         raise ValueError("resolution must be >= 4 (particles across the cavity)")
     if viscous_blend is None:
-        viscous_blend = 0.0 if re <= 1.0 else 0.5
+        viscous_blend = 0.0 if re <= 1.0 else 0.5 if re <= 100.0 else 1.0
     side = CHANNEL_WIDTH
     lid = re * WATER.nu / side
     dx = side / resolution
@@ -279,9 +281,10 @@ def elliptical_drop(method: str = "fpm", resolution: int = 40, t_end: float = 0.
     """Monaghan's (1994) elliptical drop: a free disc of radius 1 m, v = (−100x, 100y), inviscid.
 
     ``resolution``: particles per metre of radius (40: dx = 0.025 m). ρ0 = 1 kg/m³, Tait EOS
-    (γ = 7) with c = 1400 m/s, as PySPH's example (the top speed reaches 194 m/s, M = 0.14). The drop starts in the pressure the analytic flow needs,
-    p = ρ0 A²/2 (1 − r²) (references.elliptical_drop_pressure), not from p = 0 (an acoustic
-    start-up). Free surface p = 0 (coverage < 0.75); h = 1.3 dx.
+    (γ = 7) with c = 1400 m/s, as PySPH's example (the top speed grows from 100 to 137 m/s,
+    M ≤ 0.1). The drop starts in the pressure the analytic flow needs, p = ρ0 A²/2 (1 − r²)
+    (references.elliptical_drop_pressure), not from p = 0 (an acoustic start-up). Free
+    surface p = 0 (coverage < 0.75); h = 1.3 dx.
     """
     if resolution < 5:
         raise ValueError("resolution must be >= 5 (particles per metre of radius)")

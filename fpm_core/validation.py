@@ -25,6 +25,7 @@ from .references import (
     dam_break_reference,
     dam_break_table1,
     elliptical_drop_axes,
+    ghia_reference,
     poiseuille_series,
     taylor_green_velocity,
 )
@@ -157,11 +158,16 @@ def cavity_spec(method: str, resolution: int, re: float = 1.0, t_end: float | No
         update={"vtu": False, "fields": ["density", "pressure", "kind", "volume"]})})
 
 
+FD_REFERENCE_RE = (1.0, 100.0)
+"""Reynolds numbers of cavity_fd_reference.csv; others are compared with Ghia et al. (1982)."""
+
+
 def cavity_case(method: str, resolution: int, out_dir: Path, re: float = 1.0, t_end: float | None = None,
                 progress=None, viscous_blend: float | None = None):
+    """Run the cavity preset and measure it against the FD reference (Re 1, 100) or Ghia et al. (Re 400, 1000)."""
     spec = cavity_spec(method, resolution, re, t_end, viscous_blend)
     result, wall = run_measured(spec, out_dir, progress)
-    errors = cavity_errors(result, spec)
+    errors = cavity_errors(result, spec, reference=cavity_reference if re in FD_REFERENCE_RE else ghia_reference)
     row = ProfileError(f"cavity Re {re:g}", method, resolution, float(result.times[-1]), max(errors.values()),
                        float("nan"), wall, int(result.metadata["particles"]), int(result.metadata["n_steps"]))
     return spec, result, row, errors
