@@ -106,14 +106,25 @@ def cavity_profiles(result: Result, spec: CaseSpec, i: int = -1,
     return out
 
 
-def cavity_errors(result: Result, spec: CaseSpec, i: int = -1, reference=cavity_reference) -> dict[str, float]:
+GHIA_ODD_POINTS = {400.0: ("v_horizontal_centreline", 0.9063)}
+"""Ghia's Re 400 v(x = 0.9063) = −0.238 does not lie smoothly between its neighbours (−0.450 at
+0.8594, −0.229 at 0.9453): errors are reported with and without it (reference_data/README.md)."""
+
+
+def cavity_errors(result: Result, spec: CaseSpec, i: int = -1, reference=cavity_reference,
+                  skip: tuple[tuple[str, float], ...] = ()) -> dict[str, float]:
     """Max deviation (fraction of the lid speed) of each centreline profile from the reference
-    (the converged FD solution, or e.g. :func:`~fpm_core.references.ghia_reference`)."""
+    (the converged FD solution, or e.g. :func:`~fpm_core.references.ghia_reference`), leaving
+    out the reference points ``skip`` ((profile, coordinate) pairs, e.g. GHIA_ODD_POINTS)."""
     re = _cavity(spec)[2]
     errors = {}
     for profile, (coord, ours) in cavity_profiles(result, spec, i, reference).items():
         ref_c, ref_v = reference(re, profile)
-        errors[profile] = float(np.max(np.abs(ours - np.interp(coord, ref_c, ref_v))))
+        keep = np.ones(len(coord), dtype=bool)
+        for name, c in skip:
+            if name == profile:
+                keep &= ~np.isclose(coord, c, atol=1e-4)
+        errors[profile] = float(np.max(np.abs(ours - np.interp(coord, ref_c, ref_v))[keep]))
     return errors
 
 

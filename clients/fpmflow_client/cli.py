@@ -63,10 +63,11 @@ def build_parser() -> argparse.ArgumentParser:
     s = sub.add_parser("study", help="submit a speed-vs-error study (case x method x resolution); prints the job id",
                        description="Options left out take the service's defaults (the full study). "
                                    "--resolution sets the resolutions of the chosen channel cases "
-                                   "(poiseuille, couette) and of the cavity alike; --channel-resolution and "
-                                   "--cavity-resolution set one list.")
-    s.add_argument("--case", dest="cases", action="extend", nargs="+", choices=["poiseuille", "couette", "cavity"],
-                   metavar="CASE", help="poiseuille, couette, cavity (repeatable)")
+                                   "(poiseuille, couette), the cavity and taylor_green alike; --channel-resolution, "
+                                   "--cavity-resolution and --vortex-resolution set one list.")
+    s.add_argument("--case", dest="cases", action="extend", nargs="+",
+                   choices=["poiseuille", "couette", "cavity", "taylor_green"],
+                   metavar="CASE", help="poiseuille, couette, cavity, taylor_green (not in the default study; repeatable)")
     s.add_argument("--method", dest="methods", action="extend", nargs="+", choices=["fpm", "fpm-dl", "cspm", "sph"],
                    metavar="METHOD", help="fpm, fpm-dl, cspm, sph (repeatable)")
     s.add_argument("--resolution", dest="resolutions", action="extend", nargs="+", type=int, metavar="N",
@@ -75,6 +76,8 @@ def build_parser() -> argparse.ArgumentParser:
                    metavar="N", help="particles across the channel (poiseuille, couette; even)")
     s.add_argument("--cavity-resolution", dest="cavity_resolutions", action="extend", nargs="+", type=int,
                    metavar="N", help="particles across the cavity")
+    s.add_argument("--vortex-resolution", dest="vortex_resolutions", action="extend", nargs="+", type=int,
+                   metavar="N", help="particles along each side of the Taylor-Green square (>= 10)")
     s.add_argument("--wait", action="store_true", help="wait for the job, with a progress bar")
     s.add_argument("--download", metavar="DIR", help="after --wait, download summary.md, results.csv, pareto.png")
     s.add_argument("--idempotency-key", help="the same key and body never start a second job")
@@ -143,10 +146,14 @@ def study_body(args: argparse.Namespace) -> dict[str, Any]:
             study["channel_resolutions"] = args.resolutions
         if "cavity" in cases:
             study["cavity_resolutions"] = args.resolutions
+        if "taylor_green" in cases:
+            study["vortex_resolutions"] = args.resolutions
     if args.channel_resolutions:
         study["channel_resolutions"] = args.channel_resolutions
     if args.cavity_resolutions:
         study["cavity_resolutions"] = args.cavity_resolutions
+    if args.vortex_resolutions:
+        study["vortex_resolutions"] = args.vortex_resolutions
     return study
 
 
