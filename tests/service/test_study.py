@@ -60,7 +60,8 @@ def test_study_submit_view_and_progress(study):
     assert first["kind"] == "study" and first["state"] in ("queued", "running")
     assert first["n_steps"] == 4 and first["particles"] == 84 and first["t_end"] == 0.5 and first["frames"] == 0
     assert first["source"] == {"study": {"cases": ["poiseuille"], "methods": ["fpm", "sph"],
-                                         "channel_resolutions": [10, 12], "cavity_resolutions": [10, 20, 40]}}
+                                         "channel_resolutions": [10, 12], "cavity_resolutions": [10, 20, 40],
+                                         "vortex_resolutions": [20, 40]}}
     assert first["name"] == "study_poiseuille"
     kinds = [e for e, _ in study["events"]]
     assert kinds[-1] == "end" and study["events"][-1][1]["state"] == "succeeded"

@@ -30,6 +30,7 @@ def test_taylor_green_50_meets_the_1_percent_targets(tmp_path):
 
 @pytest.mark.slow
 def test_taylor_green_100_and_observed_order(tmp_path):
+    # measured: 100×100 decay +0.043 %, L1 0.042 % (7273 steps, 21 min on a shared core); L1 order 1.72
     _, _, coarse = taylor_green_case(tmp_path / "50", resolution=50, t_end=2.0)
     _, _, fine = taylor_green_case(tmp_path / "100", resolution=100, t_end=2.0)
     assert abs(fine.decay_error) <= 0.003, fine
