@@ -17,3 +17,14 @@ def test_small_study(tmp_path):
     assert pois[("fpm", 20)] < pois[("fpm", 10)] / 3  # second order: measured 4.5 % -> 1.1 %
     assert pois[("sph", 20)] > pois[("fpm", 20)]
     assert pois[("fpm-dl", 20)] < pois[("fpm", 20)] / 3  # the direct Laplacian: exact on the parabola
+
+
+def test_taylor_green_study_point(tmp_path):
+    # the optional case, at its coarsest (10 × 10, 728 steps): measured max |v − v_exact| 83 %, RMS 35 % of the
+    # peak with the direct Laplacian (50 × 50: L1 0.14 %, tests/validation/test_taylor_green.py)
+    summary = speed_vs_error(tmp_path, cases=(("taylor_green", 100.0),), methods=("fpm-dl",),
+                             vortex_resolutions=(10,), progress=lambda *_: None)
+    (row,) = list(csv.DictReader(open(tmp_path / "results.csv")))
+    assert row["case"] == "taylor_green" and int(row["steps"]) == 728
+    assert 0.0 < float(row["rms_error"]) < float(row["max_error"]) < 1.0
+    assert "| taylor_green | fpm-dl | 10 |" in summary.read_text()
