@@ -80,6 +80,8 @@ def polygon_particles(polygon: FluidPolygon) -> tuple[np.ndarray, np.ndarray]:
     vertices, dx = np.asarray(polygon.vertices, dtype=float), polygon.spacing
     x = _lattice(vertices.min(axis=0), vertices.max(axis=0), dx)
     x = x[inside_polygon(x, vertices)]
+    if not len(x):
+        raise ValueError(f"the polygon holds no lattice point at spacing {dx:g} m (too thin?)")
     return x, np.full(len(x), dx * dx)
 
 

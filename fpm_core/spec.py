@@ -47,8 +47,9 @@ InitialValue = Annotated[float | str, PlainValidator(_initial_value),
 """One error per bad value (a plain union would report a float error beside the expression's)."""
 InitialVelocity = tuple[InitialValue, InitialValue]
 """Initial velocity (m/s): two numbers, or expressions such as ("-100*x", "100*y")."""
-MAX_LATTICE_POINTS = 50_000_000
-"""Lattice points a disc or polygon may cover (its bounding box): refused before any array is made."""
+MAX_LATTICE_POINTS = 4_000_000
+"""Lattice points a disc or polygon may cover (its bounding box): refused before any array is made
+(counting its particles builds the lattice: 64 MB at this size, in the service's request check too)."""
 
 FIELD_NAMES = ("density", "pressure", "kind", "volume", "free_surface", "condition")
 """Optional per-particle output fields; ``position`` and ``velocity`` are always written."""

@@ -84,7 +84,7 @@ def test_walls_are_told_apart_by_kind_and_segments_need_none():
 
 @pytest.mark.parametrize("make", [
     lambda: FluidDisc(centre=(0, 0), radius=0.01, spacing=0.1),
-    lambda: FluidDisc(centre=(0, 0), radius=1e4, spacing=1e-3),
+    lambda: FluidDisc(centre=(0, 0), radius=1.0, spacing=9e-4),  # 4.9e6 lattice points: over the limit
     lambda: FluidPolygon(vertices=[(0, 0), (1, 0), (2, 0)], spacing=0.1),
     lambda: WallPolyline(points=[(0, 0), (0, 0)], spacing=0.1),
     lambda: WallPolyline(points=[(0, 0), (1, 0)], spacing=0.1, closed=True),
@@ -93,3 +93,9 @@ def test_walls_are_told_apart_by_kind_and_segments_need_none():
 def test_degenerate_shapes_are_refused(make):
     with pytest.raises(ValidationError):
         make()
+
+
+def test_a_polygon_without_lattice_points_is_refused():
+    sliver = FluidPolygon(vertices=[(0.0, 0.0), (10.0, 0.0), (10.0, 0.012)], spacing=0.1)
+    with pytest.raises(ValueError, match="no lattice point"):
+        polygon_particles(sliver)
