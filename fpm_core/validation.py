@@ -24,7 +24,10 @@ from .references import (
     couette_series,
     dam_break_reference,
     dam_break_table1,
+    elliptical_drop_axes,
+    ghia_reference,
     poiseuille_series,
+    taylor_green_velocity,
 )
 from .solver import RunError, run
 from .spec import CaseSpec, Stabilisers
@@ -103,20 +106,33 @@ def cavity_profiles(result: Result, spec: CaseSpec, i: int = -1,
     return out
 
 
-def cavity_deviations(result: Result, spec: CaseSpec, i: int = -1, reference=cavity_reference) -> dict[str, np.ndarray]:
+GHIA_ODD_POINTS = {400.0: ("v_horizontal_centreline", 0.9063)}
+"""Ghia's Re 400 v(x = 0.9063) = −0.238 does not lie smoothly between its neighbours (−0.450 at
+0.8594, −0.229 at 0.9453): errors are reported with and without it (reference_data/README.md)."""
+
+
+def cavity_deviations(result: Result, spec: CaseSpec, i: int = -1, reference=cavity_reference,
+                      skip: tuple[tuple[str, float], ...] = ()) -> dict[str, np.ndarray]:
     """|ours − reference| (fraction of the lid speed) at each inner point of each centreline
-    profile (reference: the converged FD solution, or e.g. :func:`~fpm_core.references.ghia_reference`)."""
+    profile (reference: the converged FD solution, or e.g. :func:`~fpm_core.references.ghia_reference`),
+    leaving out the reference points ``skip`` ((profile, coordinate) pairs, e.g. GHIA_ODD_POINTS)."""
     re = _cavity(spec)[2]
     out = {}
     for profile, (coord, ours) in cavity_profiles(result, spec, i, reference).items():
         ref_c, ref_v = reference(re, profile)
-        out[profile] = np.abs(ours - np.interp(coord, ref_c, ref_v))
+        keep = np.ones(len(coord), dtype=bool)
+        for name, c in skip:
+            if name == profile:
+                keep &= ~np.isclose(coord, c, atol=1e-4)
+        out[profile] = np.abs(ours - np.interp(coord, ref_c, ref_v))[keep]
     return out
 
 
-def cavity_errors(result: Result, spec: CaseSpec, i: int = -1, reference=cavity_reference) -> dict[str, float]:
+def cavity_errors(result: Result, spec: CaseSpec, i: int = -1, reference=cavity_reference,
+                  skip: tuple[tuple[str, float], ...] = ()) -> dict[str, float]:
     """Max deviation (fraction of the lid speed) of each centreline profile from the reference."""
-    return {profile: float(dev.max()) for profile, dev in cavity_deviations(result, spec, i, reference).items()}
+    return {profile: float(dev.max())
+            for profile, dev in cavity_deviations(result, spec, i, reference, skip).items()}
 
 
 def run_measured(spec: CaseSpec, out_dir: Path, progress=None) -> tuple[Result, float]:
@@ -160,18 +176,100 @@ def cavity_spec(method: str, resolution: int, re: float = 1.0, t_end: float | No
         update={"vtu": False, "fields": ["density", "pressure", "kind", "volume"]})})
 
 
+FD_REFERENCE_RE = (1.0, 100.0)
+"""Reynolds numbers of cavity_fd_reference.csv; others are compared with Ghia et al. (1982)."""
+
+
 def cavity_case(method: str, resolution: int, out_dir: Path, re: float = 1.0, t_end: float | None = None,
                 progress=None, viscous_blend: float | None = None):
-    """Run the cavity and measure its final frame: ``row`` has the max and the RMS deviation over
-    the points of both centreline profiles, ``errors`` the max of each profile."""
+    """Run the cavity preset and measure its final frame against the FD reference (Re 1, 100) or
+    Ghia et al. (Re 400, 1000): ``row`` has the max and the RMS deviation over the points of both
+    centreline profiles, ``errors`` the max of each profile."""
     spec = cavity_spec(method, resolution, re, t_end, viscous_blend)
     result, wall = run_measured(spec, out_dir, progress)
-    deviations = cavity_deviations(result, spec)
+    deviations = cavity_deviations(result, spec,
+                                   reference=cavity_reference if re in FD_REFERENCE_RE else ghia_reference)
     errors = {profile: float(dev.max()) for profile, dev in deviations.items()}
     rms = float(np.sqrt(np.mean(np.concatenate(list(deviations.values())) ** 2)))
     row = ProfileError(f"cavity Re {re:g}", method, resolution, float(result.times[-1]), max(errors.values()),
                        rms, wall, int(result.metadata["particles"]), int(result.metadata["n_steps"]))
     return spec, result, row, errors
+
+
+@dataclass(frozen=True)
+class TaylorGreenError:
+    t: float
+    decay_error: float  # max|v| / max|v_exact| − 1 over the particles
+    l1_error: float  # mean |v − v_exact| / max|v_exact|
+    wall_s: float
+    particles: int
+    steps: int
+
+
+def _taylor_green_fields(result: Result, spec: CaseSpec, i: int) -> tuple[np.ndarray, np.ndarray]:
+    """Our velocity and the exact one at the particles of frame i (U = L = 1 in the preset, so Re = 1/ν)."""
+    frame = result.frame(i)
+    return frame["velocity"], taylor_green_velocity(frame["position"], float(result.times[i]), 1.0 / spec.fluid.nu)
+
+
+def taylor_green_pointwise_errors(result: Result, spec: CaseSpec, i: int = -1) -> np.ndarray:
+    """|v − v_exact| / max|v_exact| at each particle of frame i."""
+    ours, exact = _taylor_green_fields(result, spec, i)
+    return np.linalg.norm(ours - exact, axis=1) / np.linalg.norm(exact, axis=1).max()
+
+
+def taylor_green_errors(result: Result, spec: CaseSpec, i: int = -1) -> tuple[float, float]:
+    """(decay error, L1 error) of frame i against the exact vortex at the particles' positions.
+
+    Decay error: max|v| over the particles against max|v_exact| over the same positions
+    (the lattice need not hold the field's maximum point); L1: mean |v − v_exact| / max|v_exact|.
+    """
+    ours, exact = _taylor_green_fields(result, spec, i)
+    decay = np.linalg.norm(ours, axis=1).max() / np.linalg.norm(exact, axis=1).max() - 1.0
+    return float(decay), float(taylor_green_pointwise_errors(result, spec, i).mean())
+
+
+def taylor_green_spec(method: str = "fpm", resolution: int = 50, re: float = 100.0, t_end: float = 2.0,
+                      viscous_blend: float | None = None) -> CaseSpec:
+    """The taylor_green preset, optionally with another viscous blend (the study's "fpm" is the nested term)."""
+    spec = preset("taylor_green", method=method, resolution=resolution, re=re, t_end=t_end)
+    if viscous_blend is None:
+        return spec
+    return spec.model_copy(update={"discretisation": spec.discretisation.model_copy(
+        update={"viscous_blend": viscous_blend})})
+
+
+def taylor_green_case(out_dir: Path, progress=None, **params) -> tuple[CaseSpec, Result, TaylorGreenError]:
+    """Run :func:`taylor_green_spec` (``params``: method, resolution, re, t_end, viscous_blend); measure the last frame."""
+    spec = taylor_green_spec(**params)
+    result, wall = run_measured(spec, out_dir, progress)
+    decay, l1 = taylor_green_errors(result, spec)
+    return spec, result, TaylorGreenError(float(result.times[-1]), decay, l1, wall, int(result.metadata["particles"]),
+                                          int(result.metadata["n_steps"]))
+
+
+def elliptical_drop_errors(result: Result, i: int = -1) -> dict[str, float]:
+    """Semi-axes of frame i against the ODE (references.elliptical_drop_axes), as relative errors.
+
+    Ours: the extreme particles' coordinates scaled by their initial ones, R max y(t)/max y(0)
+    (semi-major, along y) and R max x(t)/max x(0) (semi-minor): in the analytic flow
+    every particle moves as (x0 a/R, y0 b/R), so this follows one material point on each axis.
+    """
+    t = float(result.times[i])
+    ref = elliptical_drop_axes(t) if t > 0.0 else None
+    start, now = result.frame(0)["position"], result.frame(i)["position"]
+    stretch = now.max(axis=0) / start.max(axis=0)
+    a, b = (ref.a[-1], ref.b[-1]) if ref is not None else (1.0, 1.0)
+    return {"t": t, "semi_major": float(stretch[1] / b - 1.0), "semi_minor": float(stretch[0] / a - 1.0),
+            "b_ode": float(b), "a_ode": float(a)}
+
+
+def elliptical_drop_case(out_dir: Path, progress=None, **params) -> tuple[CaseSpec, Result, dict[str, float]]:
+    """Run the elliptical_drop preset (``params``: method, resolution, t_end) and measure its last frame."""
+    spec = preset("elliptical_drop", **params)
+    result, wall = run_measured(spec, out_dir, progress)
+    return spec, result, {**elliptical_drop_errors(result), "wall_s": wall,
+                          "particles": int(result.metadata["particles"]), "steps": int(result.metadata["n_steps"])}
 
 
 DAM_BREAK_FIG9_TIMES = (1.45, 2.0)
@@ -301,6 +399,31 @@ class _Runs:
         return None if self.progress is None else self.progress(self.index, self.total, label)
 
 
+def _benchmark_section(out_dir: Path, methods, runs: "_Runs") -> list[str]:
+    """Taylor–Green (Re 100, 50×50, t = 2) and the elliptical drop (dx = 0.025 m, t = 0.0076 s)."""
+    lines = ["## Taylor–Green vortex (Re 100, 50×50, Lagrangian, t = 2) and elliptical drop (dx = 0.025 m, "
+             "t = 0.0076 s)", "",
+             "Taylor–Green: decay = max|v| / max|v_exact| − 1, L1 = mean |v − v_exact| / max|v_exact| "
+             "(exact solution). Drop: semi-axes against the ODE of Monaghan (1994), integrated by RK4.", "",
+             "| case | method | error 1 | error 2 | wall s |", "|---|---|---|---|---|"]
+    for method in methods:
+        try:
+            _, _, tg = taylor_green_case(out_dir / "runs" / f"taylor_green_{method}", method=method,
+                                         progress=runs(f"taylor_green {method.upper()}"))
+            lines.append(f"| taylor_green | {method} | decay {100 * tg.decay_error:+.3f} % | "
+                         f"L1 {100 * tg.l1_error:.3f} % | {tg.wall_s:.1f} |")
+        except RunError as err:
+            lines.append(f"| taylor_green | {method} | stopped: {err} | | |")
+        try:
+            _, _, drop = elliptical_drop_case(out_dir / "runs" / f"elliptical_drop_{method}", method=method,
+                                             progress=runs(f"elliptical_drop {method.upper()}"))
+            lines.append(f"| elliptical_drop | {method} | semi-major {100 * drop['semi_major']:+.3f} % | "
+                         f"semi-minor {100 * drop['semi_minor']:+.3f} % | {drop['wall_s']:.1f} |")
+        except RunError as err:
+            lines.append(f"| elliptical_drop | {method} | stopped: {err} | | |")
+    return lines
+
+
 def write_report(out_dir: Path, resolutions=(10, 20, 40, 80), methods=("fpm", "sph"), progress=None) -> Path:
     """Run the validation cases and write ``summary.md`` with PNG plots in the style of Figs. 3–7 and 9, and Table 1
     (each run's files under ``runs/``).
@@ -316,7 +439,7 @@ def write_report(out_dir: Path, resolutions=(10, 20, 40, 80), methods=("fpm", "s
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     cavity_methods = methods + ("cspm",)
-    runs = _Runs(len(methods) * (len(CHANNEL_FIGURES) + len(resolutions) + 1) + len(cavity_methods), progress)
+    runs = _Runs(len(methods) * (len(CHANNEL_FIGURES) + len(resolutions) + 3) + len(cavity_methods), progress)
     rows: list[ProfileError] = []
     lines = ["# fpmflow validation report", "",
              "Errors: max over fluid particles, as % of the peak velocity (Poiseuille), plate speed (Couette) "
@@ -387,6 +510,7 @@ def write_report(out_dir: Path, resolutions=(10, 20, 40, 80), methods=("fpm", "s
     for method, errs in convergence.items():
         order = np.polyfit(np.log(1.0 / np.array(resolutions)), np.log(errs), 1)[0]
         lines.append(f"| {method} | " + " | ".join(f"{100 * e:.3f} %" for e in errs) + f" | {order:.2f} |")
+    lines += ["", *_benchmark_section(out_dir, methods, runs)]
     lines += ["", *_dam_break_section(out_dir, methods, runs)]
     lines += ["", *(f"![{p.stem}]({p.name})" for p in sorted(out_dir.glob("fig*.png")))]
     (out_dir / "summary.md").write_text("\n".join(lines) + "\n")

@@ -21,3 +21,14 @@ def test_small_study(tmp_path):
         if r["max_error_pct"] != "nan":
             assert f"| {float(r['max_error_pct']):.3f} | {float(r['rms_error_pct']):.3f} |" in text, r
             assert 0 < float(r["rms_error_pct"]) <= float(r["max_error_pct"]), r
+
+
+def test_taylor_green_study_point(tmp_path):
+    # the optional case, at its coarsest (10 × 10, 728 steps): measured max |v − v_exact| 83 %, RMS 35 % of the
+    # peak with the direct Laplacian (50 × 50: L1 0.14 %, tests/validation/test_taylor_green.py)
+    summary = speed_vs_error(tmp_path, cases=(("taylor_green", 100.0),), methods=("fpm-dl",),
+                             vortex_resolutions=(10,), progress=lambda *_: None)
+    (row,) = list(csv.DictReader(open(tmp_path / "results.csv")))
+    assert row["case"] == "taylor_green" and int(row["steps"]) == 728
+    assert 0.0 < float(row["rms_error_pct"]) < float(row["max_error_pct"]) < 100.0
+    assert "| taylor_green | fpm-dl | 10 |" in summary.read_text()
