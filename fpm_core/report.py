@@ -28,7 +28,6 @@ from .presets import MIN_CHANNEL_RESOLUTION
 from .solver import Progress, RunError, case_size
 from .validation import (
     cavity_case,
-    cavity_profiles,
     cavity_spec,
     channel_case,
     channel_spec,
