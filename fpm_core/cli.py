@@ -88,7 +88,7 @@ def _cmd_run(args) -> int:
 
     spec = load_case(args.case, args.set)
     try:
-        result = run(spec, args.out, progress=None if args.quiet else ProgressBar())
+        result = run(spec, args.out, progress=None if args.quiet else ProgressBar(), resume=args.resume)
     except RunError as err:
         print(f"\nrun failed: {err}\nframes written so far are in {args.out}", file=sys.stderr)
         return 2
@@ -152,6 +152,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="preset parameter (re=0.1) or spec field (time.t_end=0.1); repeatable")
     p.add_argument("--out", required=True, type=Path, help="output directory")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--resume", action="store_true",
+                   help="continue from the checkpoint in --out (same case; time.t_end may be raised)")
     p.set_defaults(func=_cmd_run)
 
     p = sub.add_parser("presets", help="list the presets and their parameters")

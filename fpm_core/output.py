@@ -29,6 +29,9 @@ the HDF5 1.8 format (``libver="v108"``): superblock v3 (libver >= v110, and SWMR
 "open for writing" flag on disk after a crash that makes every non-SWMR reader, VTK included,
 refuse the file. Flushing hands data to the OS, which survives a killed process (not a power
 cut: there is no fsync).
+
+Resuming (``ResultWriter(..., keep_frames=k)``): the file is reopened and cut back to its first
+k frames, the commit record first, so frames past a checkpoint are dropped, never duplicated.
 """
 
 from __future__ import annotations
@@ -83,7 +86,10 @@ class ResultWriter:
         fields: Sequence[str],
         vtu: bool = True,
         metadata: Mapping[str, Any] | None = None,
+        keep_frames: int | None = None,
     ) -> None:
+        """A new results file in ``out_dir``, or with ``keep_frames``, the existing one cut back to
+        its first ``keep_frames`` frames (the frames past a checkpoint), to be appended to."""
         self._dim = _checked_dim(dim)
         self._fields = _checked_fields(fields)
         _checked_json_object(spec_json)
@@ -98,20 +104,60 @@ class ResultWriter:
         self._dir.mkdir(parents=True, exist_ok=True)
         self._vtu = vtu
         self._pvd_entries: list[tuple[float, str]] = []
-        if vtu:
-            _prepare_frames_dir(self._dir / FRAMES_DIR)
-            _write_pvd(self._dir / PVD_NAME, self._pvd_entries)
-        # No HDF5 file lock, so that readers (Result, ParaView) can follow a running job, in
-        # this process or another. One output directory takes one writer at a time.
-        self._file = h5py.File(self._dir / RESULTS_NAME, "w", libver=_LIBVER, locking=False)
-        _create_layout(self._file, self._fields, self._dim, spec_json, metadata_json)
-        self._file.flush()
         self._n_frames = 0
         self._n_points = 0
         self._last_time = -math.inf
         self._diagnostic_names: tuple[str, ...] | None = None
         self._failure: BaseException | None = None
         self._appendables: dict[str, _Appendable] = {}
+        if keep_frames is not None:
+            self._reopen(keep_frames, spec_json)
+            return
+        if vtu:
+            _prepare_frames_dir(self._dir / FRAMES_DIR, keep=0)
+            _write_pvd(self._dir / PVD_NAME, self._pvd_entries)
+        # No HDF5 file lock, so that readers (Result, ParaView) can follow a running job, in
+        # this process or another. One output directory takes one writer at a time.
+        self._file = h5py.File(self._dir / RESULTS_NAME, "w", libver=_LIBVER, locking=False)
+        _create_layout(self._file, self._fields, self._dim, spec_json, metadata_json)
+        self._file.flush()
+
+    def _reopen(self, keep: int, spec_json: str) -> None:
+        """Open the existing file, drop every frame from ``keep`` on (and their VTU files), take the new spec."""
+        f = self._file = h5py.File(self._dir / RESULTS_NAME, "r+", libver=_LIBVER, locking=False)
+        committed = _committed_frames(f)
+        if committed < keep:
+            f.close()
+            raise ValueError(f"{self.path} holds {committed} complete frames, fewer than the {keep} of the checkpoint")
+        stored = tuple(json.loads(f["fpmflow"].attrs["fields"]))
+        if stored != self._fields or int(f["fpmflow"].attrs["dim"]) != self._dim:
+            f.close()
+            raise ValueError(f"{self.path} stores fields {list(stored)}, not {list(self._fields)}")
+        points = int(f["VTKHDF/NumberOfPoints"][:keep].sum())
+        # the commit record first: a crash while cutting back leaves a file with `keep` frames
+        f["VTKHDF/Steps"].attrs.modify("NSteps", np.int64(keep))
+        f.flush()
+        f.visititems(lambda path, node: _cut_back(path, node, keep, points))
+        del f["fpmflow/spec"]
+        f["fpmflow"].create_dataset("spec", data=spec_json, dtype=h5py.string_dtype())
+        earlier = json.loads(f["fpmflow"].attrs["metadata"])
+        self._metadata = {**earlier, **self._metadata, "created": earlier.get("created", self._metadata["created"])}
+        f["fpmflow"].attrs["metadata"] = _to_json(self._metadata)
+        f.flush()
+        self._n_frames, self._n_points = keep, points
+        times = f["VTKHDF/Steps/Values"][:keep]
+        self._last_time = float(times[-1]) if keep else -math.inf
+        names = tuple(f["fpmflow/diagnostics"])
+        self._diagnostic_names = names if keep else None
+        if self._vtu:
+            _prepare_frames_dir(self._dir / FRAMES_DIR, keep=keep)
+            self._pvd_entries = [(float(t), f"{FRAMES_DIR}/{k}.vtu") for k, t in enumerate(times)]
+            _write_pvd(self._dir / PVD_NAME, self._pvd_entries)
+
+    def sync(self) -> None:
+        """Make the frames written so far durable (fsync), as a checkpoint that counts them is about to be."""
+        self._file.flush()
+        os.fsync(self._file.id.get_vfd_handle())
 
     @property
     def n_frames(self) -> int:
@@ -546,12 +592,30 @@ def _package_version() -> str:
         return "unknown"
 
 
-def _prepare_frames_dir(frames: Path) -> None:
-    """Create ``frames/`` and remove VTU frames of an earlier run, as results.vtkhdf is overwritten."""
+def _prepare_frames_dir(frames: Path, keep: int) -> None:
+    """Create ``frames/`` and remove the VTU frames from ``keep`` on, as results.vtkhdf is overwritten or cut back."""
     frames.mkdir(exist_ok=True)
     for old in frames.glob("*.vtu"):
-        if old.stem.isdigit():
+        if old.stem.isdigit() and int(old.stem) >= keep:
             old.unlink()
+
+
+_POINT_ROWS = ("VTKHDF/Points", "VTKHDF/Vertices/Connectivity")
+
+
+def _cut_back(path: str, node: Any, frames: int, points: int) -> None:
+    """Shorten a growing dataset to the rows of the first ``frames`` frames (``points`` particles in all)."""
+    if not isinstance(node, h5py.Dataset) or node.maxshape[:1] != (None,):
+        return
+    full = "/" + path
+    if full.endswith("VTKHDF/Vertices/Offsets"):
+        rows = points + frames  # NumberOfCells + 1 entries per frame
+    elif full.lstrip("/") in _POINT_ROWS or full.startswith("/VTKHDF/PointData/"):
+        rows = points
+    else:
+        rows = frames
+    if node.shape[0] > rows:
+        node.resize(rows, axis=0)
 
 
 def _write_pvd(path: Path, entries: Sequence[tuple[float, str]]) -> None:

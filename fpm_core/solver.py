@@ -19,6 +19,7 @@ from . import __version__
 from .kernels import SUPPORT, kernel_id, kernel_value
 from .neighbours import Box, _build
 from .operators import DEFAULT_MAX_CONDITION, _gradient_weights_2d, _laplacian_weights, method_id
+from .checkpoint import Checkpoint, CheckpointClock, checked_for_resume, write_checkpoint
 from .output import Result, ResultWriter
 from .passes import _drift, _first_pass, _kick, _pair_pass, _predict, _state_ok, _viscous_pass
 from .physics import (
@@ -51,6 +52,9 @@ test of a few more candidates; in the dam break 0.3 instead of 0.2 makes a third
 rebuilds and steps 10 % faster (measured); on a lattice at h = 1.1 dx it adds no pairs."""
 PARALLEL_MIN_PARTICLES = 20_000
 """Below this, one thread: launching a parallel region costs more than it saves (measured)."""
+_SCRATCH = frozenset({"fields1", "grad1", "eps", "grad_eps", "_shift"})
+"""Arrays each step fills before it reads them: not part of a checkpoint."""
+_PAIR_ARRAYS = frozenset({"weight", "active", "active_end", "grad_weight", "dw_r", "laplacian_weight"})
 
 
 @dataclass(frozen=True)
@@ -180,15 +184,48 @@ class FlowSolver:
         if self._max_moved2 > self._rebuild_moved2:
             self.start, self.index = _build(x, self.search_radius, self.box.lo, self.box.length,
                                             self._listed_for_walls)
-            self.weight = np.empty(self.index.size)
-            self.active = np.empty(self.index.size, dtype=self.index.dtype)  # pairs inside the support
-            self.active_end = np.empty(self.scene.count, dtype=np.int64)
-            self.grad_weight = np.empty((self.index.size, 2))
-            self.dw_r = np.empty(self.index.size if self._pairs_need_kernel else 0)
-            self.laplacian_weight = np.empty(self.index.size if self.blend > 0.0 else 0)
+            self._allocate_pair_arrays()
             self._moved[:] = 0.0
             self._max_moved2 = 0.0
             self.rebuilds += 1
+
+    def _allocate_pair_arrays(self):
+        """The per-pair weights of the current list (filled by derivatives)."""
+        self.weight = np.empty(self.index.size)
+        self.active = np.empty(self.index.size, dtype=self.index.dtype)  # pairs inside the support
+        self.active_end = np.empty(self.scene.count, dtype=np.int64)
+        self.grad_weight = np.empty((self.index.size, 2))
+        self.dw_r = np.empty(self.index.size if self._pairs_need_kernel else 0)
+        self.laplacian_weight = np.empty(self.index.size if self.blend > 0.0 else 0)
+
+    # -- checkpoints -------------------------------------------------------------------------
+    def state(self) -> dict[str, object]:
+        """Every array and number of the solver, for a checkpoint (see fpm_core/checkpoint.py).
+
+        Taken generically, so that state a stabiliser adds is never forgotten; left out are
+        the scratch arrays each step overwrites before reading them and, with moving particles,
+        the pair weights that every derivatives call recomputes from the saved list.
+        """
+        skip = _SCRATCH if self.eulerian else _SCRATCH | _PAIR_ARRAYS
+        state = {}
+        for name, value in vars(self).items():
+            if name in skip:
+                continue
+            if value is None or isinstance(value, (np.ndarray, bool, int, float, np.generic)):
+                state[name] = value
+            elif isinstance(value, tuple) and value and all(isinstance(a, np.ndarray) for a in value):
+                state[name] = value
+        return state
+
+    def restore(self, state: dict[str, object]) -> None:
+        """Continue from ``state()`` of a solver of the same spec, scene and dt."""
+        missing = sorted(set(self.state()) - set(state))
+        if missing:
+            raise ValueError(f"the checkpoint lacks solver state {missing}: written by another fpmflow version")
+        for name, value in state.items():
+            setattr(self, name, value)
+        if not self.eulerian and hasattr(self, "index"):
+            self._allocate_pair_arrays()
 
     # -- physics -----------------------------------------------------------------------------
     def pressure(self, rho: np.ndarray) -> np.ndarray:
@@ -385,29 +422,42 @@ class FlowSolver:
             raise RunError(self.step_index, self.t, "particles left the domain (through a wall?)", out)
 
 
-def run(spec: CaseSpec, out_dir, progress: Callable[[Progress], None] | None = None) -> Result:
-    """Run a case, writing frames to ``out_dir/results.vtkhdf`` (and VTU frames); returns the Result."""
+def run(spec: CaseSpec, out_dir, progress: Callable[[Progress], None] | None = None, resume: bool = False) -> Result:
+    """Run a case, writing frames to ``out_dir/results.vtkhdf`` (and VTU frames); returns the Result.
+
+    Checkpoints go to ``out_dir/checkpoint.npz`` as ``spec.output.checkpoint`` says. With
+    ``resume``, the run continues from that checkpoint (the frames after it are dropped and
+    computed again, identically); a spec that differs from the checkpoint's other than in
+    ``time.t_end`` (which may be raised) or ``output.checkpoint`` is refused with ValueError.
+    Without a checkpoint in ``out_dir``, a resume starts at t = 0.
+    """
     wall_start = time.perf_counter()
     scene = build_scene(spec)
     threads = numba.get_num_threads()
     numba.set_num_threads(threads if scene.count >= PARALLEL_MIN_PARTICLES else 1)
     try:
-        return _run(spec, scene, Path(out_dir), progress, wall_start)
+        return _run(spec, scene, Path(out_dir), progress, wall_start, resume)
     finally:
         numba.set_num_threads(threads)
 
 
-def _run(spec, scene, out_dir, progress, wall_start) -> Result:
+def _run(spec, scene, out_dir, progress, wall_start, resume) -> Result:
     _check_periodic_length(spec, float(scene.h.max()))
     dt = resolve_time_step(spec, float(scene.h.max()))
     n_steps = _step_count(spec.time.t_end, dt)
     solver = FlowSolver(spec, scene, dt)
+    saved = checked_for_resume(out_dir, spec, dt) if resume else None
     fields = list(spec.output.fields)
     meta = {"version": __version__, "method": spec.discretisation.method, "dt": dt, "n_steps": n_steps,
             "particles": scene.count, "fluid_particles": scene.fluid_count, "sound_speed": solver.c,
             "h": float(scene.h.max()), "status": "running"}
+    if saved is not None:
+        solver.restore(saved.solver_state)
+        meta["resumed_at_step"] = saved.step
     writer = ResultWriter(out_dir, spec_json=spec.to_json(), dim=2, fields=fields, vtu=spec.output.vtu,
-                          metadata=meta)
+                          metadata=meta, keep_frames=None if saved is None else saved.frames)
+    first_step = solver.step_index
+    clock = CheckpointClock(spec.output.checkpoint, first_step)
     last_report = -math.inf
 
     def report(force=False):
@@ -418,18 +468,26 @@ def _run(spec, scene, out_dir, progress, wall_start) -> Result:
         last_report = now
         elapsed = now - wall_start
         done = solver.step_index
-        eta = elapsed / done * (n_steps - done) if done else None
+        eta = elapsed / (done - first_step) * (n_steps - done) if done > first_step else None
         progress(Progress(done, n_steps, solver.t, spec.time.t_end, elapsed, eta, writer.n_frames))
 
-    written = []
+    last_frame_step = first_step if saved is not None else None
 
     def write():
+        nonlocal last_frame_step
         writer.write_frame(solver.step_index, solver.t, solver.frame(fields), solver.diagnostics())
-        written.append(solver.step_index)
+        last_frame_step = solver.step_index
+
+    def save_checkpoint():
+        writer.sync()
+        write_checkpoint(out_dir, Checkpoint(spec.to_json(), dt, solver.step_index, solver.t, writer.n_frames,
+                                             solver.state()))
+        clock.saved(solver.step_index)
 
     try:
-        solver.derivatives(solver.x, solver.v, solver.rho)  # fills pressure etc. for frame 0
-        write()
+        if saved is None:
+            solver.derivatives(solver.x, solver.v, solver.rho)  # fills pressure etc. for frame 0
+            write()
         report(force=True)
         while solver.step_index < n_steps:
             solver.step()
@@ -439,8 +497,12 @@ def _run(spec, scene, out_dir, progress, wall_start) -> Result:
                 report(force=True)
             else:
                 report()
+            if clock.due(solver.step_index):
+                save_checkpoint()
+        if spec.output.checkpoint is not None and clock.last_step != solver.step_index:
+            save_checkpoint()  # the end: a later t_end continues from here
     except RunError as err:
-        if not written or written[-1] != solver.step_index:
+        if last_frame_step != solver.step_index:
             write()  # the offending state, as the last frame
         writer.close({"status": "failed", "error": str(err), "wall_s": time.perf_counter() - wall_start})
         raise

@@ -271,11 +271,31 @@ class TimeSpec(_Model):
     dt: PositiveFloat | Literal["auto"] = "auto"
 
 
+class CheckpointSpec(_Model):
+    """When a run saves the state it can continue from exactly (``run(..., resume=True)``).
+
+    A checkpoint is written every ``every_steps`` steps and/or every ``every_seconds`` of wall
+    time, whichever comes first, and once at the end (so a finished run can be continued to a
+    later ``t_end``). The default, every 60 s, writes none during a run shorter than a minute.
+    """
+
+    every_steps: PositiveInt | None = None
+    every_seconds: PositiveFloat | None = 60.0
+
+    @model_validator(mode="after")
+    def _some_interval(self) -> "CheckpointSpec":
+        if self.every_steps is None and self.every_seconds is None:
+            raise ValueError("output.checkpoint needs every_steps or every_seconds (or set checkpoint to null)")
+        return self
+
+
 class OutputSpec(_Model):
     every: PositiveInt = Field(100, description="steps between frames (the initial state is frame 0)")
     fields: list[Literal[FIELD_NAMES]] = ["density", "pressure", "kind"]  # type: ignore[valid-type]
     vtu: bool = True
     measures: list[Measure] = []
+    checkpoint: CheckpointSpec | None = CheckpointSpec()
+    """null: no checkpoints, and a resume starts again from t = 0."""
 
 
 class CaseSpec(_Model):
