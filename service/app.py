@@ -67,6 +67,7 @@ def job_view(job: JobRecord) -> dict[str, Any]:
         "error": job.error,
         "cancel_requested": job.cancel_requested_at is not None,
         "attempts": job.attempts,
+        "history": [{**h, "at": _iso(h["at"])} for h in job.history],
         "kind": job.kind,
         "source": job.source,
         "links": {"self": base, "events": f"{base}/events", "cancel": f"{base}/cancel",

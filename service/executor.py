@@ -29,6 +29,7 @@ from .worker import WorkerConfig, worker_main
 log = logging.getLogger("fpmflow.executor")
 
 RESTART_REASON = "interrupted by service restart"
+SHUTDOWN_REASON = "interrupted by service shutdown"
 
 
 @dataclass(frozen=True)
@@ -59,7 +60,8 @@ class Executor(abc.ABC):
 
     @abc.abstractmethod
     def shutdown(self) -> None:
-        """Stop executing; running jobs end as failed ("interrupted by service shutdown")."""
+        """Stop executing; running jobs go back to ``queued`` ("interrupted by service shutdown"),
+        to continue from their checkpoints when a service starts again."""
 
     @abc.abstractmethod
     def submit(self, job: JobRecord) -> None:
@@ -98,7 +100,7 @@ def _exit_reason(pid: int | None, code: int | None) -> str:
         how = f"was killed by {name}"
     else:
         how = f"exited with code {code}"
-    return f"worker process {pid} {how} while running the job; the frames written before are kept"
+    return f"worker process {pid} {how} while running the job"
 
 
 class LocalProcessExecutor(Executor):
@@ -120,7 +122,7 @@ class LocalProcessExecutor(Executor):
         self._boot = uuid.uuid4().hex[:8]
         self._spawned = 0
         self._workers_lock_path = settings.data_dir / "workers.lock"
-        self.interrupted_at_start: list[str] = []
+        self.interrupted_at_start: dict[str, str] = {}  # job id: queued again, or failed or cancelled
 
     # -- Executor interface --------------------------------------------------------------
     def start(self) -> None:
@@ -131,10 +133,10 @@ class LocalProcessExecutor(Executor):
         except LockBusy:
             raise RuntimeError(f"worker processes of an earlier service still hold {self._workers_lock_path}; "
                                "stop them before starting the service") from None
-        self.interrupted_at_start = self.store.interrupt_running(RESTART_REASON)
+        self.interrupted_at_start = self.store.requeue(RESTART_REASON, self.settings.max_attempts)
         if self.interrupted_at_start:
-            log.warning("marked %d job(s) left running by the last shutdown as failed (%s): %s",
-                        len(self.interrupted_at_start), RESTART_REASON, ", ".join(self.interrupted_at_start))
+            log.warning("job(s) left running by the last shutdown (%s): %s", RESTART_REASON,
+                        ", ".join(f"{j} {state}" for j, state in self.interrupted_at_start.items()))
         self._thread = threading.Thread(target=self._supervise, name="fpmflow-supervisor", daemon=True)
         self._thread.start()
         self._started.wait(timeout=60)
@@ -178,6 +180,7 @@ class LocalProcessExecutor(Executor):
             worker_id=worker_id, db_path=str(self.settings.db_path), jobs_dir=str(self.settings.jobs_dir),
             workers_lock=str(self._workers_lock_path), job_function=self.settings.job_function,
             study_function=self.settings.study_function,
+            max_attempts=self.settings.max_attempts,
             progress_interval_s=self.settings.progress_interval_s, poll_interval_s=self.settings.poll_interval_s,
             parent_pid=os.getpid(), log_level=self.settings.log_level,
             numba_threads=self._numba_threads(),
@@ -228,14 +231,14 @@ class LocalProcessExecutor(Executor):
                 continue
             w.process.join(timeout=0)
             code = w.process.exitcode
-            ended = self.store.fail_jobs_of_worker(
-                w.worker_id, _exit_reason(w.pid, code),
+            ended = self.store.requeue(
+                _exit_reason(w.pid, code), self.settings.max_attempts, worker_id=w.worker_id,
                 cancel_reason=f"cancelled; worker process {w.pid} was stopped before the job reached its next "
                               f"step batch (cancel grace {self.settings.cancel_grace_s:g} s); the frames written "
                               "before are kept",
             )
             log.error("worker %s (pid %s) died (exit code %s)%s", w.worker_id, w.pid, code,
-                      f"; ended job(s) {', '.join(ended)}" if ended else "")
+                      "".join(f"; job {j} {state}" for j, state in ended.items()))
             with self._lock:
                 del self._workers[slot]
             # A worker that dies right after starting is probably broken: back off.
@@ -275,7 +278,6 @@ class LocalProcessExecutor(Executor):
                             self.settings.shutdown_grace_s)
                 w.process.kill()
                 w.process.join(timeout=5)
-            self.store.fail_jobs_of_worker(w.worker_id, "interrupted by service shutdown; the frames written "
-                                                        "before are kept")
+            self.store.requeue(SHUTDOWN_REASON, self.settings.max_attempts, worker_id=w.worker_id)
         with self._lock:
             self._workers.clear()

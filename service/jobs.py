@@ -13,9 +13,10 @@ from typing import Any, Callable
 
 
 def run_case(spec: Any, out_dir: Path, progress: Callable[[Any], None]) -> None:
+    """The solver; a job started again (its worker was lost) continues from its checkpoint."""
     import fpm_core
 
-    fpm_core.run(spec, out_dir, progress=progress)
+    fpm_core.run(spec, out_dir, progress=progress, resume=True)
 
 
 class _StudyProgress:

@@ -17,6 +17,14 @@ class JobLinks(BaseModel):
     spec: str
 
 
+class JobTransition(BaseModel):
+    state: JobState
+    at: str
+    attempt: int = Field(description="the attempt it belongs to (0: before the first start)")
+    reason: str | None = Field(description="why: the error, the cancel, or what interrupted the attempt")
+    worker: str | None
+
+
 class JobView(BaseModel):
     id: str
     name: str
@@ -34,7 +42,9 @@ class JobView(BaseModel):
     finished_at: str | None
     error: str | None = Field(description="why the job failed or was cancelled")
     cancel_requested: bool
-    attempts: int = Field(description="times a worker started this job (0 or 1)")
+    attempts: int = Field(description="times a worker started this job (more than 1: it lost a worker or the "
+                                      "service stopped, and continued from its checkpoint)")
+    history: list[JobTransition] = Field(description="every state the job went through, oldest first")
     kind: Literal["case", "study"] = Field("case", description="a case (preset or full case) or a study job")
     source: dict[str, Any] = Field(description='{"preset": name, "params": {...}}, {"case": name} or '
                                                '{"study": StudySpec}')

@@ -50,6 +50,9 @@ class Settings(BaseSettings):
     cancel_grace_s: float = Field(30.0, gt=0, description="a cancelled job that has not stopped by then is killed")
     shutdown_grace_s: float = Field(10.0, ge=0, description="on shutdown, time running jobs get to stop")
     orphan_wait_s: float = Field(30.0, ge=0, description="on start, time to wait for workers of a dead service")
+    max_attempts: int = Field(3, ge=1, le=100,
+                              description="times a job is started: a job whose worker was lost, or that was running "
+                                          "when the service stopped, continues from its checkpoint until then")
 
     log_level: str = Field("info", pattern=r"^(critical|error|warning|info|debug|trace)$")
     access_log: bool = True

@@ -7,7 +7,11 @@ worker, a cancel never races a claim, an idempotency key is inserted once.
 States::
 
     queued ──claim──▶ running ──▶ succeeded | failed | cancelled
+       │  ◀──requeue──┘ (worker lost or service stopped: continues from its checkpoint)
        └──────cancel──────────────────────────────▶ cancelled
+
+Every change of state is appended to the job's ``history_json`` by a trigger (state, time,
+attempt, reason, worker), so no code path can forget to record one.
 """
 
 from __future__ import annotations
@@ -25,8 +29,9 @@ QUEUED, RUNNING, SUCCEEDED, FAILED, CANCELLED = "queued", "running", "succeeded"
 STATES = (QUEUED, RUNNING, SUCCEEDED, FAILED, CANCELLED)
 TERMINAL = frozenset((SUCCEEDED, FAILED, CANCELLED))
 
-SCHEMA_VERSION = 2
-"""1: the jobs table. 2: + ``kind`` ('case' | 'study'; version-1 rows become 'case')."""
+SCHEMA_VERSION = 3
+"""1: the jobs table. 2: + ``kind`` ('case' | 'study'; version-1 rows become 'case').
+3: + ``history_json`` and the triggers that fill it (older rows start with an empty history)."""
 
 KINDS = ("case", "study")
 
@@ -58,10 +63,23 @@ CREATE TABLE IF NOT EXISTS jobs (
     worker_id           TEXT,
     worker_pid          INTEGER,
     attempts            INTEGER NOT NULL DEFAULT 0,
-    kind                TEXT NOT NULL DEFAULT 'case' CHECK (kind IN {KINDS!r})
+    kind                TEXT NOT NULL DEFAULT 'case' CHECK (kind IN {KINDS!r}),
+    history_json        TEXT NOT NULL DEFAULT '[]'
 );
 CREATE INDEX IF NOT EXISTS jobs_by_state ON jobs (state, seq);
 CREATE INDEX IF NOT EXISTS jobs_by_worker ON jobs (worker_id) WHERE state = 'running';
+"""
+
+_HISTORY_ENTRY = ("json_object('state', NEW.state, 'at', NEW.updated_at, 'attempt', NEW.attempts, "
+                  "'reason', NEW.error, 'worker', NEW.worker_id)")
+_HISTORY_TRIGGERS = f"""
+CREATE TRIGGER IF NOT EXISTS jobs_history_on_insert AFTER INSERT ON jobs BEGIN
+    UPDATE jobs SET history_json = json_array({_HISTORY_ENTRY}) WHERE seq = NEW.seq;
+END;
+CREATE TRIGGER IF NOT EXISTS jobs_history_on_update AFTER UPDATE OF state ON jobs
+WHEN NEW.state IS NOT OLD.state BEGIN
+    UPDATE jobs SET history_json = json_insert(NEW.history_json, '$[#]', {_HISTORY_ENTRY}) WHERE seq = NEW.seq;
+END;
 """
 
 
@@ -94,6 +112,12 @@ class JobRecord:
     worker_pid: int | None
     attempts: int
     kind: str = "case"  # what spec_json holds: a CaseSpec ("case") or a StudySpec ("study")
+    history_json: str = "[]"
+
+    @property
+    def history(self) -> list[dict[str, Any]]:
+        """Every state the job went through: state, at (Unix time), attempt, reason, worker."""
+        return json.loads(self.history_json)
 
     @property
     def terminal(self) -> bool:
@@ -198,7 +222,10 @@ class Store:
             columns = {row["name"] for row in c.execute("PRAGMA table_info(jobs)")}
             if "kind" not in columns:  # a version-1 database: every job in it is a case
                 c.execute(f"ALTER TABLE jobs ADD COLUMN kind TEXT NOT NULL DEFAULT 'case' CHECK (kind IN {KINDS!r})")
+            if "history_json" not in columns:
+                c.execute("ALTER TABLE jobs ADD COLUMN history_json TEXT NOT NULL DEFAULT '[]'")
             c.execute(f"PRAGMA user_version={SCHEMA_VERSION}")
+        conn.executescript(_HISTORY_TRIGGERS)
 
     # -- reads ---------------------------------------------------------------------------
     def get(self, job_id: str) -> JobRecord | None:
@@ -326,7 +353,7 @@ class Store:
                 return None
             c.execute(
                 "UPDATE jobs SET state = 'running', worker_id = ?, worker_pid = ?, started_at = ?, updated_at = ?,"
-                " attempts = attempts + 1 WHERE id = ? AND state = 'queued'",
+                " attempts = attempts + 1, error = NULL WHERE id = ? AND state = 'queued'",
                 (worker_id, pid, now, now, row["id"]),
             )
             return _record(c.execute("SELECT * FROM jobs WHERE id = ?", (row["id"],)).fetchone())
@@ -364,28 +391,31 @@ class Store:
             return cur.rowcount == 1
 
     # -- supervisor ----------------------------------------------------------------------
-    def fail_jobs_of_worker(self, worker_id: str, reason: str, cancel_reason: str | None = None) -> list[str]:
-        """The worker is gone: its running job ends now (``cancelled`` if a cancel had been
-        requested, else ``failed``). Returns the ids of the jobs ended."""
+    def requeue(self, reason: str, max_attempts: int, *, worker_id: str | None = None,
+                cancel_reason: str | None = None) -> dict[str, str]:
+        """The running job(s) of ``worker_id`` (all running jobs if None: the service is starting)
+        lost their worker: back to ``queued``, to continue from their checkpoint; ``cancelled``
+        if a cancel had been requested; ``failed`` once started ``max_attempts`` times, with every
+        reason it was interrupted. Returns {job id: new state}."""
         now = time.time()
+        where, args = ("worker_id = ?", (worker_id,)) if worker_id is not None else ("1", ())
+        out = {}
         with self._write() as c:
-            rows = c.execute(
-                "UPDATE jobs SET"
-                " state = CASE WHEN cancel_requested_at IS NULL THEN 'failed' ELSE 'cancelled' END,"
-                " error = CASE WHEN cancel_requested_at IS NULL THEN ? ELSE ? END,"
-                " finished_at = ?, updated_at = ?, eta_s = NULL"
-                " WHERE state = 'running' AND worker_id = ? RETURNING id",
-                (reason, cancel_reason or reason, now, now, worker_id),
-            ).fetchall()
-        return [r[0] for r in rows]
-
-    def interrupt_running(self, reason: str) -> list[str]:
-        """On start-up: every job still marked running was cut off by the last shutdown."""
-        now = time.time()
-        with self._write() as c:
-            rows = c.execute(
-                "UPDATE jobs SET state = 'failed', error = ?, finished_at = ?, updated_at = ?, eta_s = NULL"
-                " WHERE state = 'running' RETURNING id",
-                (reason, now, now),
-            ).fetchall()
-        return [r[0] for r in rows]
+            for job in map(_record, c.execute(f"SELECT * FROM jobs WHERE state = 'running' AND {where}", args)):
+                if job.cancel_requested_at is not None:
+                    state, error = CANCELLED, cancel_reason or reason
+                elif job.attempts >= max_attempts:
+                    earlier = [h["reason"] for h in job.history if h["state"] == QUEUED and h["reason"]]
+                    state = FAILED
+                    error = (f"gave up after {job.attempts} attempt{'s' if job.attempts != 1 else ''} "
+                             f"(max_attempts {max_attempts}): " + "; ".join([*earlier, reason]))
+                else:
+                    state, error = QUEUED, reason
+                terminal = state in TERMINAL
+                c.execute(
+                    "UPDATE jobs SET state = ?, error = ?, finished_at = ?, updated_at = ?, eta_s = NULL,"
+                    " worker_id = CASE WHEN ? THEN worker_id END, worker_pid = CASE WHEN ? THEN worker_pid END"
+                    " WHERE id = ?",
+                    (state, error, now if terminal else None, now, terminal, terminal, job.id))
+                out[job.id] = state
+        return out

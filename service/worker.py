@@ -3,7 +3,8 @@
 Runs in a *spawned* process (never in the web process). Progress goes to the store, at
 most every ``progress_interval_s``; the answer to each progress write says whether a cancel
 was requested, and then the progress callback raises :class:`JobCancelled`, which stops the
-solver at its current step batch (every frame written so far stays on disk).
+solver at its current step batch (every frame written so far stays on disk). A run stopped
+by the service's shutdown goes back to ``queued`` and continues from its checkpoint later.
 """
 
 from __future__ import annotations
@@ -23,7 +24,7 @@ from pathlib import Path
 from typing import Any, Callable
 
 from .locks import FileLock
-from .store import CANCELLED, FAILED, SUCCEEDED, JobRecord, Store
+from .store import CANCELLED, FAILED, QUEUED, SUCCEEDED, JobRecord, Store
 
 log = logging.getLogger("fpmflow.worker")
 
@@ -43,6 +44,7 @@ class WorkerConfig:
     log_level: str = "info"
     numba_threads: int | None = None
     study_function: str = "service.jobs:run_study"
+    max_attempts: int = 3
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -122,9 +124,9 @@ class Reporter:
     def __call__(self, p: Any) -> None:
         self.last = p
         if self.stop_event.is_set() or _TERMINATE.is_set():
-            self._stop(JobInterrupted, FAILED, f"interrupted by service shutdown {self._where()}")
+            self._stop(JobInterrupted, QUEUED, f"interrupted by service shutdown {self._where()}")
         if os.getppid() != self.cfg.parent_pid:
-            self._stop(JobInterrupted, FAILED, f"interrupted: the service process died {self._where()}")
+            self._stop(JobInterrupted, QUEUED, f"interrupted: the service process died {self._where()}")
         now = time.monotonic()
         if now - self.last_write < self.cfg.progress_interval_s:
             return
@@ -186,7 +188,11 @@ def run_one(store: Store, job: JobRecord, cfg: WorkerConfig, functions: dict[str
         log.warning("job %s failed: %s\n%s", job.id, error, traceback.format_exc())
     if reporter.stopped is not None:  # wins even if the job function re-wrapped our exception
         state, error = reporter.stopped
-    if not reporter.lost:
+    if reporter.lost:
+        pass
+    elif state == QUEUED:  # stopped with the service: the next one continues from the checkpoint
+        state = store.requeue(error, cfg.max_attempts, worker_id=cfg.worker_id).get(job.id, state)
+    else:
         store.finish(job.id, cfg.worker_id, state, error, frames=reporter.frames())
     log.info("job %s: %s%s", job.id, state, f" ({error})" if error else "")
     return state

@@ -43,6 +43,7 @@ class Job:
     error: str | None = None
     cancel_requested: bool = False
     attempts: int = 0
+    history: list[dict[str, Any]] = field(default_factory=list)
     kind: str = "case"
     source: dict[str, Any] = field(default_factory=dict)
     links: dict[str, str] = field(default_factory=dict)

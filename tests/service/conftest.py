@@ -28,6 +28,42 @@ TINY = {"preset": "poiseuille", "params": {"resolution": 10, "t_end": 0.002}}
 LONG = {"preset": "poiseuille", "params": {"resolution": 20, "t_end": 10.0}}
 """220 particles, 100 000 steps, a frame every 100: runs for a minute or more, writing frames all along."""
 
+def resumable(t_end: float = 1.0, checkpoint_steps: int = 1000) -> dict:
+    """LONG's channel to ``t_end`` (1 s: 10 000 steps, 101 frames, a few seconds of work) as a full
+    case, with a checkpoint every ``checkpoint_steps`` steps."""
+    import fpm_core
+    from fpm_core.spec import CheckpointSpec
+
+    spec = fpm_core.preset("poiseuille", resolution=20, t_end=t_end)
+    output = spec.output.model_copy(update={"checkpoint": CheckpointSpec(every_steps=checkpoint_steps,
+                                                                         every_seconds=None)})
+    return {"case": spec.model_copy(update={"output": output}).model_dump(mode="json")}
+
+
+def assert_same_results(server: "Server", job_id: str, reference_id: str, tmp_path: Path) -> int:
+    """Every frame of two jobs' results.vtkhdf is bitwise the same; returns the frame count."""
+    import numpy as np
+
+    import fpm_core
+
+    results = []
+    for jid in (job_id, reference_id):
+        r = server.client.get(f"/v1/jobs/{jid}/results/results.vtkhdf")
+        assert r.status_code == 200, r.text
+        (tmp_path / jid).mkdir(exist_ok=True)
+        (tmp_path / jid / "results.vtkhdf").write_bytes(r.content)
+        results.append(fpm_core.Result.open(tmp_path / jid))
+    got, ref = results
+    assert got.n_frames == ref.n_frames
+    np.testing.assert_array_equal(got.steps, ref.steps)
+    np.testing.assert_array_equal(got.times, ref.times)
+    for k in range(ref.n_frames):
+        a, b = got.frame(k), ref.frame(k)
+        for name in b:
+            assert np.array_equal(a[name], b[name]), f"frame {k}: {name} differs"
+    return ref.n_frames
+
+
 HANG_CASE_NAME = "hang"
 """A case of this name makes tests.service.fake_jobs.dispatch stop calling progress."""
 

@@ -2,8 +2,9 @@
 
 * Every job record and result file survives a restart (graceful or a crash).
 * Queued jobs run after the restart, once.
-* A job that was running is *not* resumed: it ends ``failed`` with "interrupted by service
-  shutdown" (graceful stop) or "interrupted by service restart" (crash), keeping its frames.
+* A job that was running goes back to ``queued`` ("interrupted by service shutdown" on a graceful
+  stop, "interrupted by service restart" after a crash) and continues from its checkpoint after
+  the restart: it ends with the frames of an uninterrupted run, in two attempts.
 """
 
 from __future__ import annotations
@@ -12,7 +13,7 @@ import hashlib
 import os
 import signal
 
-from .conftest import LONG, TINY, Server, wait_for
+from .conftest import TINY, Server, assert_same_results, resumable, wait_for
 
 FAKE = {"FPMFLOW_JOB_FUNCTION": "tests.service.fake_jobs:dispatch"}
 
@@ -28,15 +29,25 @@ def runs(server: Server) -> list[str]:
     return log.read_text().split() if log.exists() else []
 
 
-def test_graceful_restart_keeps_everything_and_runs_the_queue(make_server):
+def assert_resumed(srv: Server, job_id: str, reason: str, tmp_path) -> None:
+    """Two attempts, the first ended by ``reason``, the frames those of an uninterrupted run."""
+    done = srv.wait_state(job_id, "succeeded", timeout=120)
+    assert done["attempts"] == 2, done
+    interrupted = [h for h in done["history"] if h["state"] == "queued" and h["attempt"] == 1]
+    assert len(interrupted) == 1 and interrupted[0]["reason"].startswith(reason), done["history"]
+    reference = srv.wait_state(srv.submit(resumable())["id"], "succeeded", timeout=120)
+    assert assert_same_results(srv, job_id, reference["id"], tmp_path) == 101
+
+
+def test_graceful_restart_keeps_everything_and_resumes_the_running_job(make_server, tmp_path):
     srv = make_server(workers=1, env=FAKE)
     done = srv.wait_state(srv.submit(TINY)["id"], "succeeded")
     h5 = sha(srv, f"/v1/jobs/{done['id']}/results/results.vtkhdf")
     f1 = sha(srv, f"/v1/jobs/{done['id']}/results/frames/1.vtu")
 
-    running = srv.submit(LONG)
+    running = srv.submit(resumable())
     srv.wait_state(running["id"], "running")
-    srv.wait_frames(running["id"], 2)
+    srv.wait_frames(running["id"], 15)  # past the checkpoint at step 1000
     queued = [srv.submit(TINY)["id"] for _ in range(3)]  # the only worker is busy
     cancelled = srv.submit(TINY)["id"]
     r = srv.client.post(f"/v1/jobs/{cancelled}/cancel")
@@ -46,26 +57,22 @@ def test_graceful_restart_keeps_everything_and_runs_the_queue(make_server):
     srv.stop()  # SIGTERM: the running job is interrupted at its next step batch
     srv.start()
 
-    j = srv.job(running["id"])
-    assert j["state"] == "failed" and j["error"].startswith("interrupted by service shutdown"), j
-    assert srv.client.get(f"/v1/jobs/{running['id']}/results").json()["frames"] >= 2
+    assert_resumed(srv, running["id"], "interrupted by service shutdown", tmp_path)
     for jid in queued:
         assert srv.wait_state(jid, "succeeded")["attempts"] == 1
     assert srv.job(cancelled)["state"] == "cancelled" and srv.job(cancelled)["attempts"] == 0
     assert sha(srv, f"/v1/jobs/{done['id']}/results/results.vtkhdf") == h5
     assert sha(srv, f"/v1/jobs/{done['id']}/results/frames/1.vtu") == f1
     log = runs(srv)
-    assert all(log.count(jid) == 1 for jid in [done["id"], running["id"], *queued]) and cancelled not in log
-    ids = {x["id"] for x in srv.client.get("/v1/jobs?limit=100").json()["items"]}
-    assert ids == {done["id"], running["id"], cancelled, *queued}
+    assert log.count(running["id"]) == 2 and cancelled not in log
+    assert all(log.count(jid) == 1 for jid in [done["id"], *queued])
 
 
-def test_crash_of_the_web_process_marks_running_jobs_interrupted(make_server):
+def test_crash_of_the_web_process_resumes_the_running_job_after_restart(make_server, tmp_path):
     srv = make_server(workers=1, env=FAKE)
-    done = srv.wait_state(srv.submit(TINY)["id"], "succeeded")
-    running = srv.submit(LONG)
+    running = srv.submit(resumable())
     srv.wait_state(running["id"], "running")
-    srv.wait_frames(running["id"], 2)
+    srv.wait_frames(running["id"], 15)
     queued = srv.submit(TINY)["id"]
     worker_pid = srv.client.get("/healthz").json()["workers"]["workers"][0]["pid"]
 
@@ -83,15 +90,10 @@ def test_crash_of_the_web_process_marks_running_jobs_interrupted(make_server):
     wait_for(lambda: gone(worker_pid), 10, what="the orphaned worker to die")
     srv.start()
 
-    j = srv.job(running["id"])
-    assert j["state"] == "failed" and j["error"] == "interrupted by service restart", j
-    assert srv.client.get(f"/v1/jobs/{running['id']}/results").json()["frames"] >= 2
-    assert srv.client.get(f"/v1/jobs/{running['id']}/results/frames/0.vtu").status_code == 200
+    assert_resumed(srv, running["id"], "interrupted by service restart", tmp_path)
     assert srv.wait_state(queued, "succeeded")["attempts"] == 1
-    assert srv.job(done["id"])["state"] == "succeeded"
-    assert srv.client.get(f"/v1/jobs/{done['id']}/results/results.vtkhdf").status_code == 200
     log = runs(srv)
-    assert log.count(running["id"]) == 1 and log.count(queued) == 1
+    assert log.count(running["id"]) == 2 and log.count(queued) == 1
 
 
 def test_a_second_service_on_the_same_data_dir_is_refused(make_server):
