@@ -138,7 +138,8 @@ def _cmd_bench(args) -> int:
 def _cmd_serve(args) -> int:
     from service import serve  # the one place fpm_core reaches the service: starting it
 
-    serve(host=args.host, port=args.port, data_dir=args.data_dir, workers=args.workers)
+    serve(host=args.host, port=args.port, data_dir=args.data_dir, workers=args.workers, executor=args.executor,
+          scheduler=args.scheduler)
     return 0
 
 
@@ -187,6 +188,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--port", type=int, default=None)
     p.add_argument("--data-dir", type=Path, default=None)
     p.add_argument("--workers", type=int, default=None)
+    p.add_argument("--executor", choices=["local", "dask"], default=None,
+                   help="local worker processes (default) or a Dask cluster (needs the 'dask' extra)")
+    p.add_argument("--scheduler", default=None, metavar="tcp://HOST:PORT", help="the Dask scheduler (--executor dask)")
     p.set_defaults(func=_cmd_serve)
     return ap
 

@@ -252,8 +252,13 @@ def speed_vs_error(out_dir, cases=CASES, methods=METHODS, channel_resolutions=CH
         done_work += item.particle_steps
         _write_csv(rows, out_dir / "results.csv")
         emit(item, row=row)
-    if not rows:
-        _write_csv(rows, out_dir / "results.csv")
+    return write_study_report(out_dir, rows, cases, methods)
+
+
+def write_study_report(out_dir, rows: list[StudyRow], cases, methods) -> Path:
+    """``results.csv``, ``pareto.png`` and ``summary.md`` of finished study rows; returns the summary's path."""
+    out_dir = Path(out_dir)
+    _write_csv(rows, out_dir / "results.csv")
     _plot(rows, cases, methods, out_dir / "pareto.png")
     _write_atomic(out_dir / "summary.md", _markdown(rows, cases, methods).encode())
     return out_dir / "summary.md"

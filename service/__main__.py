@@ -1,4 +1,4 @@
-"""``python -m service [--host H] [--port P] [--data-dir DIR] [--workers N]``."""
+"""``python -m service [--host H] [--port P] [--data-dir DIR] [--workers N] [--executor dask --scheduler ADDR]``."""
 
 from __future__ import annotations
 
@@ -12,10 +12,13 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--data-dir", help="job store and results (FPMFLOW_DATA_DIR, default ./fpmflow-data)")
     p.add_argument("--workers", type=int, help="solver worker processes (FPMFLOW_WORKERS)")
     p.add_argument("--log-level", choices=["critical", "error", "warning", "info", "debug", "trace"])
+    p.add_argument("--executor", choices=["local", "dask"], help="FPMFLOW_EXECUTOR, default local")
+    p.add_argument("--scheduler", help="Dask scheduler address for --executor dask (FPMFLOW_SCHEDULER)")
     a = p.parse_args(argv)
     from . import serve
 
-    serve(host=a.host, port=a.port, data_dir=a.data_dir, workers=a.workers, log_level=a.log_level)
+    serve(host=a.host, port=a.port, data_dir=a.data_dir, workers=a.workers, log_level=a.log_level,
+          executor=a.executor, scheduler=a.scheduler)
 
 
 if __name__ == "__main__":

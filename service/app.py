@@ -25,7 +25,7 @@ from starlette.exceptions import HTTPException as StarletteHTTPException
 from starlette.responses import FileResponse, JSONResponse, Response, StreamingResponse
 
 from . import __version__, artifacts
-from .executor import Executor, LocalProcessExecutor
+from .executor import Executor, executor_class
 from .locks import FileLock, LockBusy
 from .middleware import BodyLimit
 from .models import ArtifactList, HealthView, JobPage, JobView, Problem
@@ -83,7 +83,7 @@ def create_app(settings: Settings | None = None,
                executor_factory: Callable[[Settings, Store], Executor] | None = None) -> FastAPI:
     settings = settings or load_settings()
     store = Store(settings.db_path)
-    executor_factory = executor_factory or LocalProcessExecutor
+    executor_factory = executor_factory or executor_class(settings)
     state: dict[str, Any] = {}
 
     @asynccontextmanager

@@ -79,6 +79,15 @@ class Executor(abc.ABC):
         return {}
 
 
+def executor_class(settings: Settings) -> type[Executor]:
+    """The engine ``settings.executor`` names (Dask only imported when chosen)."""
+    if settings.executor == "dask":
+        from .dask_executor import DaskExecutor
+
+        return DaskExecutor
+    return LocalProcessExecutor
+
+
 @dataclass
 class _Worker:
     slot: int

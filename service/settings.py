@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
+from typing import Literal
 
 from pydantic import Field, field_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
@@ -37,6 +38,10 @@ class Settings(BaseSettings):
                                           description="sum over a study's runs of particles x time steps")
 
     # Execution.
+    executor: Literal["local", "dask"] = Field(
+        "local", description="'local': worker processes of this service; 'dask': tasks on a Dask cluster")
+    scheduler: str | None = Field(None, description="the Dask scheduler's address (executor 'dask'), "
+                                                    "e.g. tcp://10.0.0.5:8786")
     job_function: str = Field("service.jobs:run_case",
                               description="'module:function' a worker calls as f(spec, out_dir, progress)")
     study_function: str = Field("service.jobs:run_study",

@@ -392,11 +392,12 @@ class Store:
 
     # -- supervisor ----------------------------------------------------------------------
     def requeue(self, reason: str, max_attempts: int, *, worker_id: str | None = None,
-                cancel_reason: str | None = None) -> dict[str, str]:
+                cancel_reason: str | None = None, resume_as: str | None = None) -> dict[str, str]:
         """The running job(s) of ``worker_id`` (all running jobs if None: the service is starting)
         lost their worker: back to ``queued``, to continue from their checkpoint; ``cancelled``
         if a cancel had been requested; ``failed`` once started ``max_attempts`` times, with every
-        reason it was interrupted. Returns {job id: new state}."""
+        reason it was interrupted. ``resume_as``: a requeued job is at once claimed again for that
+        worker (an engine that restarted the job itself). Returns {job id: new state}."""
         now = time.time()
         where, args = ("worker_id = ?", (worker_id,)) if worker_id is not None else ("1", ())
         out = {}
@@ -417,5 +418,9 @@ class Store:
                     " worker_id = CASE WHEN ? THEN worker_id END, worker_pid = CASE WHEN ? THEN worker_pid END"
                     " WHERE id = ?",
                     (state, error, now if terminal else None, now, terminal, terminal, job.id))
+                if state == QUEUED and resume_as is not None:
+                    c.execute("UPDATE jobs SET state = 'running', worker_id = ?, started_at = ?, updated_at = ?,"
+                              " attempts = attempts + 1, error = NULL WHERE id = ?", (resume_as, now, now, job.id))
+                    state = RUNNING
                 out[job.id] = state
         return out
