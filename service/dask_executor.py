@@ -151,8 +151,6 @@ class DaskExecutor(Executor):
     """Jobs as tasks of a Dask cluster (``settings.scheduler``); see the module docstring."""
 
     def __init__(self, settings: Settings, store: Store):
-        if not settings.scheduler:
-            raise ValueError("the dask executor needs a scheduler address (--scheduler or FPMFLOW_SCHEDULER)")
         self.settings, self.store = settings, store
         self._inbox: queue.Queue = queue.Queue()
         self._flights: dict[str, _Flight] = {}

@@ -8,7 +8,7 @@ import os
 from pathlib import Path
 from typing import Literal
 
-from pydantic import Field, field_validator
+from pydantic import Field, field_validator, model_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 
@@ -61,6 +61,12 @@ class Settings(BaseSettings):
 
     log_level: str = Field("info", pattern=r"^(critical|error|warning|info|debug|trace)$")
     access_log: bool = True
+
+    @model_validator(mode="after")
+    def _scheduler_for_dask(self) -> "Settings":
+        if self.executor == "dask" and not self.scheduler:
+            raise ValueError("executor 'dask' needs the scheduler's address (--scheduler or FPMFLOW_SCHEDULER)")
+        return self
 
     @field_validator("data_dir")
     @classmethod

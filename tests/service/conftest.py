@@ -28,8 +28,8 @@ TINY = {"preset": "poiseuille", "params": {"resolution": 10, "t_end": 0.002}}
 LONG = {"preset": "poiseuille", "params": {"resolution": 20, "t_end": 10.0}}
 """220 particles, 100 000 steps, a frame every 100: runs for a minute or more, writing frames all along."""
 
-def resumable(t_end: float = 1.0, checkpoint_steps: int = 1000) -> dict:
-    """LONG's channel to ``t_end`` (1 s: 10 000 steps, 101 frames, a few seconds of work) as a full
+def resumable(t_end: float = 0.5, checkpoint_steps: int = 500) -> dict:
+    """LONG's channel to ``t_end`` (0.5 s: 5000 steps, 51 frames, a few seconds of work) as a full
     case, with a checkpoint every ``checkpoint_steps`` steps."""
     import fpm_core
     from fpm_core.spec import CheckpointSpec

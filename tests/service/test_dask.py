@@ -72,7 +72,7 @@ def test_jobs_run_on_the_dask_workers_with_progress_in_the_store(dask_server):
     health = dask_server.client.get("/healthz").json()["workers"]
     assert health["executor"] == "dask" and health["alive"] == 2
     assert all(w["sees_data_dir"] for w in health["workers"]) and len(health["workers"]) == 2
-    job = dask_server.submit(resumable(t_end=0.5))
+    job = dask_server.submit(resumable())
     seen = wait_for(lambda: (j := dask_server.job(job["id"]))["state"] == "running" and j["frames"] >= 3 and j, 60,
                     what="progress of the running job in the store")
     assert 0 < seen["step"] < 5000 and seen["n_steps"] == 5000 and seen["eta_s"] is not None
@@ -110,9 +110,41 @@ def test_cancel_stops_a_running_task_within_seconds(dask_server):
     assert dask_server.wait_state(dask_server.submit(TINY)["id"], "succeeded", timeout=60)["attempts"] == 1
 
 
+def test_workers_that_see_another_data_dir_are_reported_and_get_no_job(dask_cluster, tmp_path):
+    """The check file holds another token, as a data dir of the same path on an unshared disk would."""
+    from service.dask_executor import CHECK_FILE, DaskExecutor
+    from service.settings import load_settings
+    from service.store import Store
+
+    store = Store(tmp_path / "jobs.sqlite")
+    store.init()
+    executor = DaskExecutor(load_settings(data_dir=tmp_path, executor="dask", scheduler=dask_cluster), store)
+    original = Path.write_text
+
+    def foreign(path, text, *args, **kw):
+        return original(path, "a token of another filesystem" if path.name == CHECK_FILE else text, *args, **kw)
+
+    Path.write_text = foreign
+    try:
+        executor.start()
+    finally:
+        Path.write_text = original
+    try:
+        health = executor.health()
+        assert health["alive"] == 0 and len(health["workers"]) == 2
+        assert not any(w["sees_data_dir"] for w in health["workers"])
+        job, _ = store.create(job_id="d" * 32, name="x", source={}, spec_json="{}", particles=1, n_steps=1,
+                              planned_frames=1, t_end=1.0)
+        executor.submit(job)
+        time.sleep(2.0)
+        assert store.get(job.id).state == "queued"  # no usable worker: nothing claimed
+    finally:
+        executor.shutdown()
+
+
 def test_a_killed_dask_worker_means_the_job_resumes_on_the_other(dask_server, tmp_path):
     job = dask_server.submit(resumable())
-    dask_server.wait_frames(job["id"], 15)  # past the checkpoint at step 1000
+    dask_server.wait_frames(job["id"], 8)  # past the checkpoint at step 500
     worker = wait_for(lambda: next((w for w in dask_server.client.get("/healthz").json()["workers"]["workers"]
                                     if w["job"] == job["id"]), None), 30, what="the job's worker")
     os.kill(worker["pid"], signal.SIGKILL)
@@ -121,4 +153,4 @@ def test_a_killed_dask_worker_means_the_job_resumes_on_the_other(dask_server, tm
     lost = [h for h in done["history"] if h["state"] == "queued" and h["attempt"] == 1]
     assert len(lost) == 1 and lost[0]["reason"] == f"Dask worker {worker['address']} was lost while running the job"
     reference = dask_server.wait_state(dask_server.submit(resumable())["id"], "succeeded", timeout=120)
-    assert assert_same_results(dask_server, job["id"], reference["id"], tmp_path) == 101
+    assert assert_same_results(dask_server, job["id"], reference["id"], tmp_path) == 51

@@ -36,7 +36,7 @@ def assert_resumed(srv: Server, job_id: str, reason: str, tmp_path) -> None:
     interrupted = [h for h in done["history"] if h["state"] == "queued" and h["attempt"] == 1]
     assert len(interrupted) == 1 and interrupted[0]["reason"].startswith(reason), done["history"]
     reference = srv.wait_state(srv.submit(resumable())["id"], "succeeded", timeout=120)
-    assert assert_same_results(srv, job_id, reference["id"], tmp_path) == 101
+    assert assert_same_results(srv, job_id, reference["id"], tmp_path) == 51
 
 
 def test_graceful_restart_keeps_everything_and_resumes_the_running_job(make_server, tmp_path):
@@ -47,7 +47,7 @@ def test_graceful_restart_keeps_everything_and_resumes_the_running_job(make_serv
 
     running = srv.submit(resumable())
     srv.wait_state(running["id"], "running")
-    srv.wait_frames(running["id"], 15)  # past the checkpoint at step 1000
+    srv.wait_frames(running["id"], 8)  # past the checkpoint at step 500
     queued = [srv.submit(TINY)["id"] for _ in range(3)]  # the only worker is busy
     cancelled = srv.submit(TINY)["id"]
     r = srv.client.post(f"/v1/jobs/{cancelled}/cancel")
@@ -72,7 +72,7 @@ def test_crash_of_the_web_process_resumes_the_running_job_after_restart(make_ser
     srv = make_server(workers=1, env=FAKE)
     running = srv.submit(resumable())
     srv.wait_state(running["id"], "running")
-    srv.wait_frames(running["id"], 15)
+    srv.wait_frames(running["id"], 8)
     queued = srv.submit(TINY)["id"]
     worker_pid = srv.client.get("/healthz").json()["workers"]["workers"][0]["pid"]
 

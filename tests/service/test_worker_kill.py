@@ -29,7 +29,7 @@ def test_sigkill_of_a_worker_mid_job_resumes_from_the_checkpoint(make_server, tm
     bystander = srv.submit(LONG)
     srv.wait_state(victim["id"], "running")
     srv.wait_state(bystander["id"], "running")
-    srv.wait_frames(victim["id"], 15)  # past the checkpoint at step 1000 (frame 10)
+    srv.wait_frames(victim["id"], 8)  # past the checkpoint at step 500 (frame 5)
     w = worker_of(c, victim["id"])
 
     os.kill(w["pid"], signal.SIGKILL)
@@ -55,10 +55,10 @@ def test_sigkill_of_a_worker_mid_job_resumes_from_the_checkpoint(make_server, tm
     assert done["history"][1]["worker"] == w["id"] != done["history"][3]["worker"]
 
     reference = srv.wait_state(srv.submit(resumable())["id"], "succeeded", timeout=120)
-    assert assert_same_results(srv, victim["id"], reference["id"], tmp_path) == 101
+    assert assert_same_results(srv, victim["id"], reference["id"], tmp_path) == 51
     listing = c.get(f"/v1/jobs/{victim['id']}/results").json()
-    assert listing["frames"] == 101
-    assert c.get(f"/v1/jobs/{victim['id']}/results/frames/100.vtu").status_code == 200
+    assert listing["frames"] == 51
+    assert c.get(f"/v1/jobs/{victim['id']}/results/frames/50.vtu").status_code == 200
 
     # A replacement worker came up, and new jobs run.
     health = wait_for(lambda: (h := c.get("/healthz").json())["workers"]["alive"] == 2 and h, 30,
