@@ -12,7 +12,7 @@ from pathlib import Path
 
 import pytest
 
-from service.store import Store
+from service.store import SCHEMA_VERSION, Store
 
 from .conftest import TINY, Server, wait_for
 from .test_result_paths import assert_404, raw_get
@@ -213,7 +213,7 @@ def test_study_limits_idempotency_and_restart(make_server):
     assert names == STUDY_NAMES
     assert len(csv_rows(srv.client.get(f"/v1/jobs/{job_id}/results/results.csv").text)) == 1
     with sqlite3.connect(srv.data_dir / "jobs.sqlite") as db:
-        assert db.execute("PRAGMA user_version").fetchone()[0] == 2
+        assert db.execute("PRAGMA user_version").fetchone()[0] == SCHEMA_VERSION
         assert db.execute("SELECT kind FROM jobs WHERE id = ?", (job_id,)).fetchone()[0] == "study"
 
 
@@ -305,12 +305,14 @@ def test_study_store_migrates_a_version_1_database(tmp_path: Path):
     store.init()  # idempotent
     old, = store.list(10)[0]
     assert old.kind == "case" and old.name == "old" and old.source == {"case": "old"}
+    assert old.history == []  # version 3: rows from before start with an empty history
     job, created = store.create(job_id="c" * 32, name="study_x", source={"study": {}}, spec_json="{}",
                                 particles=1, n_steps=2, planned_frames=None, t_end=0.5, kind="study")
     assert created and job.kind == "study" and store.get("c" * 32).kind == "study"
+    assert [h["state"] for h in store.get("c" * 32).history] == ["queued"]
     with pytest.raises(sqlite3.IntegrityError):
         store.create(job_id="d" * 32, name="x", source={}, spec_json="{}", particles=1, n_steps=1,
                      planned_frames=None, t_end=None, kind="sweep")
     store.close()
     with sqlite3.connect(path) as db:
-        assert db.execute("PRAGMA user_version").fetchone()[0] == 2
+        assert db.execute("PRAGMA user_version").fetchone()[0] == SCHEMA_VERSION

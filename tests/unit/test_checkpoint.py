@@ -12,6 +12,7 @@ import xml.etree.ElementTree as ET
 from pathlib import Path
 
 import meshio
+import numba
 import numpy as np
 import pytest
 
@@ -168,3 +169,21 @@ def test_cli_resume(tmp_path, capsys):
     spec_file.write_text(with_output(spec, every=3).to_json())
     assert cli_main(["run", str(spec_file), "--out", str(tmp_path / "out"), "--quiet", "--resume"]) == 2
     assert "output.every: 7 → 3" in capsys.readouterr().err
+
+
+@pytest.mark.skipif(numba.config.NUMBA_NUM_THREADS < 2, reason="needs 2 Numba threads")
+@pytest.mark.parametrize("make_spec", [dam_break_every_stabiliser, eulerian_cavity])
+def test_frames_do_not_depend_on_the_thread_count(tmp_path, monkeypatch, make_spec):
+    """What makes a resume on another worker (with other threads) bitwise: every parallel loop
+    writes only its own rows, no parallel reduction; 2 threads give the frames of 1."""
+    monkeypatch.setattr(fpm_core.solver, "PARALLEL_MIN_PARTICLES", 0)
+    spec = make_spec()
+    threads = numba.get_num_threads()
+    try:
+        numba.set_num_threads(1)
+        fpm_core.run(spec, tmp_path / "one")
+        numba.set_num_threads(2)
+        fpm_core.run(spec, tmp_path / "two")
+    finally:
+        numba.set_num_threads(threads)
+    assert_same_frames(tmp_path / "two", tmp_path / "one")
