@@ -19,7 +19,7 @@ from . import __version__
 from .kernels import SUPPORT, kernel_id, kernel_value
 from .neighbours import Box, _build
 from .operators import DEFAULT_MAX_CONDITION, _gradient_weights_2d, _laplacian_weights, method_id
-from .checkpoint import Checkpoint, CheckpointClock, checked_for_resume, write_checkpoint
+from .checkpoint import Checkpoint, CheckpointClock, checked_for_resume, checkpoint_path, write_checkpoint
 from .output import Result, ResultWriter
 from .passes import _drift, _first_pass, _kick, _pair_pass, _predict, _state_ok, _viscous_pass
 from .physics import (
@@ -454,6 +454,8 @@ def _run(spec, scene, out_dir, progress, wall_start, resume) -> Result:
     if saved is not None:
         solver.restore(saved.solver_state)
         meta["resumed_at_step"] = saved.step
+    else:
+        checkpoint_path(out_dir).unlink(missing_ok=True)  # an earlier run's, like the results file overwritten
     writer = ResultWriter(out_dir, spec_json=spec.to_json(), dim=2, fields=fields, vtu=spec.output.vtu,
                           metadata=meta, keep_frames=None if saved is None else saved.frames)
     first_step = solver.step_index
@@ -499,8 +501,9 @@ def _run(spec, scene, out_dir, progress, wall_start, resume) -> Result:
                 report()
             if clock.due(solver.step_index):
                 save_checkpoint()
-        if spec.output.checkpoint is not None and clock.last_step != solver.step_index:
-            save_checkpoint()  # the end: a later t_end continues from here
+        had_one = saved is not None or clock.last_step > first_step
+        if spec.output.checkpoint is not None and had_one and clock.last_step != solver.step_index:
+            save_checkpoint()  # the end, of a run long enough to have had one: a later t_end continues from here
     except RunError as err:
         if last_frame_step != solver.step_index:
             write()  # the offending state, as the last frame

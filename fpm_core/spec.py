@@ -275,8 +275,9 @@ class CheckpointSpec(_Model):
     """When a run saves the state it can continue from exactly (``run(..., resume=True)``).
 
     A checkpoint is written every ``every_steps`` steps and/or every ``every_seconds`` of wall
-    time, whichever comes first, and once at the end (so a finished run can be continued to a
-    later ``t_end``). The default, every 60 s, writes none during a run shorter than a minute.
+    time, whichever comes first, and at the end of a run that had one (so it can be continued
+    to a later ``t_end``). The default, every 60 s, writes none for a run shorter than a minute:
+    continuing such a run starts it again, to the same frames (runs are deterministic).
     """
 
     every_steps: PositiveInt | None = None

@@ -143,17 +143,23 @@ def test_resume_with_a_different_spec_is_refused_naming_the_difference(tmp_path)
         fpm_core.run(with_t_end(spec, 0.05), tmp_path, resume=True)
 
 
-def test_checkpoint_cadence_and_none(tmp_path):
-    """every_steps = 5 in a 69-step run: the last periodic checkpoint is at step 65, then the
-    end's at 69; with checkpoint = null nothing is written and a resume starts at t = 0."""
+def test_checkpoint_cadence_and_none(tmp_path, monkeypatch):
+    """every_steps = 5 in a 28-step run: periodic checkpoints up to step 25, then the end's at
+    28; a run shorter than its interval (the default 60 s) and checkpoint = null write none, and
+    a resume then starts at t = 0; a fresh run removes an earlier run's checkpoint."""
     spec = dam_break_every_stabiliser()
+    written = []
+    monkeypatch.setattr(fpm_core.solver, "write_checkpoint", lambda out, c: written.append(c.step))
     fpm_core.run(with_t_end(spec, 0.2), tmp_path / "a")  # 28 steps
+    assert written == [5, 10, 15, 20, 25, 28]
+    monkeypatch.undo()
+    fpm_core.run(with_t_end(spec, 0.2), tmp_path / "a")
     saved = read_checkpoint(tmp_path / "a")
     assert (saved.step, saved.frames) == (28, 5)  # frames at 0, 7, 14, 21, 28
-    none = with_output(spec, checkpoint=None)
-    result = fpm_core.run(none, tmp_path / "b", resume=True)
-    assert not (tmp_path / "b" / CHECKPOINT_NAME).exists()
-    assert "resumed_at_step" not in result.metadata
+    for cadence in (CheckpointSpec(), None):
+        result = fpm_core.run(with_output(spec, checkpoint=cadence), tmp_path / "a", resume=cadence is None)
+        assert not (tmp_path / "a" / CHECKPOINT_NAME).exists()
+        assert "resumed_at_step" not in result.metadata
     with pytest.raises(ValueError, match="every_steps or every_seconds"):
         CheckpointSpec(every_steps=None, every_seconds=None)
 
