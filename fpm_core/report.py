@@ -221,33 +221,39 @@ def observed_order(rows: list[StudyRow]) -> float:
 
 def speed_vs_error(out_dir, cases=CASES, methods=METHODS, channel_resolutions=CHANNEL_RESOLUTIONS,
                    cavity_resolutions=CAVITY_RESOLUTIONS,
-                   progress: Callable[[StudyProgress], Any] | None = None) -> Path:
+                   progress: Callable[[StudyProgress], Any] | None = None, resume: bool = False) -> Path:
     """Run the study into ``out_dir``; returns the path of ``summary.md``.
 
     ``progress`` gets :class:`StudyProgress` objects (default: print a line per finished run).
     An exception it raises stops the study (at the current run's next step batch) and is let
-    out; ``results.csv`` then holds the runs that finished.
+    out; ``results.csv`` then holds the runs that finished. ``resume``: the runs already in
+    ``results.csv`` are kept, not run again.
     """
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     progress = _print_finished if progress is None else progress
     plan = _plan(cases, methods, channel_resolutions, cavity_resolutions)
     total = sum(r.particle_steps for r in plan) or 1
+    finished = {(r.case, r.method, r.resolution): r for r in _read_csv(out_dir / "results.csv")} if resume else {}
     start = time.perf_counter()
-    done_work = 0
+    done_work = kept_work = 0
     rows: list[StudyRow] = []
 
     def emit(item: RunSize, run: Progress | None = None, row: StudyRow | None = None) -> None:
         wall = time.perf_counter() - start
         work = done_work + (item.particle_steps * run.step / run.n_steps if run is not None and run.n_steps else 0)
-        eta = wall * (total - work) / work if work > 0 else None
+        eta = wall * (total - work) / (work - kept_work) if work > kept_work else None
         t = run.t if run is not None else (item.t_end if row is not None else 0.0)
         progress(StudyProgress(len(rows), len(plan), item.label, wall, eta, t, item.t_end, run, row))
 
     for item in plan:
-        emit(item)
-        row = measure(item.case, item.re, item.method, item.resolution, out_dir / "runs",
-                      progress=lambda p, item=item: emit(item, run=p))
+        row = finished.get((item.case, item.method, item.resolution))
+        if row is None:
+            emit(item)
+            row = measure(item.case, item.re, item.method, item.resolution, out_dir / "runs",
+                          progress=lambda p, item=item: emit(item, run=p))
+        else:
+            kept_work += item.particle_steps
         rows.append(row)
         done_work += item.particle_steps
         _write_csv(rows, out_dir / "results.csv")
@@ -264,16 +270,27 @@ def write_study_report(out_dir, rows: list[StudyRow], cases, methods) -> Path:
     return out_dir / "summary.md"
 
 
-def run_study(spec: StudySpec, out_dir, progress: Callable[[StudyProgress], Any] | None = None) -> Path:
+def run_study(spec: StudySpec, out_dir, progress: Callable[[StudyProgress], Any] | None = None,
+              resume: bool = False) -> Path:
     """:func:`speed_vs_error` of a :class:`StudySpec`."""
     return speed_vs_error(out_dir, spec.case_list(), spec.methods, spec.channel_resolutions,
-                          spec.cavity_resolutions, progress)
+                          spec.cavity_resolutions, progress, resume)
 
 
 def _write_atomic(path: Path, data: bytes) -> None:
     tmp = path.with_name(f".{path.name}.part")
     tmp.write_bytes(data)
     os.replace(tmp, path)
+
+
+def _read_csv(path: Path) -> list[StudyRow]:
+    """The rows of a results.csv written by :func:`_write_csv` (none if there is no file)."""
+    if not path.is_file():
+        return []
+    types = {"int": int, "float": float, "str": str}
+    convert = {f.name: types[f.type] for f in fields(StudyRow)}
+    with open(path, newline="") as fh:
+        return [StudyRow(**{k: convert[k](v) for k, v in row.items()}) for row in csv.DictReader(fh)]
 
 
 def _write_csv(rows: list[StudyRow], path: Path) -> None:

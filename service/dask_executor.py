@@ -8,8 +8,10 @@ store. Channels between the service and a task (see docs/service.md):
 * task → service: Dask's structured events, ``Worker.log_event(TOPIC, {...})``, received by
   ``Client.subscribe_topic``: "started" (with the worker's address) and, at most every
   ``progress_interval_s``, "progress" (step, time, ETA, frames);
-* service → task: a ``distributed.Variable`` per job, "run", "cancel" or "stop", read by the
-  task at most every ``progress_interval_s`` (cooperative: it stops at its next step batch);
+* service → task: a ``distributed.Variable`` per job, "run <attempt>", "cancel" or "stop", read
+  by the task at most every ``progress_interval_s`` (cooperative: it stops at its next step
+  batch); a task of another attempt (one left running by a service that crashed) sees that it
+  was superseded and stops too;
 * the result: the task's return value, ``{"state", "error", "frames"}``.
 
 A lost worker: the scheduler runs its task again on another worker; the task says "started"
@@ -49,18 +51,18 @@ CHECK_FILE = ".dask-data-dir-check"
 class _TaskChannel:
     """A task's side: events to the service, and the job's control variable read back (throttled)."""
 
-    def __init__(self, job_id: str, key: str, interval_s: float):
+    def __init__(self, job_id: str, attempt: str, key: str, interval_s: float):
         from distributed import Variable, get_worker
 
         self.worker = get_worker()
-        self.job_id, self.key, self.interval_s = job_id, key, interval_s
+        self.job_id, self.attempt, self.key, self.interval_s = job_id, attempt, key, interval_s
         self.control = Variable(control_name(job_id))
         self.last = -float("inf")
         self.frames = 0
         self.where = "before the first step"
 
     def send(self, kind: str, **data: Any) -> None:
-        self.worker.log_event(TOPIC, {"kind": kind, "job": self.job_id, "key": self.key,
+        self.worker.log_event(TOPIC, {"kind": kind, "job": self.job_id, "attempt": self.attempt, "key": self.key,
                                       "worker": self.worker.address, **data})
 
     def __call__(self, p: Any) -> None:
@@ -80,14 +82,16 @@ class _TaskChannel:
             raise JobCancelled(f"cancelled by request {self.where}; {self.frames} frames kept")
         if order == "stop":
             raise JobInterrupted(f"{SHUTDOWN_REASON} {self.where}")
+        if order != run_order(self.attempt):
+            raise JobInterrupted(f"superseded by attempt {order!r} {self.where}")
 
 
-def run_case_task(job_id: str, key: str, spec_json: str, out_dir: str, job_function: str,
+def run_case_task(job_id: str, attempt: str, spec_json: str, out_dir: str, job_function: str,
                   interval_s: float) -> dict[str, Any]:
     """A case job on a Dask worker: the job function (which resumes from a checkpoint)."""
     import fpm_core
 
-    channel = _TaskChannel(job_id, key, interval_s)
+    channel = _TaskChannel(job_id, attempt, attempt, interval_s)
     channel.send("started")
     try:
         Path(out_dir).mkdir(parents=True, exist_ok=True)
@@ -101,11 +105,11 @@ def run_case_task(job_id: str, key: str, spec_json: str, out_dir: str, job_funct
     return {"state": SUCCEEDED, "error": None, "frames": channel.frames}
 
 
-def run_study_point(job_id: str, key: str, item: Any, runs_dir: str, interval_s: float) -> Any:
+def run_study_point(job_id: str, attempt: str, key: str, item: Any, runs_dir: str, interval_s: float) -> Any:
     """One run of a study on a Dask worker: its StudyRow, or the JobStopped that ended it."""
     from fpm_core.report import measure
 
-    channel = _TaskChannel(job_id, key, interval_s)
+    channel = _TaskChannel(job_id, attempt, key, interval_s)
     channel.send("started")
     try:
         return measure(item.case, item.re, item.method, item.resolution, Path(runs_dir), progress=channel)
@@ -130,6 +134,10 @@ def _sees(path: str, token: str) -> dict[str, Any]:
 
 def control_name(job_id: str) -> str:
     return f"fpmflow-control-{job_id}"
+
+
+def run_order(attempt: str) -> str:
+    return f"run {attempt}"
 
 
 # -- in the service -----------------------------------------------------------------------
@@ -267,7 +275,7 @@ class DaskExecutor(Executor):
         from distributed import Variable
 
         control = Variable(control_name(job.id), client=self.client)
-        control.set("run")
+        control.set(run_order(worker_id))
         out_dir = str(self.settings.jobs_dir / job.id)
         options = {"workers": usable, "allow_other_workers": False, "pure": False}
         interval = self.settings.progress_interval_s
@@ -276,7 +284,7 @@ class DaskExecutor(Executor):
 
             items = study_size(StudySpec.model_validate_json(job.spec_json)).items
             Path(out_dir).mkdir(parents=True, exist_ok=True)
-            futures = [self.client.submit(run_study_point, job.id, f"{worker_id}-run{k}", item,
+            futures = [self.client.submit(run_study_point, job.id, worker_id, f"{worker_id}-run{k}", item,
                                           str(Path(out_dir) / "runs"), interval, key=f"{worker_id}-run{k}", **options)
                        for k, item in enumerate(items)]
         else:
@@ -289,7 +297,7 @@ class DaskExecutor(Executor):
 
     def _on_event(self, event: dict[str, Any]) -> None:
         flight = self._flights.get(event.get("job"))
-        if flight is None:
+        if flight is None or event.get("attempt") != flight.worker_id:  # not (or no longer) ours
             return
         if event["kind"] == "started":
             key = event["key"]

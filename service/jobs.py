@@ -37,7 +37,8 @@ class _StudyProgress:
 
 
 def run_study(spec: Any, out_dir: Path, progress: Callable[[Any], None]) -> None:
-    """The study job function: ``fpm_core.report.run_study`` into the job's directory."""
+    """The study job function: ``fpm_core.report.run_study`` into the job's directory; a study
+    started again (its worker was lost) keeps the runs it had finished."""
     from fpm_core.report import run_study as run
 
-    run(spec, out_dir, progress=lambda p: progress(_StudyProgress(p)))
+    run(spec, out_dir, progress=lambda p: progress(_StudyProgress(p)), resume=True)

@@ -89,3 +89,24 @@ def test_an_exception_from_progress_stops_the_study_and_keeps_finished_rows(tmp_
     assert [r["resolution"] for r in rows] == ["10"]
     assert not (tmp_path / "summary.md").exists()
     assert (tmp_path / "runs" / "poiseuille_fpm_12" / "results.vtkhdf").is_file()
+
+
+def test_a_resumed_study_keeps_the_rows_it_had(tmp_path):
+    """A study stopped after its first run, resumed: that run is not run again (its row is read
+    back from results.csv exactly), the second is, and the report has both."""
+    class Stop(Exception):
+        pass
+
+    def progress(p: StudyProgress) -> None:
+        if p.runs_done == 1 and p.run is not None and p.run.step > 0:
+            raise Stop
+
+    with pytest.raises(Stop):
+        speed_vs_error(tmp_path, [("poiseuille", 0.1)], ["fpm"], [10, 12], [10], progress=progress)
+    kept = (tmp_path / "results.csv").read_text().splitlines()[1]
+    events: list[StudyProgress] = []
+    speed_vs_error(tmp_path, [("poiseuille", 0.1)], ["fpm"], [10, 12], [10], progress=events.append, resume=True)
+    assert {e.label for e in events if e.run is not None} == {"poiseuille fpm 12"}  # only the second ran
+    lines = (tmp_path / "results.csv").read_text().splitlines()
+    assert lines[1] == kept and len(lines) == 3
+    assert (tmp_path / "summary.md").is_file()
