@@ -16,10 +16,10 @@ import numba
 import numpy as np
 
 from . import __version__
+from .checkpoint import Checkpoint, CheckpointClock, checked_for_resume, checkpoint_path, write_checkpoint
 from .kernels import SUPPORT, kernel_id, kernel_value
 from .neighbours import Box, _build
 from .operators import DEFAULT_MAX_CONDITION, _gradient_weights_2d, _laplacian_weights, method_id
-from .checkpoint import Checkpoint, CheckpointClock, checked_for_resume, checkpoint_path, write_checkpoint
 from .output import Result, ResultWriter
 from .passes import _drift, _first_pass, _kick, _pair_pass, _predict, _state_ok, _viscous_pass
 from .physics import (
@@ -55,6 +55,7 @@ PARALLEL_MIN_PARTICLES = 20_000
 _SCRATCH = frozenset({"fields1", "grad1", "eps", "grad_eps", "_shift"})
 """Arrays each step fills before it reads them: not part of a checkpoint."""
 _PAIR_ARRAYS = frozenset({"weight", "active", "active_end", "grad_weight", "dw_r", "laplacian_weight"})
+"""The per-pair weights: with moving particles every derivatives call recomputes them (not in a checkpoint)."""
 
 
 @dataclass(frozen=True)
