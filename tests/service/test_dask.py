@@ -2,8 +2,9 @@
 on 127.0.0.1 (one thread each, no nanny), a service started with ``FPMFLOW_EXECUTOR=dask``.
 
 Jobs run with progress in the store while they run, a study fans out, a cancel stops a running
-task within seconds, and a worker SIGKILLed mid-job: the job continues from its checkpoint on
-the other worker and ends with the frames of an uninterrupted run. The kill is the last test
+task within seconds, a job running when the service stops continues after its restart, and a
+worker SIGKILLed mid-job: the job continues from its checkpoint on the other worker and ends
+with the frames of an uninterrupted run. The kill is the last test
 (it takes a worker away from the module's cluster).
 """
 
@@ -108,6 +109,17 @@ def test_cancel_stops_a_running_task_within_seconds(dask_server):
     assert cancelled["error"].startswith("cancelled by request at step"), cancelled
     # the worker is free again: a new job runs
     assert dask_server.wait_state(dask_server.submit(TINY)["id"], "succeeded", timeout=60)["attempts"] == 1
+
+
+def test_a_job_running_when_the_service_stops_resumes_after_the_restart(dask_server, tmp_path):
+    job = dask_server.submit(resumable())
+    dask_server.wait_frames(job["id"], 8)  # past the checkpoint at step 500
+    dask_server.stop()  # SIGTERM: the task is told to stop, the job goes back to the queue
+    dask_server.start()
+    done = dask_server.wait_state(job["id"], "succeeded", timeout=120)
+    assert done["attempts"] == 2 and done["frames"] == 51, done
+    stopped = [h for h in done["history"] if h["state"] == "queued" and h["attempt"] == 1]
+    assert len(stopped) == 1 and stopped[0]["reason"].startswith("interrupted by service shutdown at step"), stopped
 
 
 def test_workers_that_see_another_data_dir_are_reported_and_get_no_job(dask_cluster, tmp_path):
