@@ -94,7 +94,7 @@ def _cmd_run(args) -> int:
 
     spec = load_case(args.case, args.set)
     try:
-        result = run(spec, args.out, progress=None if args.quiet else ProgressBar())
+        result = run(spec, args.out, progress=None if args.quiet else ProgressBar(), resume=args.resume)
     except RunError as err:
         print(f"\nrun failed: {err}\nframes written so far are in {args.out}", file=sys.stderr)
         return 2
@@ -148,7 +148,8 @@ def _cmd_serve(args) -> int:
     from service import serve  # the one place fpm_core reaches the service: starting it
 
     serve(host=args.host, port=args.port, data_dir=args.data_dir, workers=args.workers, tokens_file=args.tokens,
-          insecure_no_auth=args.insecure_no_auth or None, allowed_hosts=args.allowed_hosts)
+          insecure_no_auth=args.insecure_no_auth or None, allowed_hosts=args.allowed_hosts, executor=args.executor,
+          scheduler=args.scheduler)
     return 0
 
 
@@ -178,6 +179,10 @@ def _add_serve_parser(sub) -> None:
     p.add_argument("--allowed-hosts", default=None, metavar="NAMES",
                    help="comma-separated names clients reach the service by, besides loopback and the bind "
                         "address (FPMFLOW_ALLOWED_HOSTS; '*' for any)")
+    p.add_argument("--executor", choices=["local", "dask"], default=None,
+                   help="local worker processes (FPMFLOW_EXECUTOR, default) or a Dask cluster (needs the 'dask' extra)")
+    p.add_argument("--scheduler", default=None, metavar="tcp://HOST:PORT",
+                   help="the Dask scheduler, with --executor dask (FPMFLOW_SCHEDULER)")
     p.set_defaults(func=_cmd_serve)
 
 
@@ -195,6 +200,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="preset parameter (re=0.1) or spec field (time.t_end=0.1); repeatable")
     p.add_argument("--out", required=True, type=Path, help="output directory")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--resume", action="store_true",
+                   help="continue from the checkpoint in --out (same case; time.t_end may be raised)")
     p.set_defaults(func=_cmd_run)
 
     p = sub.add_parser("presets", help="list the presets and their parameters",

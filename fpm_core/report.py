@@ -256,48 +256,60 @@ def observed_order(rows: list[StudyRow]) -> float:
 def speed_vs_error(out_dir, cases=CASES, methods=METHODS, channel_resolutions=CHANNEL_RESOLUTIONS,
                    cavity_resolutions=CAVITY_RESOLUTIONS,
                    progress: Callable[[StudyProgress], Any] | None = None,
-                   vortex_resolutions=VORTEX_RESOLUTIONS) -> Path:
+                   vortex_resolutions=VORTEX_RESOLUTIONS, resume: bool = False) -> Path:
     """Run the study into ``out_dir``; returns the path of ``summary.md``.
 
     ``progress`` gets :class:`StudyProgress` objects (default: print a line per finished run).
     An exception it raises stops the study (at the current run's next step batch) and is let
-    out; ``results.csv`` then holds the runs that finished.
+    out; ``results.csv`` then holds the runs that finished. ``resume``: the runs already in
+    ``results.csv`` are kept, not run again.
     """
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     progress = _print_finished if progress is None else progress
     plan = _plan(cases, methods, channel_resolutions, cavity_resolutions, vortex_resolutions)
     total = sum(r.particle_steps for r in plan) or 1
+    finished = {(r.case, r.method, r.resolution): r for r in _read_csv(out_dir / "results.csv")} if resume else {}
     start = time.perf_counter()
-    done_work = 0
+    done_work = kept_work = 0
     rows: list[StudyRow] = []
 
     def emit(item: RunSize, run: Progress | None = None, row: StudyRow | None = None) -> None:
         wall = time.perf_counter() - start
         work = done_work + (item.particle_steps * run.step / run.n_steps if run is not None and run.n_steps else 0)
-        eta = wall * (total - work) / work if work > 0 else None
+        eta = wall * (total - work) / (work - kept_work) if work > kept_work else None
         t = run.t if run is not None else (item.t_end if row is not None else 0.0)
         progress(StudyProgress(len(rows), len(plan), item.label, wall, eta, t, item.t_end, run, row))
 
     for item in plan:
-        emit(item)
-        row = measure(item.case, item.re, item.method, item.resolution, out_dir / "runs",
-                      progress=lambda p, item=item: emit(item, run=p))
+        row = finished.get((item.case, item.method, item.resolution))
+        if row is None:
+            emit(item)
+            row = measure(item.case, item.re, item.method, item.resolution, out_dir / "runs",
+                          progress=lambda p, item=item: emit(item, run=p))
+        else:
+            kept_work += item.particle_steps
         rows.append(row)
         done_work += item.particle_steps
         _write_csv(rows, out_dir / "results.csv")
         emit(item, row=row)
-    if not rows:
-        _write_csv(rows, out_dir / "results.csv")
+    return write_study_report(out_dir, rows, cases, methods)
+
+
+def write_study_report(out_dir, rows: list[StudyRow], cases, methods) -> Path:
+    """``results.csv``, ``pareto.png`` and ``summary.md`` of finished study rows; returns the summary's path."""
+    out_dir = Path(out_dir)
+    _write_csv(rows, out_dir / "results.csv")
     _plot(rows, cases, methods, out_dir / "pareto.png")
     _write_atomic(out_dir / "summary.md", _markdown(rows, cases, methods).encode())
     return out_dir / "summary.md"
 
 
-def run_study(spec: StudySpec, out_dir, progress: Callable[[StudyProgress], Any] | None = None) -> Path:
+def run_study(spec: StudySpec, out_dir, progress: Callable[[StudyProgress], Any] | None = None,
+              resume: bool = False) -> Path:
     """:func:`speed_vs_error` of a :class:`StudySpec`."""
     return speed_vs_error(out_dir, spec.case_list(), spec.methods, spec.channel_resolutions,
-                          spec.cavity_resolutions, progress, spec.vortex_resolutions)
+                          spec.cavity_resolutions, progress, spec.vortex_resolutions, resume)
 
 
 def _write_atomic(path: Path, data: bytes) -> None:
@@ -315,6 +327,16 @@ def _csv_row(r: StudyRow) -> dict[str, Any]:
     return {"case": r.case, "method": r.method, "resolution": r.resolution, "particles": r.particles,
             "steps": r.steps, "wall_s": r.wall_s, "max_error_pct": 100 * r.max_error,
             "rms_error_pct": 100 * r.rms_error, "note": r.note}
+
+
+def _read_csv(path: Path) -> list[StudyRow]:
+    """The rows of a results.csv written by :func:`_write_csv` (none if there is no file)."""
+    if not path.is_file():
+        return []
+    with open(path, newline="") as fh:
+        return [StudyRow(row["case"], row["method"], int(row["resolution"]), int(row["particles"]), int(row["steps"]),
+                         float(row["wall_s"]), float(row["max_error_pct"]) / 100, float(row["rms_error_pct"]) / 100,
+                         row["note"]) for row in csv.DictReader(fh)]
 
 
 def _write_csv(rows: list[StudyRow], path: Path) -> None:

@@ -1,4 +1,4 @@
-"""``python -m service [--host H] [--port P] [--data-dir DIR] [--workers N]``."""
+"""``python -m service [--host H] [--port P] [--data-dir DIR] [--workers N] [--executor dask --scheduler ADDR]``."""
 
 from __future__ import annotations
 
@@ -18,11 +18,14 @@ def main(argv: list[str] | None = None) -> None:
                    help="allow a non-loopback --host without a tokens file (FPMFLOW_INSECURE_NO_AUTH)")
     p.add_argument("--allowed-hosts", metavar="NAMES", help="comma-separated Host names besides loopback "
                                                             "(FPMFLOW_ALLOWED_HOSTS)")
+    p.add_argument("--executor", choices=["local", "dask"], help="FPMFLOW_EXECUTOR, default local")
+    p.add_argument("--scheduler", help="Dask scheduler address for --executor dask (FPMFLOW_SCHEDULER)")
     a = p.parse_args(argv)
     from . import serve
 
     serve(host=a.host, port=a.port, data_dir=a.data_dir, workers=a.workers, log_level=a.log_level,
-          tokens_file=a.tokens, insecure_no_auth=a.insecure_no_auth or None, allowed_hosts=a.allowed_hosts)
+          tokens_file=a.tokens, insecure_no_auth=a.insecure_no_auth or None, allowed_hosts=a.allowed_hosts,
+          executor=a.executor, scheduler=a.scheduler)
 
 
 if __name__ == "__main__":

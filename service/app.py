@@ -26,8 +26,8 @@ from starlette.responses import FileResponse, JSONResponse, Response, StreamingR
 from starlette.routing import Match
 
 from . import __version__, artifacts, disk
-from .executor import Executor, LocalProcessExecutor
 from .auth import Principal, Tokens
+from .executor import Executor, executor_class
 from .guards import Guards
 from .locks import FileLock, LockBusy
 from .middleware import BodyLimit, InternalErrors
@@ -113,6 +113,7 @@ def job_view(job: JobRecord, service_phase: str = "ready") -> dict[str, Any]:
         "error": job.error,
         "cancel_requested": job.cancel_requested_at is not None,
         "attempts": job.attempts,
+        "history": [{**h, "at": _iso(h["at"])} for h in job.history],
         "kind": job.kind,
         "source": job.source,
         "links": {"self": base, "events": f"{base}/events", "cancel": f"{base}/cancel",
@@ -136,7 +137,7 @@ def create_app(settings: Settings | None = None,
     guard = disk.DiskGuard(settings.data_dir, settings.min_free_bytes, settings.reserve_bytes)
     store = Store(settings.db_path, on_full=guard.ballast.release)
     streams: dict[str, int] = {}  # open event streams per owner
-    executor_factory = executor_factory or LocalProcessExecutor
+    executor_factory = executor_factory or executor_class(settings)
     state: dict[str, Any] = {}
 
     @asynccontextmanager

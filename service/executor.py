@@ -31,6 +31,7 @@ from .worker import WorkerConfig, worker_main
 log = logging.getLogger("fpmflow.executor")
 
 RESTART_REASON = "interrupted by service restart"
+SHUTDOWN_REASON = "interrupted by service shutdown"
 
 
 @dataclass(frozen=True)
@@ -61,7 +62,8 @@ class Executor(abc.ABC):
 
     @abc.abstractmethod
     def shutdown(self) -> None:
-        """Stop executing; running jobs end as failed ("interrupted by service shutdown")."""
+        """Stop executing; running jobs go back to ``queued`` ("interrupted by service shutdown"),
+        to continue from their checkpoints when a service starts again."""
 
     @abc.abstractmethod
     def submit(self, job: JobRecord) -> None:
@@ -82,6 +84,15 @@ class Executor(abc.ABC):
         """``"compiling"`` while no worker can take a job yet because the solver's kernels are
         being compiled, else ``"ready"``."""
         return "ready"
+
+
+def executor_class(settings: Settings) -> type[Executor]:
+    """The engine ``settings.executor`` names (Dask only imported when chosen)."""
+    if settings.executor == "dask":
+        from .dask_executor import DaskExecutor
+
+        return DaskExecutor
+    return LocalProcessExecutor
 
 
 @dataclass
@@ -106,7 +117,7 @@ def _exit_reason(pid: int | None, code: int | None) -> str:
         how = f"was killed by {name}"
     else:
         how = f"exited with code {code}"
-    return f"worker process {pid} {how} while running the job; the frames written before are kept"
+    return f"worker process {pid} {how} while running the job"
 
 
 def _disk_note(settings: Settings) -> str:
@@ -141,7 +152,7 @@ class LocalProcessExecutor(Executor):
         self._workers_lock_path = settings.data_dir / "workers.lock"
         self._unrecorded: dict[str, tuple[str, str]] = {}  # dead worker id -> (reason, cancel reason)
         self._errors = RepeatedErrorLog(log)
-        self.interrupted_at_start: list[str] = []
+        self.interrupted_at_start: dict[str, str] = {}  # job id: queued again, or failed or cancelled
 
     # -- Executor interface --------------------------------------------------------------
     def start(self) -> None:
@@ -152,10 +163,10 @@ class LocalProcessExecutor(Executor):
         except LockBusy:
             raise RuntimeError(f"worker processes of an earlier service still hold {self._workers_lock_path}; "
                                "stop them before starting the service") from None
-        self.interrupted_at_start = self.store.interrupt_running(RESTART_REASON)
+        self.interrupted_at_start = self.store.requeue(RESTART_REASON, self.settings.max_attempts)
         if self.interrupted_at_start:
-            log.warning("marked %d job(s) left running by the last shutdown as failed (%s): %s",
-                        len(self.interrupted_at_start), RESTART_REASON, ", ".join(self.interrupted_at_start))
+            log.warning("job(s) left running by the last shutdown (%s): %s", RESTART_REASON,
+                        ", ".join(f"{j} {state}" for j, state in self.interrupted_at_start.items()))
         self._thread = threading.Thread(target=self._supervise, name="fpmflow-supervisor", daemon=True)
         self._thread.start()
         self._started.wait(timeout=60)
@@ -206,6 +217,7 @@ class LocalProcessExecutor(Executor):
             worker_id=worker_id, db_path=str(self.settings.db_path), jobs_dir=str(self.settings.jobs_dir),
             workers_lock=str(self._workers_lock_path), job_function=self.settings.job_function,
             study_function=self.settings.study_function,
+            max_attempts=self.settings.max_attempts,
             progress_interval_s=self.settings.progress_interval_s, poll_interval_s=self.settings.poll_interval_s,
             parent_pid=os.getpid(), log_level=self.settings.log_level,
             numba_threads=self._numba_threads(), warm_up=self.settings.warm_up,
@@ -283,12 +295,14 @@ class LocalProcessExecutor(Executor):
                 self._spawn(slot)
 
     def _record_deaths(self) -> None:
-        """End the jobs of dead workers in the store."""
+        """Requeue (or end) the jobs of dead workers in the store."""
         for worker_id, (reason, cancel_reason) in list(self._unrecorded.items()):
-            ended = self.store.fail_jobs_of_worker(worker_id, reason, cancel_reason=cancel_reason)
+            ended = self.store.requeue(reason, self.settings.max_attempts, worker_id=worker_id,
+                                       cancel_reason=cancel_reason)
             del self._unrecorded[worker_id]
             if ended:
-                log.error("ended job(s) %s of dead worker %s: %s", ", ".join(ended), worker_id, reason)
+                log.error("dead worker %s (%s): %s", worker_id, reason,
+                          "; ".join(f"job {j} {state}" for j, state in ended.items()))
 
     def _check_cancel_deadlines(self) -> None:
         if not self.settings.workers:
@@ -319,9 +333,8 @@ class LocalProcessExecutor(Executor):
                 w.process.kill()
                 w.process.join(timeout=5)
             try:
-                self.store.fail_jobs_of_worker(w.worker_id, "interrupted by service shutdown; the frames written "
-                                                            "before are kept")
-            except Exception:  # e.g. a full disk: the next start marks the job as interrupted
+                self.store.requeue(SHUTDOWN_REASON, self.settings.max_attempts, worker_id=w.worker_id)
+            except Exception:  # e.g. a full disk: the next start requeues the job
                 log.exception("could not record the end of worker %s's job", w.worker_id)
         with self._lock:
             self._workers.clear()

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
+from typing import Literal
 
 from pydantic import Field, field_validator, model_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
@@ -68,6 +69,10 @@ class Settings(BaseSettings):
                                            "space left on device' below this much free space (0: neither)")
 
     # Execution.
+    executor: Literal["local", "dask"] = Field(
+        "local", description="'local': worker processes of this service; 'dask': tasks on a Dask cluster")
+    scheduler: str | None = Field(None, description="the Dask scheduler's address (executor 'dask'), "
+                                                    "e.g. tcp://10.0.0.5:8786")
     job_function: str = Field("service.jobs:run_case",
                               description="'module:function' a worker calls as f(spec, out_dir, progress)")
     study_function: str = Field("service.jobs:run_study",
@@ -83,15 +88,20 @@ class Settings(BaseSettings):
     cancel_grace_s: float = Field(30.0, gt=0, description="a cancelled job that has not stopped by then is killed")
     shutdown_grace_s: float = Field(10.0, ge=0, description="on shutdown, time running jobs get to stop")
     orphan_wait_s: float = Field(30.0, ge=0, description="on start, time to wait for workers of a dead service")
+    max_attempts: int = Field(3, ge=1, le=100,
+                              description="times a job is started: a job whose worker was lost, or that was running "
+                                          "when the service stopped, continues from its checkpoint until then")
 
     log_level: str = Field("info", pattern=r"^(critical|error|warning|info|debug|trace)$")
     access_log: bool = True
 
     @model_validator(mode="after")
-    def _reserve_below_threshold(self) -> "Settings":
+    def _settings_fit_together(self) -> "Settings":
         if self.min_free_bytes < self.reserve_bytes:
             raise ValueError(f"min_free_bytes ({self.min_free_bytes}) must be at least reserve_bytes "
                              f"({self.reserve_bytes}): a job taken below the reserve would stop at once")
+        if self.executor == "dask" and not self.scheduler:
+            raise ValueError("executor 'dask' needs the scheduler's address (--scheduler or FPMFLOW_SCHEDULER)")
         return self
 
     @field_validator("data_dir")

@@ -3,7 +3,8 @@
 Runs in a *spawned* process (never in the web process). Progress goes to the store, at
 most every ``progress_interval_s``; the answer to each progress write says whether a cancel
 was requested, and then the progress callback raises :class:`JobCancelled`, which stops the
-solver at its current step batch (every frame written so far stays on disk).
+solver at its current step batch (every frame written so far stays on disk). A run stopped
+by the service's shutdown goes back to ``queued`` and continues from its checkpoint later.
 """
 
 from __future__ import annotations
@@ -24,7 +25,7 @@ from typing import Any, Callable
 
 from . import disk
 from .locks import FileLock, LockBusy
-from .store import CANCELLED, FAILED, SUCCEEDED, JobRecord, Store, StoreFull
+from .store import CANCELLED, FAILED, QUEUED, SUCCEEDED, JobRecord, Store, StoreFull
 
 log = logging.getLogger("fpmflow.worker")
 
@@ -50,6 +51,7 @@ class WorkerConfig:
     max_job_wall_s: float = math.inf
     min_free_bytes: int = 0  # no queued job is taken with less free space in jobs_dir
     reserve_bytes: int = 0  # a running job stops, failed, with less free space in jobs_dir
+    max_attempts: int = 3
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -144,9 +146,9 @@ class Reporter:
     def __call__(self, p: Any) -> None:
         self.last = p
         if self.stop_event.is_set() or _TERMINATE.is_set():
-            self._stop(JobInterrupted, FAILED, f"interrupted by service shutdown {self._where()}")
+            self._stop(JobInterrupted, QUEUED, f"interrupted by service shutdown {self._where()}")
         if os.getppid() != self.cfg.parent_pid:
-            self._stop(JobInterrupted, FAILED, f"interrupted: the service process died {self._where()}")
+            self._stop(JobInterrupted, QUEUED, f"interrupted: the service process died {self._where()}")
         if self.cfg.reserve_bytes and disk.free_bytes(Path(self.cfg.jobs_dir)) < self.cfg.reserve_bytes:
             self._stop(JobOutOfSpace, FAILED, f"{self.out_of_space()} (less than the "
                        f"{disk.mib(self.cfg.reserve_bytes)} reserve free; FPMFLOW_RESERVE_BYTES)")
@@ -215,7 +217,11 @@ def run_one(store: Store, job: JobRecord, cfg: WorkerConfig, functions: dict[str
             log.warning("job %s failed: %s\n%s", job.id, error, traceback.format_exc())
     if reporter.stopped is not None:  # wins even if the job function re-wrapped our exception
         state, error = reporter.stopped
-    if not reporter.lost:
+    if reporter.lost:
+        pass
+    elif state == QUEUED:  # stopped with the service: the next one continues from the checkpoint
+        state = store.requeue(error, cfg.max_attempts, worker_id=cfg.worker_id).get(job.id, state)
+    else:
         _record_end(store, job, cfg, stop_event, state, error, reporter.frames())
     log.info("job %s: %s%s", job.id, state, f" ({error})" if error else "")
     return state

@@ -227,15 +227,16 @@ class _FullStore(Store):
 
     full = threading.Event()
 
-    def fail_jobs_of_worker(self, *args, **kwargs):
+    def requeue(self, *args, **kwargs):
         if self.full.is_set():
             raise StoreFull()
-        return super().fail_jobs_of_worker(*args, **kwargs)
+        return super().requeue(*args, **kwargs)
 
 
 def test_the_supervisor_respawns_while_the_store_cannot_record(tmp_path, caplog):
     """A worker dies while the store cannot write: a new worker starts anyway, the failure is
-    logged once (not every 50 ms round), and the death is recorded as soon as the store can."""
+    logged once (not every 50 ms round), and the death is recorded (the job requeued, to resume
+    from its checkpoint) as soon as the store can."""
     settings = Settings(data_dir=tmp_path / "data", workers=1, job_function="tests.service.fake_jobs:dispatch",
                         supervise_interval_s=0.05, min_free_bytes=32 * 2**20, reserve_bytes=2**20)
     settings.jobs_dir.mkdir(parents=True)
@@ -258,8 +259,9 @@ def test_the_supervisor_respawns_while_the_store_cannot_record(tmp_path, caplog)
         failures = [r for r in caplog.records if "_record_deaths" in r.getMessage()]
         assert len(failures) == 1 and failures[0].exc_info is not None, [r.getMessage() for r in failures]
         _FullStore.full.clear()
-        ended = wait_for(lambda: (j := store.get(job.id)).state == "failed" and j, 5, what="the death recorded")
-        assert "SIGKILL" in ended.error and str(running.worker_pid) in ended.error
+        requeued = wait_for(lambda: [h for h in store.get(job.id).history if h["state"] == "queued" and h["reason"]],
+                            5, what="the death recorded (the job back in the queue)")
+        assert "SIGKILL" in requeued[0]["reason"] and str(running.worker_pid) in requeued[0]["reason"]
         assert any("_record_deaths works again" in r.getMessage() for r in caplog.records)
     finally:
         _FullStore.full.clear()

@@ -306,9 +306,11 @@ def test_study_store_migrates_a_version_1_database(tmp_path: Path):
     store.init()  # idempotent
     old, = store.list(10)[0]
     assert old.kind == "case" and old.name == "old" and old.source == {"case": "old"}
+    assert old.history == []  # version 3: rows from before start with an empty history
     job, created = store.create(job_id="c" * 32, name="study_x", source={"study": {}}, spec_json="{}",
                                 particles=1, n_steps=2, planned_frames=None, t_end=0.5, kind="study")
     assert created and job.kind == "study" and store.get("c" * 32).kind == "study"
+    assert [h["state"] for h in store.get("c" * 32).history] == ["queued"]
     with pytest.raises(sqlite3.IntegrityError):
         store.create(job_id="d" * 32, name="x", source={}, spec_json="{}", particles=1, n_steps=1,
                      planned_frames=None, t_end=None, kind="sweep")
