@@ -57,7 +57,7 @@ def test_another_owners_job_does_not_exist_for_it(srv):
     jid = job["id"]
     for method, path in (("GET", f"/v1/jobs/{jid}"), ("GET", f"/v1/jobs/{jid}/spec"),
                          ("GET", f"/v1/jobs/{jid}/events"), ("GET", f"/v1/jobs/{jid}/results"),
-                         ("GET", f"/v1/jobs/{jid}/results/vtu.zip"), ("POST", f"/v1/jobs/{jid}/cancel"),
+                         ("GET", f"/v1/jobs/{jid}/results/vtu.zip"), ("POST", f"/v1/jobs/{jid}/cancel", json={}),
                          ("DELETE", f"/v1/jobs/{jid}")):
         r = srv.client.request(method, path, headers=as_(BOB), json={} if method == "POST" else None)
         assert r.status_code == 404, (method, path, r.status_code, r.text)
@@ -140,7 +140,7 @@ def test_open_service_checks_host_and_posts(make_server):
     r = s.client.post(f"/v1/jobs/{job['id']}/cancel", content=b"x=1",
                       headers={"content-type": "application/x-www-form-urlencoded"})
     assert r.status_code == 415 and "form posts are refused" in r.json()["detail"], r.text
-    r = s.client.post(f"/v1/jobs/{job['id']}/cancel")  # no body, no content type: a no-cors fetch
+    r = s.client.post(f"/v1/jobs/{job['id']}/cancel", json={})  # no body, no content type: a no-cors fetch
     assert r.status_code == 415, r.text
     assert s.job(job["id"])["state"] == "queued"
     assert s.client.post(f"/v1/jobs/{job['id']}/cancel", json={}).json()["state"] == "cancelled"

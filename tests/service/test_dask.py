@@ -103,7 +103,7 @@ def test_cancel_stops_a_running_task_within_seconds(dask_server):
     job = dask_server.submit(LONG)
     dask_server.wait_frames(job["id"], 2)
     t0 = time.monotonic()
-    assert dask_server.client.post(f"/v1/jobs/{job['id']}/cancel").status_code == 202
+    assert dask_server.client.post(f"/v1/jobs/{job['id']}/cancel", json={}).status_code == 202
     cancelled = dask_server.wait_state(job["id"], "cancelled", timeout=10)
     assert time.monotonic() - t0 < 5
     assert cancelled["error"].startswith("cancelled by request at step"), cancelled
