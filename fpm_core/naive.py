@@ -96,22 +96,38 @@ def _fluid_pairs(x, h, fluid_count, periodic):
         yield i, d[i, j], r[i, j], j
 
 
-def density_diffusion(x, rho, volume, h, c, delta, fluid_count, periodic=None, kernel="cubic_spline"):
-    """δ-SPH: δ h c Σ_j 2(ρ_j − ρ_i) (x_j − x_i)·∇_i W_ij / r² ΔV_j over fluid j (Molteni & Colagrossi 2009)."""
+def density_diffusion(x, rho, volume, h, c, delta, fluid_count, periodic=None, kernel="cubic_spline",
+                      correction="none", body_force=(0.0, 0.0), rho0=1000.0, gamma=7.0, grad_rho=None):
+    """δ-SPH: δ h c Σ_j ψ_ij (x_j − x_i)·∇_i W_ij / r² ΔV_j over fluid j (Molteni & Colagrossi 2009).
+
+    ψ_ij = 2(ρ_j − ρ_i) ("none"); less 2 (ρ_i/c_i²) F·(x_j − x_i), c_i² = c² (ρ_i/ρ0)^(γ−1) ("fourtakas",
+    Fourtakas et al. 2019, ρ_i for their ρ0); less (∇ρ_i + ∇ρ_j)·(x_j − x_i) ("antuono", Antuono et al. 2010).
+    """
     out = np.zeros(fluid_count)
     for i, xij, r, j in _fluid_pairs(x, h, fluid_count, periodic):
         fluid = j < fluid_count
         xij, r, j = xij[fluid], r[fluid], j[fluid]
         grad_w = kernel_derivative(r, h[i], x.shape[1], kernel)[:, None] * xij / r[:, None]
         xji_dot = np.einsum("ka,ka->k", -xij, grad_w)
-        out[i] = delta * h[i] * c * np.sum(2.0 * (rho[j] - rho[i]) * xji_dot / r**2 * volume[j])
+        psi = 2.0 * (rho[j] - rho[i])
+        if correction == "fourtakas":
+            c2_i = c * c * (rho[i] / rho0) ** (gamma - 1.0)
+            psi -= 2.0 * rho[i] / c2_i * (-xij @ np.asarray(body_force))
+        elif correction == "antuono":
+            psi -= np.einsum("ka,ka->k", grad_rho[i] + grad_rho[j], -xij)
+        out[i] = delta * h[i] * c * np.sum(psi * xji_dot / r**2 * volume[j])
     return out
 
 
-def artificial_viscosity(x, v, rho, volume, h, c, alpha, fluid_count, periodic=None, kernel="cubic_spline"):
-    """Monaghan (1992): −Σ_j m_j Π_ij ∇_i W_ij, Π_ij = −α c h v_ij·x_ij / (ρ̄ (r² + 0.01h²)) where v_ij·x_ij < 0."""
+def artificial_viscosity(x, v, rho, volume, h, c, alpha, fluid_count, periodic=None, kernel="cubic_spline",
+                         walls=True):
+    """Monaghan (1992): −Σ_j m_j Π_ij ∇_i W_ij, Π_ij = −α c h v_ij·x_ij / (ρ̄ (r² + 0.01h²)) where v_ij·x_ij < 0
+    (over fluid j only unless ``walls``)."""
     out = np.zeros((fluid_count, x.shape[1]))
     for i, xij, r, j in _fluid_pairs(x, h, fluid_count, periodic):
+        if not walls:
+            keep = j < fluid_count
+            xij, r, j = xij[keep], r[keep], j[keep]
         vx = np.einsum("ka,ka->k", v[i] - v[j], xij)
         pi_ij = np.where(vx < 0.0, -alpha * c * h[i] * vx / (0.5 * (rho[i] + rho[j]) * (r**2 + 0.01 * h[i] ** 2)), 0.0)
         grad_w = kernel_derivative(r, h[i], x.shape[1], kernel)[:, None] * xij / r[:, None]
@@ -128,4 +144,17 @@ def repulsive_force(x, fluid_count, strength, cutoff, n1, n2, periodic=None):
         j = fluid_count + np.flatnonzero(r[i, fluid_count:] < cutoff)
         q = cutoff / r[i, j]
         out[i] = np.sum((strength * (q**n1 - q**n2) / r[i, j] ** 2)[:, None] * d[i, j], axis=0)
+    return out
+
+
+def number_density(x, volume0, h, surface, fluid_count, periodic=None, kernel="cubic_spline"):
+    """Σ_j W_ij ΔV_j⁰ over all j (self included) at each fluid particle; NaN on or next to the free surface."""
+    r = np.linalg.norm(displacements(x, periodic), axis=2)
+    out = np.empty(fluid_count)
+    for i in range(fluid_count):
+        near = r[i] < SUPPORT * h[i]
+        out[i] = np.sum(kernel_value(r[i, near], h[i], x.shape[1], kernel) * volume0[near])
+        fluid_near = near[:fluid_count]
+        if surface[i] or surface[fluid_near].any():
+            out[i] = np.nan
     return out

@@ -12,6 +12,7 @@ from .physics import (
     _artificial_viscosity_pair,
     _continuity_at,
     _density_diffusion_pair,
+    _hydrostatic_slope,
     _minimum_image,
     _momentum_at,
     _repulsive_pair,
@@ -42,27 +43,37 @@ def _viscous_pass(eps, start, end, active, grad_weight, rho, grad, mu, body_forc
         _momentum_at(i, rho, grad_p, grad_eps, mu, body_force, True, dv)
 
 
+NO_CORRECTION, FOURTAKAS, ANTUONO = 0, 1, 2
+"""Values of the pair pass's ``correction`` (spec.DeltaSPH.correction)."""
+
+
 @njit(cache=True, parallel=True)
 def _pair_pass(x, v, length, start, end, active, dw_r, p, rho, volume, h, c, body_force, fluid_count, symmetric, delta,
-               alpha, strength, cutoff, n1, n2, surface, grad_p, drho, dv):
+               correction, rho0, gamma, grad_rho, alpha, wall_alpha, strength, cutoff, n1, n2, surface, grad_p, drho,
+               dv):
     """The pair terms a spec declares, in one sweep over each fluid particle's active pairs (2D).
 
     symmetric: Monaghan's ∇p (physics.sph_symmetric_pressure_gradient) into grad_p, then Eq. 20b
-    into dv; delta > 0: δ-SPH into drho; strength > 0: the wall force (Section 5.1); alpha > 0:
-    artificial viscosity, both added to dv (the pair formulas are physics._*_pair; dense
-    references in naive.py); last, ρ̇ = 0 where surface. W'/r of every pair comes from the weights (dw_r), so
-    a pair's distance and kernel are evaluated once per step.
+    into dv; delta > 0: δ-SPH into drho, its density jump less the hydrostatic part (correction
+    FOURTAKAS, slope from ρ0, c, γ) or the linear part (ANTUONO, from grad_rho); strength > 0: the
+    wall force (Section 5.1); alpha > 0: artificial viscosity between fluid particles, and with wall
+    particles if wall_alpha, both added to dv (the pair formulas are physics._*_pair; dense
+    references in naive.py); last, ρ̇ = 0 where surface. W'/r of every pair comes from the weights
+    (dw_r), so a pair's distance and kernel are evaluated once per step.
     """
     no_eps = np.empty((0, 1, 1))
     for i in prange(fluid_count):
         h_i, rho_i = h[i], rho[i]
         p_rho2 = p[i] / (rho_i * rho_i)
+        slope = _hydrostatic_slope(rho_i, rho0, c, gamma) if correction == FOURTAKAS else 0.0
+        fx_h, fy_h = slope * body_force[0], slope * body_force[1]
         gpx = gpy = fx = fy = diffusion = 0.0
         for k in range(start[i], end[i]):
             j = active[k]
             dx = _minimum_image(x[i, 0] - x[j, 0], length[0])
             dy = _minimum_image(x[i, 1] - x[j, 1], length[1])
             r2 = dx * dx + dy * dy
+            fluid_j = j < fluid_count
             f = 0.0  # the pair's share of dv_i, along x_i − x_j
             if symmetric:
                 g = _sph_pressure_pair(rho_i, rho[j], volume[j], p_rho2, p[j], dw_r[k])
@@ -70,14 +81,17 @@ def _pair_pass(x, v, length, start, end, active, dw_r, p, rho, volume, h, c, bod
                 gpy += g * dy
             # selects, not branches, on the pair's kind and approach (unpredictable in a splash)
             if delta > 0.0:
-                term = _density_diffusion_pair(rho_i, rho[j], volume[j], dw_r[k])
-                diffusion += term if j < fluid_count else 0.0
-            if strength > 0.0 and j >= fluid_count:
+                jump = rho[j] - rho_i + fx_h * dx + fy_h * dy  # less ρ_j^H − ρ_i^H = slope F·(x_j − x_i)
+                if correction == ANTUONO and fluid_j:  # uniform over a run: predicted
+                    jump += 0.5 * ((grad_rho[i, 0] + grad_rho[j, 0]) * dx + (grad_rho[i, 1] + grad_rho[j, 1]) * dy)
+                term = _density_diffusion_pair(jump, volume[j], dw_r[k])
+                diffusion += term if fluid_j else 0.0
+            if strength > 0.0 and not fluid_j:
                 f += _repulsive_pair(r2, strength, cutoff, n1, n2)
             if alpha > 0.0:
                 vx = (v[i, 0] - v[j, 0]) * dx + (v[i, 1] - v[j, 1]) * dy
                 term = _artificial_viscosity_pair(vx, r2, rho_i, rho[j], volume[j], h_i, c, alpha, dw_r[k])
-                f -= term if vx < 0.0 else 0.0  # r = 0: W'/r = 0
+                f -= term if vx < 0.0 and (fluid_j or wall_alpha) else 0.0  # r = 0: W'/r = 0
             fx += f * dx
             fy += f * dy
         if symmetric:
@@ -92,10 +106,10 @@ def _pair_pass(x, v, length, start, end, active, dw_r, p, rho, volume, h, c, bod
 
 
 @njit(cache=True)
-def _kick(rho_half, v_half, drho, dv, dt, surface, rho0):
-    """Eqs. 22/24: ρ and v of the fluid += dt (Dρ/Dt, Dv/Dt), in place; ρ = ρ0 on the free surface (with p = p(ρ0))."""
+def _kick(rho_half, v_half, drho, dv, dt, surface, rho_surface):
+    """Eqs. 22/24: ρ and v of the fluid += dt (Dρ/Dt, Dv/Dt), in place; ρ = rho_surface (of its p) on the free surface."""
     for i in range(rho_half.shape[0]):
-        rho_half[i] = rho0 if surface[i] else rho_half[i] + dt * drho[i]
+        rho_half[i] = rho_surface[i] if surface[i] else rho_half[i] + dt * drho[i]
         for a in range(v_half.shape[1]):
             v_half[i, a] += dt * dv[i, a]
 
@@ -139,3 +153,32 @@ def _state_ok(rho, v, x, fluid_count, rho0, max_deviation, lo, hi):
             if not (np.isfinite(v[i, a]) and np.isfinite(x[i, a])) or x[i, a] < lo[a] or x[i, a] > hi[a]:
                 return False
     return True
+
+
+@njit(cache=True)
+def _crossed_walls(x_before, x, length, wall_start, wall_end, crossed):
+    """crossed[i] = True where fluid particle i moved from x_before to x (minimum image) across a wall
+    segment (wall_start[k] → wall_end[k]); returns how many did. A proper crossing: the path's ends on
+    strictly opposite sides of the segment's line and the segment's ends on opposite sides of the path."""
+    count = 0
+    for i in range(x_before.shape[0]):
+        px, py = x_before[i, 0], x_before[i, 1]
+        qx = px + _minimum_image(x[i, 0] - px, length[0])
+        qy = py + _minimum_image(x[i, 1] - py, length[1])
+        hit = False
+        for k in range(wall_start.shape[0]):
+            ax, ay = wall_start[k, 0], wall_start[k, 1]
+            ex, ey = wall_end[k, 0] - ax, wall_end[k, 1] - ay
+            side_p = ex * (py - ay) - ey * (px - ax)
+            side_q = ex * (qy - ay) - ey * (qx - ax)
+            if side_p * side_q >= 0.0:
+                continue
+            dx, dy = qx - px, qy - py
+            side_a = dx * (ay - py) - dy * (ax - px)
+            side_b = dx * (ay + ey - py) - dy * (ax + ex - px)
+            if side_a * side_b <= 0.0:
+                hit = True
+                break
+        crossed[i] = hit
+        count += hit
+    return count

@@ -10,7 +10,7 @@ import math
 import numpy as np
 from numba import njit, prange
 
-from .kernels import _normalisation, _w_and_dw
+from .kernels import SUPPORT, _normalisation, _w_and_dw
 
 
 @njit(cache=True, inline="always")
@@ -56,6 +56,23 @@ def tensile_clamp(p, p_min, count):
     for i in range(count):
         if p[i] < p_min:
             p[i] = p_min
+
+
+def hydrostatic_pressure(depth, gravity, rho0, c, gamma, tait):
+    """p − p(ρ0) at ``depth`` below the surface of a fluid at rest, dp/dd = ρ(p) g solved exactly.
+
+    Tait (Eq. 25): B[(1 + (γ − 1) ρ0 g d / (γ B))^(γ/(γ−1)) − 1], B = ρ0 c²/γ; linear EOS (Eq. 26):
+    c² ρ0 (exp(g d / c²) − 1). With ρ from this p and mass ρ ΔV the particles of a lattice are at
+    rest: ∇p = ρ g holds at each of them (ρ0 g d instead leaves the column to sink by the
+    compression, ½ ρ0 g H / (ρ0 c²) of the depth H).
+    """
+    depth = np.asarray(depth, dtype=np.float64)
+    if not tait:
+        return c * c * rho0 * np.expm1(gravity * depth / (c * c))
+    b = rho0 * c * c / gamma
+    if gamma == 1.0:
+        return b * np.expm1(rho0 * gravity * depth / b)
+    return b * ((1.0 + (gamma - 1.0) * rho0 * gravity * depth / (gamma * b)) ** (gamma / (gamma - 1.0)) - 1.0)
 
 
 def sound_speed_estimate(density_variation, velocity_scale, length_scale, nu, force):
@@ -220,9 +237,50 @@ def wall_pressure(x, length, start, index, weight, fluid_count, p, rho, body_for
 
 
 @njit(cache=True, inline="always")
-def _density_diffusion_pair(rho_i, rho_j, vol_j, dw_r):
-    """δ-SPH pair term 2(ρ_j − ρ_i) (x_j − x_i)·∇_i W_ij / r² ΔV_j = −2(ρ_j − ρ_i) W'/r ΔV_j (Molteni & Colagrossi 2009)."""
-    return -2.0 * (rho_j - rho_i) * dw_r * vol_j
+def _density_diffusion_pair(jump, vol_j, dw_r):
+    """δ-SPH pair term ψ x_ji·∇_i W_ij / r² ΔV_j = −ψ W'/r ΔV_j, ψ = 2·jump (Molteni & Colagrossi 2009)."""
+    return -2.0 * jump * dw_r * vol_j
+
+
+@njit(cache=True, inline="always")
+def _hydrostatic_slope(rho_i, rho0, c, gamma):
+    """ρ_i dρ/dp at ρ_i: ρ_i / c_i², c_i² = c0² (ρ_i/ρ0)^(γ−1) (Tait; γ = 1 for the linear EOS).
+
+    Fourtakas et al. (2019): ρ_j^H − ρ_i^H = slope · F·(x_j − x_i), the hydrostatic density
+    difference. They take ρ0 for ρ_i; with ρ_i the state the diffusion leaves alone is the one
+    at rest under Eq. 20b (∇p = ρ F), not ∇p = ρ0 F (which differs by the compression, ~0.5 %).
+    """
+    return rho_i / (c * c) * (rho_i / rho0) ** (1.0 - gamma)
+
+
+@njit(cache=True, parallel=True)
+def surface_pressure(x, length, start, index, volume, h, kernel, surface, body_force, rho0, p_ref, fluid_count, p):
+    """The dynamic condition p = p(ρ0) where the surface is, half a spacing out along the normal.
+
+    p_i = p(ρ0) + ρ0 max(0, −F·n_i) √ΔV_i / 2, n_i = −Σ_j ∇_i W_ij ΔV_j / |·| (outward, walls
+    included): the hydrostatic pressure of the layer between a surface particle and the surface.
+    Facing down (F·n > 0) p_i = p(ρ0). Written into p[i] of the surface particles.
+    """
+    for i in prange(fluid_count):
+        if not surface[i]:
+            continue
+        a = _normalisation(kernel, 2, h[i])
+        inv_h = 1.0 / h[i]
+        gx = 0.0
+        gy = 0.0
+        for k in range(start[i], start[i + 1]):
+            j = index[k]
+            dx = _minimum_image(x[i, 0] - x[j, 0], length[0])
+            dy = _minimum_image(x[i, 1] - x[j, 1], length[1])
+            r = math.sqrt(dx * dx + dy * dy)
+            if r == 0.0 or r >= SUPPORT * h[i]:
+                continue
+            dw = _w_and_dw(kernel, 2, r * inv_h, a, inv_h)[1]
+            gx += dw * dx / r * volume[j]
+            gy += dw * dy / r * volume[j]
+        norm = math.sqrt(gx * gx + gy * gy)
+        down = 0.0 if norm == 0.0 else (body_force[0] * gx + body_force[1] * gy) / norm  # −F·n
+        p[i] = p_ref + rho0 * max(0.0, down) * 0.5 * math.sqrt(volume[i])
 
 
 @njit(cache=True, inline="always")
@@ -333,3 +391,26 @@ def free_surface_scan(x, length, start, index, volume, h, kernel, certain, fluid
             if inside:
                 surface[i] = False
                 break
+
+
+@njit(cache=True, parallel=True)
+def number_density(x, length, start, index, volume0, h, kernel, surface, fluid_count, out):
+    """Σ_j W_ij ΔV_j⁰ over all particles, self included, with the start volumes ΔV⁰ (≈ 1 on a lattice).
+
+    Rises where particles clump (a packing measure independent of ρ); NaN at a particle on the
+    free surface or with a surface particle inside its support (not interior).
+    """
+    for i in prange(fluid_count):
+        a = _normalisation(kernel, 2, h[i])
+        inv_h = 1.0 / h[i]
+        acc = _w_and_dw(kernel, 2, 0.0, a, inv_h)[0] * volume0[i]
+        interior = not surface[i]
+        for k in range(start[i], start[i + 1]):
+            j = index[k]
+            r2 = _distance2(x, i, j, length)
+            if r2 >= (SUPPORT * h[i]) ** 2:
+                continue
+            if j < fluid_count and surface[j]:
+                interior = False
+            acc += _w_and_dw(kernel, 2, math.sqrt(r2) * inv_h, a, inv_h)[0] * volume0[j]
+        out[i] = acc if interior else np.nan

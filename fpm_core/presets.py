@@ -164,19 +164,90 @@ def cavity(re: float = 1.0, method: str = "fpm", resolution: int = PAPER_RESOLUT
 
 
 GRAVITY = 9.81
+H_OVER_DX_FREE_SURFACE = 1.3
+COURANT_FREE_SURFACE = 0.35
+
+
+def _tank_walls(length: float, height: float, dx: float, h_over_dx: float) -> list[WallSegment]:
+    """Floor and two side walls of a tank [0, length] × [0, height] in rows of fixed particles on the
+    fluid's lattice (at dx/2, 3dx/2, … behind each wall line), as many rows as the kernel support
+    needs (3 up to h = 1.5 dx): a single row would leave the support of the fluid next to it cut, so
+    the free-surface detector would flag the bed itself."""
+    rows = max(3, math.ceil(SUPPORT * h_over_dx))
+    walls = []
+    for r in range(rows):
+        off = (r + 0.5) * dx
+        walls.append(WallSegment(start=(-rows * dx, -off), end=(length + rows * dx, -off),
+                                 count=round(length / dx) + 2 * rows))
+        for x_wall in (-off, length + off):
+            walls.append(WallSegment(start=(x_wall, 0.0), end=(x_wall, height), count=round(height / dx)))
+    return walls
+
+
+def _free_surface_case(name, *, method, fluid, walls, dx, depth, h_over_dx, courant, sound_speed_factor, t_end,
+                       measures, output_interval):
+    """The physics every free-surface preset shares (water under gravity in a tank of wall particles).
+
+    Tait EOS (γ = 7, c0 = sound_speed_factor·√(g depth)), the free-surface condition p = 0 at the
+    surface (coverage < 0.65), LJ wall force (D = 5 g depth, r0 = dx), δ-SPH (δ = 0.1) with the
+    hydrostatic part removed (Fourtakas et al. 2019), Monaghan's artificial viscosity (α = 0.2)
+    between fluid particles only, and the tensile clamp p ≥ 0; dt = courant·h/c0. SPH uses
+    Monaghan's (1994) symmetric pressure term. The measurements behind each choice are in
+    ``dam_break`` and docs/validation.md.
+    """
+    c0 = sound_speed_factor * (GRAVITY * depth) ** 0.5
+    dt = courant * h_over_dx * dx / c0
+    return CaseSpec(
+        name=name,
+        geometry=Geometry(fluid=fluid, walls=walls),
+        fluid=Fluid(rho0=1000.0, nu=0.0),
+        eos=TaitEOS(sound_speed=c0, gamma=7.0),
+        body_force=(0.0, -GRAVITY),
+        wall_force=RepulsiveForce(strength=5.0 * GRAVITY * depth, cutoff=dx),
+        free_surface=FreeSurface(threshold=0.65),
+        stabilisers=Stabilisers(delta_sph=DeltaSPH(delta=0.1, correction="fourtakas"),
+                                artificial_viscosity=ArtificialViscosity(alpha=0.2), tensile_clamp=True),
+        discretisation=Discretisation(method=method, h_over_dx=h_over_dx,
+                                      sph_pressure="symmetric" if method == "sph" else "difference"),
+        time=TimeSpec(t_end=t_end, dt=dt),
+        output=OutputSpec(every=max(1, round(output_interval / dt)),
+                          fields=["density", "pressure", "kind", "free_surface"], vtu=False, measures=measures),
+    )
+
+
+def still_water(method: str = "fpm", width: float = 1.0, depth: float = 0.5, resolution: int = 20,
+                t_end: float = 5.0) -> CaseSpec:
+    """Water at rest in a tank (default 1 m × 0.5 m, 40×20 particles): it must stay at rest.
+
+    ``resolution`` counts particles across the depth; the physics is the dam break's
+    (``_free_surface_case``), with the water in hydrostatic balance from the start and the tank
+    walls 1.5 depth high. Measures: t* = t √(g/depth); a frame every 0.5 in t*. The checks (level, floor pressure ρ0 g H,
+    speed, packing) are in tests/validation/test_still_water.py.
+    """
+    if resolution < 4:
+        raise ValueError("resolution must be >= 4 (particles across the depth)")
+    dx = depth / resolution
+    across = round(width / dx)
+    if not math.isclose(across * dx, width, rel_tol=1e-9):
+        raise ValueError(f"width {width:g} m must be a whole number of spacings depth/resolution = {dx:g} m")
+    return _free_surface_case(
+        "still_water", method=method,
+        fluid=[FluidBlock(origin=(0.0, 0.0), size=(width, depth), counts=(across, resolution), hydrostatic=True)],
+        walls=_tank_walls(width, 1.5 * depth, dx, H_OVER_DX_FREE_SURFACE), dx=dx, depth=depth,
+        h_over_dx=H_OVER_DX_FREE_SURFACE, courant=COURANT_FREE_SURFACE, sound_speed_factor=10.0, t_end=t_end,
+        measures=[NormalisedTime(scale=(depth / GRAVITY) ** 0.5)], output_interval=0.5 * (depth / GRAVITY) ** 0.5)
 
 
 def dam_break(method: str = "fpm", resolution: int = 50, t_end: float = 5.2, height: float = 25.0,
-              sound_speed_factor: float = 10.0, h_over_dx: float = 1.3, courant: float = 0.35) -> CaseSpec:
-    """Section 5.4: collapse of a square water column (H0 = 25 m, 50×50 particles) on a dry bed.
+              width: float = 25.0, tank_length: float = 125.0, sound_speed_factor: float = 10.0,
+              h_over_dx: float = H_OVER_DX_FREE_SURFACE, courant: float = COURANT_FREE_SURFACE) -> CaseSpec:
+    """Section 5.4: collapse of a water column (default the paper's square, H0 = 25 m, 50×50 particles).
 
-    Tait EOS (γ = 7, c0 = sound_speed_factor·√(g H0)), gravity, the free-surface condition
-    p = 0, LJ wall force (D = 5 g H0, r0 = dx). The paper gives only "216 virtual particles";
-    here the tank is 5 H0 long (the front passes 4 H0 at t* ≈ 2.5 and reaches the far wall at
-    t* ≈ 3.3) and 3 H0 high, and each wall is three rows of fixed particles on the fluid's lattice
-    (at dx/2, 3dx/2, 5dx/2 behind the wall line; more if 2h > 3 dx): a single row would leave the kernel support
-    of the near-wall fluid cut, so the free-surface detector would flag the bed itself.
-    Measures: surge front and water height at the back wall over H0, against t* = t/√(H0/g).
+    ``width`` and ``height`` are the column's, ``resolution`` counts particles across its width,
+    ``tank_length`` is the floor from the back wall (x = 0). The paper gives only "216 virtual
+    particles"; here the tank is 5 H0 long by default (the front passes 4 H0 at t* ≈ 2.5 and reaches
+    the far wall at t* ≈ 3.3) and 3 H0 high. Measures: surge front over the width (Z = x/a of
+    Martin & Moyce, SR of Table 1) and water height at the back wall over H0, against t* = t/√(H0/g).
 
     Stabilisers (measured, docs/validation.md): without any the run stops near t* = 0.87; with
     δ-SPH (δ = 0.1), Monaghan's artificial viscosity on approach (α = 0.2) and the tensile clamp
@@ -187,7 +258,7 @@ def dam_break(method: str = "fpm", resolution: int = 50, t_end: float = 5.2, hei
     Free surface: coverage < 0.65 (the spec's default is 0.75). Measured: with 0.75 particles in
     small voids deep in the collapsing column are taken for surface (p = 0) and the column drains
     too fast; 0.65 brings HT within the paper's FPM errors at t* = 1.39 and 3.20 (h = 1.1 dx; at
-    the preset's 1.3 dx, 0.6 / 0.65 / 0.7 all meet 5 of the 8 Table 1 points).
+    1.3 dx, 0.6 / 0.65 / 0.7 all meet 5 of the 8 Table 1 points).
 
     h = 1.3 dx (the paper states 1.1 dx for Sections 5.1–5.3 only) and dt = 0.35 h/c0 (``auto``
     takes 0.25; the measured limit is 0.5). Measured (docs/validation.md): with h = 1.1 dx the
@@ -196,49 +267,26 @@ def dam_break(method: str = "fpm", resolution: int = 50, t_end: float = 5.2, hei
     """
     if resolution < 4:
         raise ValueError("resolution must be >= 4 (particles across the water column)")
-    dx = height / resolution
-    length, tank_height = 5.0 * height, 3.0 * height
-    rows = max(3, math.ceil(SUPPORT * h_over_dx))  # the walls fill the kernel support of the fluid next to them
-    walls = []
-    for r in range(rows):
-        off = (r + 0.5) * dx
-        walls.append(WallSegment(start=(-rows * dx, -off), end=(length + rows * dx, -off),
-                                 count=round(length / dx) + 2 * rows))
-        for x_wall in (-off, length + off):
-            walls.append(WallSegment(start=(x_wall, 0.0), end=(x_wall, tank_height), count=round(tank_height / dx)))
-    c0 = sound_speed_factor * (GRAVITY * height) ** 0.5
-    dt = courant * h_over_dx * dx / c0
-    time_scale = (height / GRAVITY) ** 0.5
-    return CaseSpec(
-        name="dam_break",
-        geometry=Geometry(
-            fluid=[FluidBlock(origin=(0.0, 0.0), size=(height, height), counts=(resolution, resolution),
-                              hydrostatic=True)],
-            walls=walls,
-        ),
-        fluid=Fluid(rho0=1000.0, nu=0.0),
-        eos=TaitEOS(sound_speed=c0, gamma=7.0),
-        body_force=(0.0, -GRAVITY),
-        wall_force=RepulsiveForce(strength=5.0 * GRAVITY * height, cutoff=dx),
-        free_surface=FreeSurface(threshold=0.65),
-        stabilisers=Stabilisers(delta_sph=DeltaSPH(delta=0.1), artificial_viscosity=ArtificialViscosity(alpha=0.2),
-                                tensile_clamp=True),
-        discretisation=Discretisation(method=method, h_over_dx=h_over_dx,
-                                      sph_pressure="symmetric" if method == "sph" else "difference"),
-        time=TimeSpec(t_end=t_end, dt=dt),
-        output=OutputSpec(
-            every=max(1, round(0.05 / dt)),
-            fields=["density", "pressure", "kind", "free_surface"],
-            vtu=False,
-            measures=[SurgeFront(wall_x=0.0, scale=height),
-                      WaterHeight(wall_x=0.0, width=2.0 * dx, floor_y=0.0, scale=height),
-                      NormalisedTime(scale=time_scale)],
-        ),
-    )
+    dx = width / resolution
+    up = round(height / dx)
+    if not math.isclose(up * dx, height, rel_tol=1e-9):
+        raise ValueError(f"height {height:g} m must be a whole number of spacings width/resolution = {dx:g} m")
+    if tank_length < width + 2.0 * dx:
+        raise ValueError("tank_length must exceed the column width by two spacings at least")
+    return _free_surface_case(
+        "dam_break", method=method,
+        fluid=[FluidBlock(origin=(0.0, 0.0), size=(width, height), counts=(resolution, up), hydrostatic=True)],
+        walls=_tank_walls(tank_length, 3.0 * height, dx, h_over_dx), dx=dx, depth=height, h_over_dx=h_over_dx,
+        courant=courant, sound_speed_factor=sound_speed_factor, t_end=t_end,
+        measures=[SurgeFront(wall_x=0.0, scale=width),
+                  WaterHeight(wall_x=0.0, width=2.0 * dx, floor_y=0.0, scale=height),
+                  NormalisedTime(scale=(height / GRAVITY) ** 0.5)],
+        output_interval=0.05 * (height / 25.0) ** 0.5)
 
 
 PRESETS: dict[str, Callable[..., CaseSpec]] = {
     "dam_break": dam_break,
+    "still_water": still_water,
     "poiseuille": poiseuille,
     "couette": couette,
     "cavity": cavity,

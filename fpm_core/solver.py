@@ -20,17 +20,32 @@ from .kernels import SUPPORT, kernel_id, kernel_value
 from .neighbours import Box, _build
 from .operators import DEFAULT_MAX_CONDITION, _gradient_weights_2d, _laplacian_weights, method_id
 from .output import Result, ResultWriter
-from .passes import _drift, _first_pass, _kick, _pair_pass, _predict, _state_ok, _viscous_pass
+from .passes import (
+    ANTUONO,
+    FOURTAKAS,
+    NO_CORRECTION,
+    _crossed_walls,
+    _drift,
+    _first_pass,
+    _kick,
+    _pair_pass,
+    _predict,
+    _state_ok,
+    _viscous_pass,
+)
 from .physics import (
     convection,
     direct_viscous,
     free_surface_scan,
+    hydrostatic_pressure,
+    number_density,
     particle_shift,
     pressure_linear,
     pressure_tait,
     shepard_density,
     sph_symmetric_pressure_gradient,
     strain_rate,
+    surface_pressure,
     tensile_clamp,
     wall_pressure,
 )
@@ -127,8 +142,10 @@ class FlowSolver:
         self.v = scene.v.copy()
         self.rho = np.full(n, self.rho0)
         self.p_ref = float(self.pressure(np.array([self.rho0]))[0])
-        self.rho[:nf] = self.density(self.p_ref + self.rho0 * np.hypot(*spec.body_force) * scene.depth)
-        self.mass = self.rho0 * scene.volume[:nf]
+        tait = isinstance(spec.eos, TaitEOS)
+        self.rho[:nf] = self.density(self.p_ref + hydrostatic_pressure(
+            scene.depth, np.hypot(*spec.body_force), self.rho0, self.c, spec.eos.gamma if tait else 1.0, tait))
+        self.mass = self.rho[:nf] * scene.volume[:nf]  # the lattice holds the fluid as compressed as it is
         self.volume = scene.volume.copy()
         self.h = scene.h
         self.p = np.zeros(n)
@@ -143,6 +160,7 @@ class FlowSolver:
         self.status = np.zeros(n, dtype=np.int8)
         self.coverage = np.ones(n)
         self.surface = np.zeros(nf, dtype=bool)
+        self._rho_surface = np.full(nf, self.rho0)  # ρ of the surface pressure (physics.surface_pressure)
         self._self_kernel = np.array([kernel_value(0.0, h, 2, spec.discretisation.kernel)[0] for h in scene.h[:nf]]) \
             if spec.stabilisers.density_reinitialisation is not None else None
         self.search_radius = (SUPPORT + SKIN) * scene.h
@@ -160,7 +178,11 @@ class FlowSolver:
         self._symmetric = spec.discretisation.sph_pressure == "symmetric"
         self._pair_symmetric = self._symmetric and not self.nested
         self._delta = stab.delta_sph.delta if stab.delta_sph is not None else 0.0
-        self._alpha = stab.artificial_viscosity.alpha if stab.artificial_viscosity is not None else 0.0
+        self._correction = {"none": NO_CORRECTION, "fourtakas": FOURTAKAS, "antuono": ANTUONO}[
+            stab.delta_sph.correction] if stab.delta_sph is not None else NO_CORRECTION
+        self._gamma = spec.eos.gamma if isinstance(spec.eos, TaitEOS) else 1.0  # dp/dρ ∝ ρ^(γ−1)
+        av = stab.artificial_viscosity
+        self._alpha, self._wall_alpha = (av.alpha, av.walls) if av is not None else (0.0, False)
         wf = spec.wall_force
         self._wall_force = (wf.strength, wf.cutoff, wf.n1, wf.n2) if wf is not None else (0.0, 0.0, 0, 0)
         self._pairs_need_kernel = self._pair_symmetric or self._delta > 0.0 or self._alpha > 0.0
@@ -169,11 +191,19 @@ class FlowSolver:
         self._max_moved2 = np.inf  # its largest |·|²; inf: no list yet
         self.rebuilds = 0
         self.eulerian = spec.discretisation.frame == "eulerian"
-        self.fields1 = np.empty((n, 4 if self.eulerian else 3))  # v^x, v^y, p (, ρ)
+        # ∇ρ feeds the convective term (Eulerian frame) and Antuono's δ-SPH correction
+        self._density_gradient = self.eulerian or self._correction == ANTUONO
+        self.fields1 = np.empty((n, 4 if self._density_gradient else 3))  # v^x, v^y, p (, ρ)
         self.grad1 = np.empty((n, self.fields1.shape[1], 2))
         self._shift = np.empty((nf if spec.stabilisers.particle_shifting is not None else 0, 2))
         self.eps = np.empty((n if self.nested else 0, 3))
         self.grad_eps = np.empty((nf if self.nested else 0, 3, 2))
+        walls = spec.geometry.walls
+        self._wall_ends = (np.array([w.start for w in walls], dtype=np.float64).reshape(-1, 2),
+                           np.array([w.end for w in walls], dtype=np.float64).reshape(-1, 2))
+        self._x_checked = self.x[:nf].copy()  # positions at the last check (wall crossings)
+        self._crossed = np.zeros(nf, dtype=bool)
+        self._packing_start = None  # mean interior number density of the first frame
 
     def _neighbours(self, x):
         """The Verlet list: radius (2 + SKIN) h, rebuilt once a particle has moved SKIN·h/2."""
@@ -224,18 +254,20 @@ class FlowSolver:
         self.p[:nf] = self.pressure(rho[:nf])
         if spec.stabilisers.tensile_clamp:
             tensile_clamp(self.p, self.p_ref, nf)
-        if spec.free_surface is not None:  # the dynamic condition p = p(ρ0) on the free surface
+        if spec.free_surface is not None:  # the dynamic condition p = p(ρ0) at the free surface
             self.surface = self.coverage[:nf] < spec.free_surface.threshold
             if spec.free_surface.scan:
                 free_surface_scan(x, self.box.length, start, index, self.volume, self.h, self.kernel,
                                   self.coverage[:nf] < SURE_SURFACE, nf, self.surface)
-            self.p[:nf][self.surface] = self.p_ref
+            surface_pressure(x, self.box.length, start, index, self.volume, self.h, self.kernel, self.surface,
+                             self.body_force, self.rho0, self.p_ref, nf, self.p)
+            self._rho_surface[self.surface] = self.density(self.p[:nf][self.surface])
         if self.scene.count > nf:
             wall_pressure(x, self.box.length, start, index, self.weight, nf, self.p, rho, self.body_force,
                           self.p_ref)
         self.fields1[:, :2] = v
         self.fields1[:, 2] = self.p
-        if self.eulerian:
+        if self._density_gradient:
             self.fields1[:, 3] = rho
         # the symmetric ∇p (Monaghan 1994) replaces the difference form before Eq. 20b
         _first_pass(self.fields1, start, end, active, self.grad_weight, rho, self.body_force, nf, self._gradient_rows,
@@ -248,10 +280,11 @@ class FlowSolver:
             strain_rate(grad_v, self.eps)
             _viscous_pass(self.eps, start, end, active, self.grad_weight, rho, self.grad1, (1.0 - self.blend) * self.mu,
                           self.body_force, nf, self.grad_eps, self.dv)
-        if self._pair_terms:  # stabilisers, wall force, and ρ̇ = 0 on the free surface (ρ stays at the ρ0 of p(ρ0))
+        if self._pair_terms:  # stabilisers, wall force, and ρ̇ = 0 on the free surface (ρ stays that of its p)
             _pair_pass(x, v, self.box.length, start, end, active, self.dw_r, self.p, rho, self.volume, self.h, self.c,
-                       self.body_force, nf, self._pair_symmetric, self._delta, self._alpha, *self._wall_force,
-                       self.surface, grad_p, self.drho, self.dv)
+                       self.body_force, nf, self._pair_symmetric, self._delta, self._correction, self.rho0,
+                       self._gamma, self.grad1[:, 3] if self._density_gradient else self.grad1[:0, 0],
+                       self._alpha, self._wall_alpha, *self._wall_force, self.surface, grad_p, self.drho, self.dv)
         if self.blend > 0.0:
             direct_viscous(rho, v, start, end, active, self.laplacian_weight, self.blend * self.mu, nf, self.dv)
         if self.eulerian:
@@ -298,7 +331,7 @@ class FlowSolver:
         if self._half is None:  # Eq. 22: half-step start
             self._half = (rho[:nf].copy(), v[:nf].copy())
             kick = 0.5 * dt
-        _kick(*self._half, drho, dv, kick, self.surface, self.rho0)  # surface: ρ0, the density of p = p(ρ0)
+        _kick(*self._half, drho, dv, kick, self.surface, self._rho_surface)  # surface: the ρ of its pressure
         self._stale = True
         v_half = self._half[1]
         if not self.eulerian:
@@ -333,7 +366,7 @@ class FlowSolver:
         if self.spec.stabilisers.tensile_clamp:
             tensile_clamp(p, self.p_ref, self.nf)
         if self.spec.free_surface is not None:
-            p[: self.nf][self.surface] = self.p_ref
+            p[: self.nf][self.surface] = self.p[: self.nf][self.surface]
         return p
 
     def diagnostics(self) -> dict[str, float]:
@@ -346,8 +379,22 @@ class FlowSolver:
             "max_speed": float(np.sqrt(speed2.max())),
             "mach": float(np.sqrt(speed2.max()) / self.c),
             "fallback_count": float(np.count_nonzero(self.status)),
+            "packing": self.packing(),
             **self.measures(),
         }
+
+    def packing(self) -> float:
+        """Mean interior number density Σ_j W_ij ΔV_j⁰ (physics.number_density) over its value in the first
+        frame: 1 as started, above 1 where particles clump (the density need not show it)."""
+        nf = self.nf
+        n = np.empty(nf)
+        number_density(self.x, self.box.length, self.start, self.index, self.scene.volume, self.h, self.kernel,
+                       self.surface, nf, n)
+        interior = n[np.isfinite(n)]
+        mean = float(interior.mean()) if interior.size else math.nan
+        if self._packing_start is None:
+            self._packing_start = mean
+        return mean / self._packing_start
 
     def measures(self) -> dict[str, float]:
         """The diagnostics a spec declares (``output.measures``), from the current positions."""
@@ -383,6 +430,16 @@ class FlowSolver:
         out = np.flatnonzero(((self.x[:nf] < lo) | (self.x[:nf] > hi)).any(axis=1))
         if out.size:
             raise RunError(self.step_index, self.t, "particles left the domain (through a wall?)", out)
+
+    def check_walls(self) -> None:
+        """Raise RunError if a fluid particle crossed a wall segment since the last call (every step: one
+        pass over particles × segments)."""
+        if not self._wall_ends[0].size:
+            return
+        x = self.x[: self.nf]
+        if _crossed_walls(self._x_checked, x, self.box.length, *self._wall_ends, self._crossed):
+            raise RunError(self.step_index, self.t, "fluid particles crossed a wall", np.flatnonzero(self._crossed))
+        self._x_checked[:] = x
 
 
 def run(spec: CaseSpec, out_dir, progress: Callable[[Progress], None] | None = None) -> Result:
@@ -434,6 +491,7 @@ def _run(spec, scene, out_dir, progress, wall_start) -> Result:
         while solver.step_index < n_steps:
             solver.step()
             solver.check()
+            solver.check_walls()
             if solver.step_index % spec.output.every == 0 or solver.step_index == n_steps:
                 write()
                 report(force=True)

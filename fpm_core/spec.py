@@ -43,7 +43,8 @@ class FluidBlock(_Model):
     counts: tuple[PositiveInt, PositiveInt]
     velocity: Vec2 = (0.0, 0.0)
     hydrostatic: bool = False
-    """Start at rest in hydrostatic balance: ρ from the EOS with p = p(ρ0) + ρ0 |F| depth below the top."""
+    """Start at rest in hydrostatic balance: p from dp/dd = ρ(p) |F| with depth d below the block's top
+    (physics.hydrostatic_pressure), ρ from the EOS, and mass ρ ΔV."""
     jitter: float = Field(0.0, ge=0.0, le=0.45)
     """Random displacement of every particle, uniform in ±jitter·dx per axis (a disordered start)."""
     seed: int = 0
@@ -170,7 +171,8 @@ class RepulsiveForce(_Model):
 
 class FreeSurface(_Model):
     """Free-surface particles (coverage below ``threshold``) get the dynamic condition p = p(ρ0)
-    (0 for Tait), and the density ρ0 that goes with it.
+    (0 for Tait) at the surface, half a spacing out along their normal: under a body force their
+    own p is that of the layer above them (physics.surface_pressure), with the density of that p.
 
     Coverage is the smallest eigenvalue of Σ_j (x_j − x_i) ⊗ ∇_i W_ij ΔV_j (Marrone et al.
     2010): ≈ 1 with a full kernel support, ≈ 0.5 on a flat surface, → 0 for isolated particles.
@@ -184,15 +186,27 @@ class FreeSurface(_Model):
 
 
 class DeltaSPH(_Model):
-    """Density diffusion δ h c Σ_j 2(ρ_j − ρ_i) x_ji·∇_i W_ij / r² ΔV_j (Molteni & Colagrossi 2009)."""
+    """Density diffusion δ h c Σ_j ψ_ij x_ji·∇_i W_ij / r² ΔV_j over fluid j (Molteni & Colagrossi 2009).
+
+    ``correction`` sets ψ_ij. ``"none"``: 2(ρ_j − ρ_i), which under gravity diffuses the
+    hydrostatic density gradient towards the free surface (held at ρ0) and the water sinks.
+    ``"fourtakas"`` (Fourtakas et al. 2019, as DualSPHysics): 2[(ρ_j − ρ_i) − (ρ_j^H − ρ_i^H)], the
+    hydrostatic difference ρ0 F·x_ji / c_i² removed (c_i² = dp/dρ at ρ_i); no effect without a
+    body force. ``"antuono"`` (Antuono et al. 2010): 2(ρ_j − ρ_i) − (∇ρ_i + ∇ρ_j)·x_ji with the
+    renormalised (FPM or CSPM) ∇ρ, which removes any linear density field.
+    """
 
     delta: PositiveFloat = Field(0.1, le=1.0)
+    correction: Literal["fourtakas", "antuono", "none"] = "fourtakas"
 
 
 class ArtificialViscosity(_Model):
     """Monaghan (1992): −Σ_j m_j Π_ij ∇_i W_ij, Π_ij = −α c h v_ij·x_ij / (ρ̄ (r² + 0.01 h²)) on approach."""
 
     alpha: PositiveFloat = Field(0.02, le=1.0)
+    walls: bool = False
+    """Also between fluid and wall particles: there it acts as a bed friction (with α = 0.2 the 2:1
+    dam-break front trails Martin & Moyce by 2 a at T = 9.2), so it is off unless a scene asks."""
 
 
 class DensityReinitialisation(_Model):
@@ -307,6 +321,10 @@ class CaseSpec(_Model):
             raise ValueError("discretisation.sph_pressure applies to method 'sph' only")
         if "free_surface" in self.output.fields and self.free_surface is None:
             raise ValueError("output field 'free_surface' needs free_surface to be set")
+        delta = self.stabilisers.delta_sph
+        if delta is not None and delta.correction == "antuono" and self.discretisation.method == "sph":
+            raise ValueError("delta_sph.correction 'antuono' needs a renormalised density gradient: method 'fpm' or "
+                             "'cspm' (or correction 'fourtakas')")
         if self.discretisation.viscous_blend > 0.0 and self.fluid.nu == 0.0:
             raise ValueError("discretisation.viscous_blend blends a viscous term: it needs ν > 0")
         return self

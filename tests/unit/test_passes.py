@@ -8,7 +8,17 @@ from fpm_core import naive, physics
 from fpm_core.kernels import SUPPORT, kernel_derivative
 from fpm_core.neighbours import Box, _build
 from fpm_core.operators import DEFAULT_MAX_CONDITION, _gradient_at, _gradient_weights_2d
-from fpm_core.passes import _drift, _first_pass, _pair_pass, _state_ok, _viscous_pass
+from fpm_core.passes import (
+    ANTUONO,
+    FOURTAKAS,
+    NO_CORRECTION,
+    _crossed_walls,
+    _drift,
+    _first_pass,
+    _pair_pass,
+    _state_ok,
+    _viscous_pass,
+)
 
 
 def unfused_gradients(f, start, end, active, grad_weight, rows):
@@ -78,15 +88,18 @@ def test_weights_keep_the_kernel_derivative_over_r_of_each_active_pair():
         np.testing.assert_allclose(dw_r[start[i]:end[i]], expected, rtol=1e-12, atol=1e-14 * np.abs(expected).max())
 
 
-@pytest.mark.parametrize("symmetric, delta, alpha, strength", [(False, 0.1, 0.2, 3.0), (True, 0.1, 0.2, 3.0),
-                                                               (False, 0.0, 0.0, 0.0)])
-def test_pair_pass_equals_the_dense_references(symmetric, delta, alpha, strength):
+@pytest.mark.parametrize("symmetric, delta, correction, alpha, wall_alpha, strength", [
+    (False, 0.1, "none", 0.2, True, 3.0), (True, 0.1, "none", 0.2, False, 3.0),
+    (False, 0.1, "fourtakas", 0.2, False, 3.0), (False, 0.1, "antuono", 0.0, False, 0.0),
+    (False, 0.0, "none", 0.0, False, 0.0)])
+def test_pair_pass_equals_the_dense_references(symmetric, delta, correction, alpha, wall_alpha, strength):
     rng = np.random.default_rng(11)
     x, vol, h, start, end, active, dw_r = _fluid_and_wall(rng)
-    n, nf, length, c, body = len(x), 45, np.zeros(2), 30.0, np.array([0.0, -9.81])
-    cutoff, n1, n2 = 0.1, 12, 4
+    n, nf, length, c, body = len(x), 45, np.zeros(2), 30.0, np.array([0.3, -9.81])
+    cutoff, n1, n2, rho0, gamma = 0.1, 12, 4, 1000.0, 7.0
     rho = 1000.0 + 5.0 * rng.normal(size=n)
     p, v = 1e4 * rng.random(n), rng.normal(size=(n, 2))
+    grad_rho = rng.normal(size=(n, 2)) * 50.0
     surface = rng.random(nf) < 0.3
     drho, dv, grad_p = rng.normal(size=nf), rng.normal(size=(nf, 2)), np.zeros((nf, 2))
     ref_drho, ref_dv, ref_grad_p = drho.copy(), dv.copy(), np.zeros((nf, 2))
@@ -94,21 +107,57 @@ def test_pair_pass_equals_the_dense_references(symmetric, delta, alpha, strength
         physics.sph_symmetric_pressure_gradient(x, length, start, end, active, p, rho, vol, h, 0, nf, ref_grad_p)
         physics.momentum(rho, ref_grad_p, np.zeros((0, 3, 2)), 0.0, body, nf, ref_dv)
     if delta:
-        ref_drho += naive.density_diffusion(x, rho, vol, h, c, delta, nf)
+        ref_drho += naive.density_diffusion(x, rho, vol, h, c, delta, nf, correction=correction, body_force=body,
+                                            rho0=rho0, gamma=gamma, grad_rho=grad_rho)
     if strength:
         wall_force = naive.repulsive_force(x, nf, strength, cutoff, n1, n2)
         assert np.count_nonzero(wall_force[:, 1]) > 0  # some fluid particles are inside the cutoff
         ref_dv += wall_force
     if alpha:
-        ref_dv += naive.artificial_viscosity(x, v, rho, vol, h, c, alpha, nf)
+        ref_dv += naive.artificial_viscosity(x, v, rho, vol, h, c, alpha, nf, walls=wall_alpha)
     ref_drho[surface] = 0.0
-    _pair_pass(x, v, length, start, end, active, dw_r, p, rho, vol, h, c, body, nf, symmetric, delta, alpha,
-               strength, cutoff, n1, n2, surface, grad_p, drho, dv)
+    mode = {"none": NO_CORRECTION, "fourtakas": FOURTAKAS, "antuono": ANTUONO}[correction]
+    _pair_pass(x, v, length, start, end, active, dw_r, p, rho, vol, h, c, body, nf, symmetric, delta, mode, rho0,
+               gamma, grad_rho, alpha, wall_alpha, strength, cutoff, n1, n2, surface, grad_p, drho, dv)
     # the same terms, summed in another order (the dense references over all pairs)
     np.testing.assert_allclose(grad_p, ref_grad_p, rtol=1e-12, atol=1e-12 * np.abs(ref_grad_p).max(initial=1.0))
     np.testing.assert_allclose(dv, ref_dv, rtol=1e-12, atol=1e-12 * np.abs(ref_dv).max())
     np.testing.assert_allclose(drho, ref_drho, rtol=1e-12, atol=1e-12 * np.abs(ref_drho).max())
     assert np.all(drho[surface] == 0.0)
+
+
+@pytest.mark.parametrize("correction", ["fourtakas", "antuono"])
+def test_corrected_density_diffusion_leaves_a_column_at_rest_alone(correction):
+    # the hydrostatic ρ on a lattice (Tait): at the top rows, where the support is cut, the plain term is
+    # large (the flaw: it diffuses the hydrostatic gradient); both corrections remove its linear part, so
+    # what is left is the curvature of ρ(depth), ~1 % of it here (ρ''Δz/ρ' ≈ 6 g Δz/c²)
+    dx, nx, ny, c, rho0, gamma, g = 0.1, 8, 8, 20.0, 1000.0, 7.0, 9.81
+    gx, gy = np.meshgrid((np.arange(nx) + 0.5) * dx, (np.arange(ny) + 0.5) * dx, indexing="ij")
+    x = np.column_stack([gx.ravel(), gy.ravel()])
+    depth = ny * dx - x[:, 1]
+    b = rho0 * c * c / gamma
+    rho = rho0 * (1.0 + physics.hydrostatic_pressure(depth, g, rho0, c, gamma, True) / b) ** (1.0 / gamma)
+    # dρ/dy = −ρ g dρ/dp (at rest ∇p = ρ F), the renormalised gradient Antuono's term would see
+    grad_rho = np.column_stack([np.zeros(len(x)), -rho * g / (c * c * (rho / rho0) ** (gamma - 1.0))])
+    h, vol = np.full(len(x), 1.3 * dx), np.full(len(x), dx * dx)
+    plain = naive.density_diffusion(x, rho, vol, h, c, 0.1, len(x))
+    fixed = naive.density_diffusion(x, rho, vol, h, c, 0.1, len(x), correction=correction, body_force=(0.0, -g),
+                                    rho0=rho0, gamma=gamma, grad_rho=grad_rho)
+    top = x[:, 1] > (ny - 1) * dx
+    assert np.abs(plain[top]).min() > 0.1  # kg/m³/s
+    assert np.abs(fixed).max() < 0.02 * np.abs(plain[top]).min()
+
+
+def test_crossed_walls_flags_a_path_through_a_segment_only():
+    walls = np.array([[0.0, 0.0]]), np.array([[1.0, 0.0]])
+    before = np.array([[0.5, 0.1], [0.5, 0.1], [1.5, 0.1], [0.5, 0.1], [0.2, -0.1]])
+    after = np.array([[0.5, -0.1], [0.5, 0.05], [1.5, -0.1], [0.9, 0.0], [0.4, 0.2]])
+    crossed = np.zeros(len(before), dtype=bool)
+    # through / stays above / beside the segment's end / touches the line without crossing / back up through
+    assert _crossed_walls(before, after, np.zeros(2), *walls, crossed) == 2
+    np.testing.assert_array_equal(crossed, [True, False, False, False, True])
+    periodic = np.array([1.0, 0.0])  # a wrap along x is a short step across the box edge, not a sweep
+    assert _crossed_walls(np.array([[0.95, 0.1]]), np.array([[0.05, 0.1]]), periodic, *walls, crossed[:1]) == 0
 
 
 def test_drift_equals_numpy_update_and_wrap():

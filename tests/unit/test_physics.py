@@ -6,6 +6,8 @@ import numpy as np
 import pytest
 
 from fpm_core import naive, physics
+from fpm_core.kernels import SUPPORT
+from fpm_core.neighbours import _build
 from fpm_core.timestep import resolve_time_step, sound_speed, stable_coefficients, time_step_limits
 from fpm_core.presets import poiseuille
 from fpm_core.spec import SoundSpeedEstimate
@@ -176,3 +178,47 @@ def test_free_surface_scan_clears_a_void_and_keeps_the_outer_ring():
         assert (surface & ~ring).sum() == flagged and np.all(surface[ring])
         physics.free_surface_scan(x, np.zeros(2), nb.start, nb.index, vol, h, 0, cov < 0.2, count, surface)
         np.testing.assert_array_equal(surface, ring)
+
+
+@pytest.mark.parametrize("tait, gamma", [(True, 7.0), (True, 1.0), (False, 1.0)])
+def test_hydrostatic_pressure_solves_dp_dd_equals_rho_g(tait, gamma):
+    rho0, c, g = 1000.0, 20.0, 9.81
+    depth = np.linspace(0.0, 2.0, 2001)
+    p = physics.hydrostatic_pressure(depth, g, rho0, c, gamma, tait)
+    b = rho0 * c * c / gamma
+    rho = rho0 * (1.0 + p / b) ** (1.0 / gamma) if tait else rho0 + p / (c * c)  # the inverse EOS
+    np.testing.assert_allclose(np.gradient(p, depth)[1:-1], (rho * g)[1:-1], rtol=1e-6)
+    assert p[0] == 0.0 and p[-1] > rho0 * g * 2.0  # heavier than ρ0 g d: the fluid is compressed
+
+
+def test_number_density_matches_the_dense_reference_and_skips_the_surface():
+    rng = np.random.default_rng(4)
+    n, nf = 70, 60
+    x = rng.random((n, 2))
+    vol0, h = rng.uniform(0.5, 1.5, n) / n, np.full(n, 1.4 / np.sqrt(n))
+    surface = rng.random(nf) < 0.1
+    start, index = _build(x, (SUPPORT + 0.3) * h, np.zeros(2), np.zeros(2), nf)
+    out = np.empty(nf)
+    physics.number_density(x, np.zeros(2), start, index, vol0, h, 0, surface, nf, out)
+    ref = naive.number_density(x, vol0, h, surface, nf)
+    np.testing.assert_array_equal(np.isnan(out), np.isnan(ref))
+    assert np.isfinite(out).sum() > 5
+    np.testing.assert_allclose(out[np.isfinite(out)], ref[np.isfinite(ref)], rtol=1e-12)
+
+
+def test_surface_pressure_is_the_hydrostatic_pressure_of_half_a_spacing():
+    # a lattice block: the top row faces up (p = ρ0 g dx/2), the bottom row faces down (p = p_ref)
+    dx, nx, ny, g = 0.1, 10, 6, 9.81
+    gx, gy = np.meshgrid((np.arange(nx) + 0.5) * dx, (np.arange(ny) + 0.5) * dx, indexing="ij")
+    x = np.column_stack([gx.ravel(), gy.ravel()])
+    n = len(x)
+    h, vol = np.full(n, 1.3 * dx), np.full(n, dx * dx)
+    surface = (x[:, 1] > (ny - 1) * dx) | (x[:, 1] < dx)
+    start, index = _build(x, (SUPPORT + 0.3) * h, np.zeros(2), np.zeros(2), n)
+    p = np.full(n, -1.0)
+    physics.surface_pressure(x, np.zeros(2), start, index, vol, h, 0, surface, np.array([0.0, -g]), 1000.0, 5.0,
+                             n, p)
+    top = surface & (x[:, 1] > dx) & (x[:, 0] > 2 * dx) & (x[:, 0] < (nx - 2) * dx)  # away from the corners
+    np.testing.assert_allclose(p[top], 5.0 + 1000.0 * g * 0.5 * dx, rtol=1e-12)
+    np.testing.assert_array_equal(p[surface & (x[:, 1] < dx)], 5.0)
+    assert np.all(p[~surface] == -1.0)
