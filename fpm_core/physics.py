@@ -236,6 +236,36 @@ def wall_pressure(x, length, start, index, weight, fluid_count, p, rho, body_for
         p[w] = num / den if den > 0.0 else p_empty
 
 
+@njit(cache=True, parallel=True)
+def wall_velocity(start, index, weight, fluid_count, prescribed, tangent, free_slip, v):
+    """Free-slip walls: v_w = v_prescribed + ((ṽ_w − v_prescribed)·t) t, ṽ_w = Σ_f v_f W_wf ΔV_f / Σ_f W_wf ΔV_f.
+
+    The tangential velocity of the fluid near the wall (extrapolated as in wall_pressure) with
+    the prescribed normal one: no shear at the wall. Rows without fluid nearby, and no-slip rows,
+    keep the prescribed velocity. Written into v[fluid_count:].
+    """
+    n, dim = v.shape
+    for w in prange(fluid_count, n):
+        row = w - fluid_count
+        for a in range(dim):
+            v[w, a] = prescribed[row, a]
+        if not free_slip[row]:
+            continue
+        den = 0.0
+        along = 0.0
+        for k in range(start[w], start[w + 1]):
+            j = index[k]
+            if j >= fluid_count:
+                continue
+            wk = weight[k]
+            for a in range(dim):
+                along += (v[j, a] - prescribed[row, a]) * tangent[row, a] * wk
+            den += wk
+        if den > 0.0:
+            for a in range(dim):
+                v[w, a] += along / den * tangent[row, a]
+
+
 @njit(cache=True, inline="always")
 def _density_diffusion_pair(jump, vol_j, dw_r):
     """δ-SPH pair term ψ x_ji·∇_i W_ij / r² ΔV_j = −ψ W'/r ΔV_j, ψ = 2·jump (Molteni & Colagrossi 2009)."""

@@ -6,10 +6,12 @@ Fluid particles come first (indices 0..fluid_count−1), then the fixed virtual 
 from __future__ import annotations
 
 import math
+import warnings
 from dataclasses import dataclass
 
 import numpy as np
 
+from .kernels import SUPPORT
 from .spec import CaseSpec, FluidBlock, MeshFluid, WallSegment
 
 FLUID, WALL, MOVING_WALL = 0, 1, 2
@@ -27,6 +29,8 @@ class Scene:
     spacing: float  # nominal fluid particle spacing dx, m
     bounds: np.ndarray  # (2, 2) [[xlo, xhi], [ylo, yhi]]: a fluid particle outside has left the domain
     depth: np.ndarray  # (fluid_count,) m below the top of a hydrostatic block (0 elsewhere)
+    wall_tangent: np.ndarray  # (N − fluid_count, 2) unit vector along each wall particle's wall
+    free_slip: np.ndarray  # (N − fluid_count,) bool: the wall's slip is "free_slip"
 
     @property
     def count(self) -> int:
@@ -45,14 +49,23 @@ def block_particles(block: FluidBlock) -> tuple[np.ndarray, np.ndarray]:
     return x, np.full(len(x), dx * (ly / ny))
 
 
-def mesh_particles(path: str) -> tuple[np.ndarray, np.ndarray]:
-    """Section 2.1: one particle at each cell centroid of a 2D triangle/quad mesh, volume = cell area."""
+def _read_mesh(path: str):
     import meshio
 
     try:
-        mesh = meshio.read(path)
+        return meshio.read(path)
     except Exception as exc:  # meshio raises many types for unreadable files
         raise ValueError(f"cannot read mesh {path!r}: {exc}") from exc
+
+
+def mesh_top(path: str) -> float:
+    """The highest node of a mesh (y, m): the free surface of a hydrostatic mesh fluid."""
+    return float(_read_mesh(path).points[:, 1].max())
+
+
+def mesh_particles(path: str) -> tuple[np.ndarray, np.ndarray]:
+    """Section 2.1: one particle at each cell centroid of a 2D triangle/quad mesh, volume = cell area."""
+    mesh = _read_mesh(path)
     centres, areas = [], []
     for block in mesh.cells:
         if block.type not in ("triangle", "quad"):
@@ -107,25 +120,51 @@ def nominal_spacing(spec: CaseSpec) -> float:
     return math.sqrt(float(np.mean(mesh_particles(first.path)[1])))
 
 
+WALL_SPACING_TOLERANCE = 0.1
+"""A wall spacing further than this (relative) from the fluid's warns: the wall's kernel sums,
+pressure and force were tuned on a matching lattice."""
+
+
+def _check_wall_spacing(k: int, wall_dx: float, dx: float, h_over_dx: float) -> None:
+    """Warn when wall k's particle spacing differs from the fluid's by more than 10 %; refuse it when a
+    fluid particle could pass between two wall particles without either in its kernel support."""
+    if wall_dx >= SUPPORT * h_over_dx * dx:
+        raise ValueError(f"geometry.walls.{k}: particle spacing {wall_dx:.4g} m is at least the kernel support "
+                         f"2h = {SUPPORT * h_over_dx * dx:.4g} m: fluid would pass between the wall particles "
+                         f"(fluid spacing {dx:.4g} m)")
+    if abs(wall_dx / dx - 1.0) > WALL_SPACING_TOLERANCE:
+        warnings.warn(f"geometry.walls.{k}: particle spacing {wall_dx:.4g} m differs from the fluid's {dx:.4g} m "
+                      f"by {100.0 * abs(wall_dx / dx - 1.0):.0f} % (more than 10 %): expect a wrong wall pressure "
+                      f"and force", stacklevel=3)
+
+
 def build_scene(spec: CaseSpec) -> Scene:
     xs, vs, vols, depths = [], [], [], []
     for part in spec.geometry.fluid:
         x, vol = block_particles(part) if isinstance(part, FluidBlock) else mesh_particles(part.path)
-        top = part.origin[1] + part.size[1] if isinstance(part, FluidBlock) and part.hydrostatic else None
+        if not part.hydrostatic:
+            top = None
+        else:
+            top = part.origin[1] + part.size[1] if isinstance(part, FluidBlock) else mesh_top(part.path)
         depths.append(top - x[:, 1] if top is not None else np.zeros(len(x)))
         xs.append(x)
         vols.append(vol)
         vs.append(np.broadcast_to(np.asarray(part.velocity, dtype=float), x.shape))
     n_fluid = sum(len(x) for x in xs)
     kinds = [np.full(n_fluid, FLUID, dtype=np.int8)]
-    for wall in spec.geometry.walls:
-        x, vol, _ = wall_particles(wall)
+    tangents, slips = [np.empty((0, 2))], [np.empty(0, dtype=bool)]
+    dx = nominal_spacing(spec)
+    for k, wall in enumerate(spec.geometry.walls):
+        x, vol, wall_dx = wall_particles(wall)
+        _check_wall_spacing(k, wall_dx, dx, spec.discretisation.h_over_dx)
+        along = np.subtract(wall.end, wall.start)
+        tangents.append(np.broadcast_to(along / np.linalg.norm(along), x.shape))
+        slips.append(np.full(len(x), wall.slip == "free_slip"))
         xs.append(x)
         vols.append(vol)
         vs.append(np.broadcast_to(np.asarray(wall.velocity, dtype=float), x.shape))
         kinds.append(np.full(len(x), MOVING_WALL if any(wall.velocity) else WALL, dtype=np.int8))
     x = np.concatenate(xs)
-    dx = nominal_spacing(spec)
     h_over_dx = spec.discretisation.h_over_dx
     h = np.full(len(x), h_over_dx * dx)
     if isinstance(spec.geometry.fluid[0], MeshFluid) or len(spec.geometry.fluid) > 1:
@@ -145,4 +184,6 @@ def build_scene(spec: CaseSpec) -> Scene:
         spacing=dx,
         bounds=bounds,
         depth=np.concatenate(depths),
+        wall_tangent=np.concatenate(tangents),
+        free_slip=np.concatenate(slips),
     )

@@ -48,6 +48,7 @@ from .physics import (
     surface_pressure,
     tensile_clamp,
     wall_pressure,
+    wall_velocity,
 )
 from .scene import Scene, build_scene, fluid_count, nominal_spacing
 from .spec import CaseSpec, SurgeFront, TaitEOS, WaterHeight
@@ -203,6 +204,8 @@ class FlowSolver:
                            np.array([w.end for w in walls], dtype=np.float64).reshape(-1, 2))
         self._x_checked = self.x[:nf].copy()  # positions at the last check (wall crossings)
         self._crossed = np.zeros(nf, dtype=bool)
+        self._free_slip = bool(scene.free_slip.any())
+        self._wall_prescribed = scene.v[nf:].copy()
         self._packing_start = None  # mean interior number density of the first frame
 
     def _neighbours(self, x):
@@ -265,6 +268,9 @@ class FlowSolver:
         if self.scene.count > nf:
             wall_pressure(x, self.box.length, start, index, self.weight, nf, self.p, rho, self.body_force,
                           self.p_ref)
+        if self._free_slip:  # the wall rows of v take the fluid's tangential velocity
+            wall_velocity(start, index, self.weight, nf, self._wall_prescribed, self.scene.wall_tangent,
+                          self.scene.free_slip, v)
         self.fields1[:, :2] = v
         self.fields1[:, 2] = self.p
         if self._density_gradient:

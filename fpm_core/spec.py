@@ -67,6 +67,8 @@ class MeshFluid(_Model):
     kind: Literal["mesh"] = "mesh"
     path: str = Field(min_length=1)
     velocity: Vec2 = (0.0, 0.0)
+    hydrostatic: bool = False
+    """As FluidBlock.hydrostatic, the depth measured from the highest node of the mesh."""
 
 
 class WallSegment(_Model):
@@ -75,7 +77,8 @@ class WallSegment(_Model):
     ``include_ends``: particles at both end points (spacing = length/(count-1)); otherwise
     at the centres of ``count`` equal sub-intervals (spacing = length/count), which lines a
     wall up with a periodic fluid block. ``velocity`` is the prescribed wall velocity
-    (moving plate, cavity lid). ``volume`` defaults to spacing².
+    (moving plate, cavity lid). ``volume`` defaults to spacing². A fluid particle that crosses
+    the segment stops the run.
     """
 
     start: Vec2
@@ -84,6 +87,10 @@ class WallSegment(_Model):
     include_ends: bool = False
     velocity: Vec2 = (0.0, 0.0)
     volume: PositiveFloat | None = None
+    slip: Literal["no_slip", "free_slip"] = "no_slip"
+    """``no_slip``: the wall particles carry ``velocity`` into every gradient (the fluid sticks);
+    ``free_slip``: their velocity along the wall is that of the fluid next to them (extrapolated as
+    the wall pressure is), across it ``velocity``'s, so the wall exerts no shear (physics.wall_velocity)."""
 
     @model_validator(mode="after")
     def _non_degenerate(self) -> "WallSegment":
