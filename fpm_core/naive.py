@@ -120,16 +120,14 @@ def density_diffusion(x, rho, volume, h, c, delta, fluid_count, periodic=None, k
 
 
 def artificial_viscosity(x, v, rho, volume, h, c, alpha, fluid_count, periodic=None, kernel="cubic_spline",
-                         walls=True):
+                         wall_alpha=None):
     """Monaghan (1992): −Σ_j m_j Π_ij ∇_i W_ij, Π_ij = −α c h v_ij·x_ij / (ρ̄ (r² + 0.01h²)) where v_ij·x_ij < 0
-    (over fluid j only unless ``walls``)."""
+    (α = wall_alpha for wall j; None: alpha)."""
     out = np.zeros((fluid_count, x.shape[1]))
     for i, xij, r, j in _fluid_pairs(x, h, fluid_count, periodic):
-        if not walls:
-            keep = j < fluid_count
-            xij, r, j = xij[keep], r[keep], j[keep]
+        a = np.where(j < fluid_count, alpha, alpha if wall_alpha is None else wall_alpha)
         vx = np.einsum("ka,ka->k", v[i] - v[j], xij)
-        pi_ij = np.where(vx < 0.0, -alpha * c * h[i] * vx / (0.5 * (rho[i] + rho[j]) * (r**2 + 0.01 * h[i] ** 2)), 0.0)
+        pi_ij = np.where(vx < 0.0, -a * c * h[i] * vx / (0.5 * (rho[i] + rho[j]) * (r**2 + 0.01 * h[i] ** 2)), 0.0)
         grad_w = kernel_derivative(r, h[i], x.shape[1], kernel)[:, None] * xij / r[:, None]
         out[i] = -np.sum((rho[j] * volume[j] * pi_ij)[:, None] * grad_w, axis=0)
     return out

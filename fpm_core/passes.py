@@ -49,24 +49,26 @@ NO_CORRECTION, FOURTAKAS, ANTUONO = 0, 1, 2
 
 @njit(cache=True, parallel=True)
 def _pair_pass(x, v, length, start, end, active, dw_r, p, rho, volume, h, c, body_force, fluid_count, symmetric, delta,
-               correction, rho0, gamma, grad_rho, alpha, wall_alpha, strength, cutoff, n1, n2, surface, grad_p, drho,
-               dv):
+               correction, rho0, gamma, held_force, grad_rho, alpha, wall_alpha, strength, cutoff, n1, n2, surface,
+               grad_p, drho, dv):
     """The pair terms a spec declares, in one sweep over each fluid particle's active pairs (2D).
 
     symmetric: Monaghan's ∇p (physics.sph_symmetric_pressure_gradient) into grad_p, then Eq. 20b
     into dv; delta > 0: δ-SPH into drho, its density jump less the hydrostatic part (correction
-    FOURTAKAS, slope from ρ0, c, γ) or the linear part (ANTUONO, from grad_rho); strength > 0: the
-    wall force (Section 5.1); alpha > 0: artificial viscosity between fluid particles, and with wall
-    particles if wall_alpha, both added to dv (the pair formulas are physics._*_pair; dense
+    FOURTAKAS, of the body force held by pressure, held_force; slope from ρ0, c, γ) or the linear
+    part (ANTUONO, from grad_rho); strength > 0: the
+    wall force (Section 5.1); alpha, wall_alpha > 0: artificial viscosity between fluid particles,
+    and between fluid and wall particles, both added to dv (the pair formulas are physics._*_pair; dense
     references in naive.py); last, ρ̇ = 0 where surface. W'/r of every pair comes from the weights
     (dw_r), so a pair's distance and kernel are evaluated once per step.
     """
     no_eps = np.empty((0, 1, 1))
+    viscous = alpha > 0.0 or wall_alpha > 0.0
     for i in prange(fluid_count):
         h_i, rho_i = h[i], rho[i]
         p_rho2 = p[i] / (rho_i * rho_i)
         slope = _hydrostatic_slope(rho_i, rho0, c, gamma) if correction == FOURTAKAS else 0.0
-        fx_h, fy_h = slope * body_force[0], slope * body_force[1]
+        fx_h, fy_h = slope * held_force[0], slope * held_force[1]
         gpx = gpy = fx = fy = diffusion = 0.0
         for k in range(start[i], end[i]):
             j = active[k]
@@ -88,10 +90,11 @@ def _pair_pass(x, v, length, start, end, active, dw_r, p, rho, volume, h, c, bod
                 diffusion += term if fluid_j else 0.0
             if strength > 0.0 and not fluid_j:
                 f += _repulsive_pair(r2, strength, cutoff, n1, n2)
-            if alpha > 0.0:
+            if viscous:
                 vx = (v[i, 0] - v[j, 0]) * dx + (v[i, 1] - v[j, 1]) * dy
-                term = _artificial_viscosity_pair(vx, r2, rho_i, rho[j], volume[j], h_i, c, alpha, dw_r[k])
-                f -= term if vx < 0.0 and (fluid_j or wall_alpha) else 0.0  # r = 0: W'/r = 0
+                alpha_ij = alpha if fluid_j else wall_alpha
+                term = _artificial_viscosity_pair(vx, r2, rho_i, rho[j], volume[j], h_i, c, alpha_ij, dw_r[k])
+                f -= term if vx < 0.0 else 0.0  # r = 0: W'/r = 0
             fx += f * dx
             fy += f * dy
         if symmetric:

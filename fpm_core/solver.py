@@ -182,11 +182,13 @@ class FlowSolver:
         self._correction = {"none": NO_CORRECTION, "fourtakas": FOURTAKAS, "antuono": ANTUONO}[
             stab.delta_sph.correction] if stab.delta_sph is not None else NO_CORRECTION
         self._gamma = spec.eos.gamma if isinstance(spec.eos, TaitEOS) else 1.0  # dp/dρ ∝ ρ^(γ−1)
+        # along a periodic axis no pressure gradient can hold the body force (it drives the flow)
+        self._held_force = np.where(self.box.length > 0.0, 0.0, self.body_force)
         av = stab.artificial_viscosity
-        self._alpha, self._wall_alpha = (av.alpha, av.walls) if av is not None else (0.0, False)
+        self._alpha, self._wall_alpha = (av.alpha, av.wall_alpha) if av is not None else (0.0, 0.0)
         wf = spec.wall_force
         self._wall_force = (wf.strength, wf.cutoff, wf.n1, wf.n2) if wf is not None else (0.0, 0.0, 0, 0)
-        self._pairs_need_kernel = self._pair_symmetric or self._delta > 0.0 or self._alpha > 0.0
+        self._pairs_need_kernel = self._pair_symmetric or self._delta > 0.0 or self._alpha + self._wall_alpha > 0.0
         self._pair_terms = self._pairs_need_kernel or wf is not None or spec.free_surface is not None
         self._moved = np.zeros((nf, 2))  # displacement since the neighbour list was built
         self._max_moved2 = np.inf  # its largest |·|²; inf: no list yet
@@ -289,7 +291,7 @@ class FlowSolver:
         if self._pair_terms:  # stabilisers, wall force, and ρ̇ = 0 on the free surface (ρ stays that of its p)
             _pair_pass(x, v, self.box.length, start, end, active, self.dw_r, self.p, rho, self.volume, self.h, self.c,
                        self.body_force, nf, self._pair_symmetric, self._delta, self._correction, self.rho0,
-                       self._gamma, self.grad1[:, 3] if self._density_gradient else self.grad1[:0, 0],
+                       self._gamma, self._held_force, self.grad1[:, 3] if self._density_gradient else self.grad1[:0, 0],
                        self._alpha, self._wall_alpha, *self._wall_force, self.surface, grad_p, self.drho, self.dv)
         if self.blend > 0.0:
             direct_viscous(rho, v, start, end, active, self.laplacian_weight, self.blend * self.mu, nf, self.dv)

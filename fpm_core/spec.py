@@ -198,8 +198,9 @@ class DeltaSPH(_Model):
     ``correction`` sets ψ_ij. ``"none"``: 2(ρ_j − ρ_i), which under gravity diffuses the
     hydrostatic density gradient towards the free surface (held at ρ0) and the water sinks.
     ``"fourtakas"`` (Fourtakas et al. 2019, as DualSPHysics): 2[(ρ_j − ρ_i) − (ρ_j^H − ρ_i^H)], the
-    hydrostatic difference ρ0 F·x_ji / c_i² removed (c_i² = dp/dρ at ρ_i); no effect without a
-    body force. ``"antuono"`` (Antuono et al. 2010): 2(ρ_j − ρ_i) − (∇ρ_i + ∇ρ_j)·x_ji with the
+    hydrostatic difference ρ_i F·x_ji / c_i² removed (c_i² = dp/dρ at ρ_i); F without its
+    components along periodic axes (no pressure gradient holds those), so no effect in a periodic
+    channel or without a body force. ``"antuono"`` (Antuono et al. 2010): 2(ρ_j − ρ_i) − (∇ρ_i + ∇ρ_j)·x_ji with the
     renormalised (FPM or CSPM) ∇ρ, which removes any linear density field.
     """
 
@@ -211,8 +212,9 @@ class ArtificialViscosity(_Model):
     """Monaghan (1992): −Σ_j m_j Π_ij ∇_i W_ij, Π_ij = −α c h v_ij·x_ij / (ρ̄ (r² + 0.01 h²)) on approach."""
 
     alpha: PositiveFloat = Field(0.02, le=1.0)
-    walls: bool = False
-    """Also between fluid and wall particles: there it acts as a bed friction (with α = 0.2 the 2:1
+    """α between fluid particles."""
+    wall_alpha: NonNegativeFloat = Field(0.0, le=1.0)
+    """α between fluid and wall particles (0: none). There it acts as a bed friction (with 0.2 the 2:1
     dam-break front trails Martin & Moyce by 2 a at T = 9.2), so it is off unless a scene asks."""
 
 

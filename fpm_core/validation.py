@@ -219,6 +219,109 @@ def dam_break_front_history(result: Result, max_front: float = 4.5) -> dict[str,
     return out
 
 
+@dataclass(frozen=True)
+class StillWater:
+    """A tank at rest after t* = t √(g/H): every quantity over its scale (H, ρ0 g H, √(gH))."""
+
+    t_star: float
+    level_drift: float  # (mean surface height now − at the start) / H
+    floor_pressure: float  # mean bottom-row p + ρ0 g y, over ρ0 g H
+    weight_pressure: float  # the same over the water's weight per width, g Σ m / width (ρ0 g H compressed)
+    max_speed: float  # fastest fluid particle in the last frame / √(gH)
+    packing: float  # largest |interior number density / start − 1| over the run
+
+
+def _surface_level(frame, dx: float) -> float:
+    """Mean over the columns of particles (bins of dx along x) of the top particle's y + dx/2."""
+    x = frame["position"][frame["kind"] == 0]
+    column = np.floor(x[:, 0] / dx).astype(int)
+    tops = np.full(column.max() - column.min() + 1, -np.inf)
+    np.maximum.at(tops, column - column.min(), x[:, 1])
+    return float(tops[np.isfinite(tops)].mean() + 0.5 * dx)
+
+
+def still_water_measures(result: Result, spec: CaseSpec) -> StillWater:
+    """Level, floor pressure, speed and packing of a still_water run (its last frame against its first)."""
+    block = spec.geometry.fluid[0]
+    depth, width, dx = block.size[1], block.size[0], block.spacing
+    g, rho0 = float(np.hypot(*spec.body_force)), spec.fluid.rho0
+    first, last = result.frame(0), result.frame(-1)
+    fluid = last["kind"] == 0
+    x, p = last["position"][fluid], last["pressure"][fluid]
+    bottom = x[:, 1] < dx
+    floor = float(np.mean(p[bottom] + rho0 * g * x[bottom, 1]))
+    mass = float(np.sum(first["density"][fluid] * first["volume"][fluid]))
+    d = result.diagnostics
+    return StillWater(
+        t_star=float(d["t_star"][-1]),
+        level_drift=(_surface_level(last, dx) - _surface_level(first, dx)) / depth,
+        floor_pressure=floor / (rho0 * g * depth),
+        weight_pressure=floor / (g * mass / width),
+        max_speed=float(d["max_speed"][-1] / np.sqrt(g * depth)),
+        packing=float(np.nanmax(np.abs(d["packing"] - 1.0))),
+    )
+
+
+def still_water_case(method: str, out_dir: Path, t_star_end: float, **params) -> tuple[CaseSpec, StillWater]:
+    """Run the still_water preset to t* = t_star_end with the volume field written (for the water's mass)."""
+    base = preset("still_water", method=method, **params)
+    scale = base.output.measures[-1].scale
+    spec = base.model_copy(update={
+        "time": base.time.model_copy(update={"t_end": t_star_end * scale}),
+        "output": base.output.model_copy(update={"fields": [*base.output.fields, "volume"]})})
+    result, _ = run_measured(spec, out_dir)
+    return spec, still_water_measures(result, spec)
+
+
+COLUMN_REFERENCES = {"MM1952_n2eq2_a2.25in": 9.2, "MM1952_n2eq2_a1.125in": None, "KO1996_via_pysph": None,
+                     "KO1996_via_dualsphysics": None}
+"""2:1 column front references and the T up to which each is compared (None: all of it)."""
+
+
+def column_case(method: str, out_dir: Path, resolution: int = 50, t_mm_end: float = 10.0, **params):
+    """The dam_break preset as a 2:1 column (width a = 12.5 m, height 2a, tank 16 a, ``resolution``
+    across a) to T = t √(2g/a) = t_mm_end; returns (spec, result, error or None)."""
+    a = 12.5
+    spec = preset("dam_break", method=method, resolution=resolution, width=a, height=2.0 * a, tank_length=16.0 * a,
+                  t_end=t_mm_end / np.sqrt(2.0 * 9.81 / a), **params)
+    try:
+        result, _ = run_measured(spec, out_dir)
+        error = None
+    except RunError as err:
+        result, error = Result.open(out_dir), err
+    return spec, result, error
+
+
+def column_front_rms(result: Result, spec: CaseSpec) -> dict[str, float]:
+    """RMS of Z = x_front/a (the preset's surge_front) against each COLUMN_REFERENCES series, in Martin &
+    Moyce's T = t √(2g/a), over the reference points up to its T limit and the end of the run."""
+    a = spec.output.measures[0].scale
+    g = float(np.hypot(*spec.body_force))
+    d = result.diagnostics
+    t_mm = result.times * np.sqrt(2.0 * g / a)
+    series = dam_break_reference()
+    out = {}
+    for name, limit in COLUMN_REFERENCES.items():
+        ref = series[name, "front"]
+        use = (ref.t_norm > 0.0) & (ref.t_norm <= min(limit or np.inf, t_mm[-1]))
+        out[name] = float(np.sqrt(np.mean((np.interp(ref.t_norm[use], t_mm, d["surge_front"]) - ref.value[use]) ** 2)))
+    return out
+
+
+def square_column_history_rms(result: Result, t_star_end: float = 3.3) -> dict[str, float]:
+    """RMS over t* ≤ t_star_end of the square column's front and height (over H0) against the
+    ``front_unattributed_jaxsph`` and ``height_unattributed_jaxsph`` series (the ones that match Table 1)."""
+    d = result.diagnostics
+    series = dam_break_reference()
+    out = {}
+    for key, (name, quantity) in (("surge_front", ("front_unattributed_jaxsph", "front")),
+                                  ("water_height", ("height_unattributed_jaxsph", "height"))):
+        ref = series[name, quantity]
+        use = ref.t_norm <= min(t_star_end, d["t_star"][-1])
+        out[key] = float(np.sqrt(np.mean((np.interp(ref.t_norm[use], d["t_star"], d[key]) - ref.value[use]) ** 2)))
+    return out
+
+
 def write_fig9(results: dict[str, Result], path: Path, times=DAM_BREAK_FIG9_TIMES) -> Path:
     """Fig. 9: particles coloured by pressure at t* = 1.45 and 2.0, one column per method."""
     import matplotlib

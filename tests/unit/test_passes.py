@@ -89,9 +89,9 @@ def test_weights_keep_the_kernel_derivative_over_r_of_each_active_pair():
 
 
 @pytest.mark.parametrize("symmetric, delta, correction, alpha, wall_alpha, strength", [
-    (False, 0.1, "none", 0.2, True, 3.0), (True, 0.1, "none", 0.2, False, 3.0),
-    (False, 0.1, "fourtakas", 0.2, False, 3.0), (False, 0.1, "antuono", 0.0, False, 0.0),
-    (False, 0.0, "none", 0.0, False, 0.0)])
+    (False, 0.1, "none", 0.2, 0.2, 3.0), (True, 0.1, "none", 0.2, 0.0, 3.0),
+    (False, 0.1, "fourtakas", 0.2, 0.05, 3.0), (False, 0.1, "antuono", 0.0, 0.1, 0.0),
+    (False, 0.0, "none", 0.0, 0.0, 0.0)])
 def test_pair_pass_equals_the_dense_references(symmetric, delta, correction, alpha, wall_alpha, strength):
     rng = np.random.default_rng(11)
     x, vol, h, start, end, active, dw_r = _fluid_and_wall(rng)
@@ -113,12 +113,12 @@ def test_pair_pass_equals_the_dense_references(symmetric, delta, correction, alp
         wall_force = naive.repulsive_force(x, nf, strength, cutoff, n1, n2)
         assert np.count_nonzero(wall_force[:, 1]) > 0  # some fluid particles are inside the cutoff
         ref_dv += wall_force
-    if alpha:
-        ref_dv += naive.artificial_viscosity(x, v, rho, vol, h, c, alpha, nf, walls=wall_alpha)
+    if alpha or wall_alpha:
+        ref_dv += naive.artificial_viscosity(x, v, rho, vol, h, c, alpha, nf, wall_alpha=wall_alpha)
     ref_drho[surface] = 0.0
     mode = {"none": NO_CORRECTION, "fourtakas": FOURTAKAS, "antuono": ANTUONO}[correction]
     _pair_pass(x, v, length, start, end, active, dw_r, p, rho, vol, h, c, body, nf, symmetric, delta, mode, rho0,
-               gamma, grad_rho, alpha, wall_alpha, strength, cutoff, n1, n2, surface, grad_p, drho, dv)
+               gamma, body, grad_rho, alpha, wall_alpha, strength, cutoff, n1, n2, surface, grad_p, drho, dv)
     # the same terms, summed in another order (the dense references over all pairs)
     np.testing.assert_allclose(grad_p, ref_grad_p, rtol=1e-12, atol=1e-12 * np.abs(ref_grad_p).max(initial=1.0))
     np.testing.assert_allclose(dv, ref_dv, rtol=1e-12, atol=1e-12 * np.abs(ref_dv).max())

@@ -1,0 +1,50 @@
+"""Still water (preset ``still_water``): a 1 m × 0.5 m tank of water at rest, 40×20 particles, with the
+dam break's physics (Tait, free surface at coverage < 0.65, LJ walls, δ-SPH 0.1 with the Fourtakas et
+al. (2019) hydrostatic correction, AV α = 0.2 between fluid particles, tensile clamp). It must stay at
+rest: the issue's targets at t* = t √(g/H) = 100 are level drift ≤ 0.5 % of H, floor pressure within
+1 % of ρ0 g H (0.5 % with the dynamic condition at the surface), max speed ≤ 1e-3 √(gH) and interior
+number density within 2 % of its start. The references are analytic (hydrostatics: p_floor = g × the
+water's mass per width; ρ0 g H is that less the compression, 0.49 % here at c0 = 10 √(gH)).
+
+Measured (``python -m pytest -m slow tests/validation/test_still_water.py -s``, see docs/validation.md):
+FILLED_IN_BELOW
+"""
+
+import numpy as np
+import pytest
+
+from fpm_core.validation import still_water_case
+
+
+def _report(method, m):
+    print(f"\n{method}: t* {m.t_star:.0f}, level drift {100 * m.level_drift:+.3f} % H, floor p / ρ0gH "
+          f"{m.floor_pressure:.4f}, / weight {m.weight_pressure:.4f}, max speed {m.max_speed:.2e} √(gH), "
+          f"packing {100 * m.packing:.2f} %")
+
+
+def test_still_water_fpm_coarse_holds_to_t_star_20(tmp_path):
+    # the representative default-suite run: 20×10 particles to t* = 20
+    _, m = still_water_case("fpm", tmp_path, t_star_end=20.0, resolution=10)
+    _report("fpm", m)
+    assert abs(m.level_drift) <= 0.005
+    assert abs(m.floor_pressure - 1.0) <= 0.01
+    assert m.max_speed <= 1e-3
+    assert m.packing <= 0.02
+
+
+@pytest.mark.slow
+def test_still_water_fpm_40x20_to_t_star_100(tmp_path):
+    _, m = still_water_case("fpm", tmp_path, t_star_end=100.0)
+    _report("fpm", m)
+    assert abs(m.level_drift) <= 0.005
+    assert abs(m.floor_pressure - 1.0) <= 0.005
+    assert abs(m.weight_pressure - 1.0) <= 0.005
+    assert m.max_speed <= 1e-3
+    assert m.packing <= 0.02
+
+
+@pytest.mark.slow
+def test_still_water_sph_40x20_to_t_star_100(tmp_path):
+    _, m = still_water_case("sph", tmp_path, t_star_end=100.0)
+    _report("sph", m)
+    SPH_CHECKS
