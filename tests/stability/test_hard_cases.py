@@ -97,7 +97,8 @@ def test_two_particles_and_one_particle(tmp_path):
     assert result.diagnostics["fallback_count"][-1] == 2
 
 
-# -- dam break (Section 5.4), preset defaults: FPM 50×50, h = 1.3 dx, δ-SPH 0.1, AV α = 0.2, tensile clamp --
+# -- dam break (Section 5.4), preset defaults: FPM 50×50, h = 1.3 dx, δ-SPH 0.1 (Fourtakas), AV α = 0.2 (not with
+# the walls), tensile clamp --
 
 DAM_DX = 0.5  # m: H0 = 25 m over 50 particles
 TANK_LENGTH = 125.0
@@ -160,12 +161,14 @@ def _check_stopped(result, error, t_star_range):
 @pytest.mark.slow
 def test_dam_break_past_the_far_wall_impact_to_t_star_8(tmp_path):
     # measured: runs to t* = 8 (the front hits the far wall at t* ≈ 3.3, the overturning wave falls
-    # back and reflects off the back wall); max |ρ/ρ0 − 1| 0.178, max speed 44.2 m/s, energy ≤ 1.003 E0,
-    # 15.6 % of it left at the end. ~50 s on one core.
+    # back and reflects off the back wall); max |ρ/ρ0 − 1| 0.264 (at t* = 7.24), max speed 49.4 m/s (t* =
+    # 4.86), energy ≤ 1.0033 E0, 22.7 % of it left at the end. Worse than before issue 11 (0.178, 44.2 m/s,
+    # 15.6 % left): without the AV between fluid and walls the flow keeps more energy and the late splashes
+    # are harder. ~50 s on one core.
     _, result, error = _dam_break(tmp_path)
     assert error is None, error
     assert result.diagnostics["t_star"][-1] == pytest.approx(8.0, abs=1e-3)
-    energy = _check_finished(result, max_deviation=0.25, energy_growth=0.01)
+    energy = _check_finished(result, max_deviation=0.3, energy_growth=0.01)
     assert 0.05 < energy[-1] / energy[0] < 0.3
 
 

@@ -81,3 +81,29 @@ def test_stabilisers_are_off_unless_a_preset_switches_them_on():
     assert dam.stabilisers.delta_sph.delta == 0.1 and dam.stabilisers.artificial_viscosity.alpha == 0.2
     assert dam.stabilisers.tensile_clamp and dam.stabilisers.particle_shifting is None
     assert preset("dam_break", method="sph").discretisation.sph_pressure == "symmetric"
+
+
+def test_free_surface_presets_share_the_hydrostatic_physics():
+    still, dam = preset("still_water"), preset("dam_break")
+    for spec in (still, dam):
+        assert spec.stabilisers.delta_sph.correction == "fourtakas"
+        assert spec.stabilisers.artificial_viscosity.wall_alpha == 0.0  # no AV between fluid and walls
+        assert spec.geometry.fluid[0].hydrostatic
+    assert still.geometry.fluid[0].counts == (40, 20) and still.geometry.fluid[0].size == (1.0, 0.5)
+    assert dam.geometry.fluid[0].counts == (50, 50)  # the paper's square column, unchanged
+    column = preset("dam_break", width=12.5, tank_length=200.0)
+    assert column.geometry.fluid[0].counts == (50, 100) and column.output.measures[0].scale == 12.5
+    with pytest.raises(ValueError, match="whole number of spacings"):
+        preset("dam_break", width=10.0, resolution=7)
+    with pytest.raises(ValueError, match="whole number of spacings"):
+        preset("still_water", width=1.01)
+
+
+def test_antuono_correction_needs_a_renormalised_gradient():
+    tree = preset("dam_break", method="sph").model_dump(mode="json")
+    tree["stabilisers"]["delta_sph"]["correction"] = "antuono"
+    with pytest.raises(ValueError, match="renormalised density gradient"):
+        CaseSpec.model_validate(tree)
+    tree = preset("dam_break", method="fpm").model_dump(mode="json")
+    tree["stabilisers"]["delta_sph"]["correction"] = "antuono"
+    CaseSpec.model_validate(tree)

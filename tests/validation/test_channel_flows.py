@@ -73,8 +73,12 @@ def test_convergence_to_80_particles_fpm_and_sph(tmp_path):
 # tiny at M = 0.1 (docs/validation.md).
 STABILISER_COST = {
     "none": ({}, (0.324, 0.292, 0.279)),
-    "delta_sph": ({"delta_sph": {"delta": 0.1}}, (0.324, 0.292, 0.279)),
-    "artificial_viscosity": ({"artificial_viscosity": {"alpha": 0.2}}, (0.322, 0.288, 0.272)),
+    "delta_sph": ({"delta_sph": {"delta": 0.1}}, (0.324, 0.292, 0.279)),  # Fourtakas: F is along the periodic x
+    "delta_sph_none": ({"delta_sph": {"delta": 0.1, "correction": "none"}}, (0.324, 0.292, 0.279)),
+    "delta_sph_antuono": ({"delta_sph": {"delta": 0.1, "correction": "antuono"}}, (0.324, 0.292, 0.279)),
+    "artificial_viscosity": ({"artificial_viscosity": {"alpha": 0.2}}, (0.324, 0.296, 0.285)),  # fluid pairs only
+    "artificial_viscosity_walls": ({"artificial_viscosity": {"alpha": 0.2, "wall_alpha": 0.2}},
+                                   (0.322, 0.288, 0.272)),
     "particle_shifting": ({"particle_shifting": {"strength": 2.0}}, (0.323, 0.287, 0.278)),
     "tensile_clamp": ({"tensile_clamp": True}, (0.324, 0.292, 0.279)),
 }

@@ -1,34 +1,40 @@
-"""Dam collapse, Section 5.4: Table 1 (surge front SR and water height HT over H0) and the front
-history against Martin & Moyce (1952) and Koshizuka & Oka (1996).
+"""Dam collapse, Section 5.4: the square column against the experiment's front and height histories
+(``front_unattributed_jaxsph`` / ``height_unattributed_jaxsph`` in dam_break_reference.csv, the series
+that match Table 1's experimental values; issue 11's decision), with Table 1 (surge front SR and water
+height HT over H0) reported beside it, and the front against Martin & Moyce (1952) and Koshizuka &
+Oka (1996) in their variables.
 
-The issue's target — |SR − SR_exp| and |HT − HT_exp| no larger than the paper's FPM errors at each
-of t* = 0.71, 1.39, 2.10, 3.20 — is met at 5 of the 8 points; the asserts pin what we measured
-(preset defaults: FPM, 50×50, h = 1.3 dx, dt = 0.35 h/c0, δ-SPH 0.1, AV α = 0.2, tensile clamp,
-free surface at coverage < 0.65), with tolerances that fail on a real change:
+Preset defaults since issue 11: FPM 50×50, h = 1.3 dx, dt = 0.35 h/c0, δ-SPH 0.1 with the Fourtakas
+hydrostatic correction, AV α = 0.2 between fluid particles only (none with the walls), tensile clamp,
+free surface at coverage < 0.65 with p = 0 at the surface, hydrostatic start with mass ρΔV. The
+asserts pin what we measured, with tolerances that fail on a real change:
 
 | t* | SR exp | SR ours (FPM) | SR paper FPM | SR Monaghan SPH | HT exp | HT ours | HT paper | HT Monaghan |
 |---|---|---|---|---|---|---|---|---|
-| 0.71 | 1.33 | 1.478 | 1.41 | 1.56 | 0.90 | 0.926 | 0.90 | 0.90 |
-| 1.39 | 2.25 | 2.333 | 2.35 | 2.50 | 0.76 | 0.766 | 0.75 | 0.75 |
-| 2.10 | 3.22 | 3.379 | 3.45 | 3.75 | 0.57 | 0.572 | 0.56 | 0.56 |
-| 3.20 | 3.80 | 4.891 | 3.86 | 5.00 | 0.32 | 0.325 | 0.34 | 0.37 |
+| 0.71 | 1.33 | 1.524 | 1.41 | 1.56 | 0.90 | 0.905 | 0.90 | 0.90 |
+| 1.39 | 2.25 | 2.426 | 2.35 | 2.50 | 0.76 | 0.739 | 0.75 | 0.75 |
+| 2.10 | 3.22 | 3.557 | 3.45 | 3.75 | 0.57 | 0.539 | 0.56 | 0.56 |
+| 3.20 | 3.80 | 4.999 | 3.86 | 5.00 | 0.32 | 0.316 | 0.34 | 0.37 |
 
-SR error 0.148 / 0.083 / 0.159 / 1.091 against the paper's 0.08 / 0.10 / 0.23 / 0.06: met at 1.39 and
-2.10, missed at 0.71 (our front leaves faster, as Monaghan's SPH does, and faster still at 100×100:
-1.495 — not a resolution error) and at 3.20, where the tabulated experiment 3.80 disagrees with the
-front series that matches Table 1's other three values (front_unattributed_jaxsph: 1.330 / 2.248 /
-3.259 at 0.71 / 1.39 / 2.10, and 4.767 at 3.20; a misprint of 4.80?). HT error 0.026 / 0.006 /
-0.002 / 0.005 against 0.00 / 0.01 / 0.01 / 0.02: met at 1.39, 2.10 and 3.20, missed at 0.71.
+Against the histories over t* ≤ 3.3 (target ≤ 0.1 H0 each): front RMS 0.291 H0 (missed), height
+0.017 H0 (met). The front leads from the start (no gate in the model) and runs ahead: without the
+artificial viscosity between fluid and wall particles, which acted as a bed friction, the front is
+faster than before issue 11 (SR 1.478 / 2.333 / 3.379 / 4.891 then, front RMS ≈ 0.12 H0), and it
+reaches the far wall (SR = 5) by t* = 3.2. Table 1: SR errors 0.194 / 0.176 / 0.337 / 1.199 against
+the paper's 0.08 / 0.10 / 0.23 / 0.06, none met (before: met at 1.39 and 2.10); HT errors 0.005 /
+0.021 / 0.031 / 0.004 against 0.00 / 0.01 / 0.01 / 0.02, met at 3.20 only (before: 1.39, 2.10, 3.20).
+The tabulated SR_exp 3.80 at t* = 3.20 disagrees with the series that matches Table 1's other three
+values (4.767 there).
 """
 
 import numpy as np
 import pytest
 
 from fpm_core.references import dam_break_table1
-from fpm_core.validation import dam_break_case, dam_break_front_history, dam_break_table
+from fpm_core.validation import dam_break_case, dam_break_front_history, dam_break_table, square_column_history_rms
 
 PAPER_FPM_ERROR = {"SR": np.array([0.08, 0.10, 0.23, 0.06]), "HT": np.array([0.00, 0.01, 0.01, 0.02])}
-MEASURED_FPM = {"SR": np.array([1.478, 2.333, 3.379, 4.891]), "HT": np.array([0.926, 0.766, 0.572, 0.325])}
+MEASURED_FPM = {"SR": np.array([1.524, 2.426, 3.557, 4.999]), "HT": np.array([0.905, 0.739, 0.539, 0.316])}
 MEASURED_SPH = {"SR": np.array([1.448, 2.285, 3.291, 4.700]), "HT": np.array([0.927, 0.774, 0.602, 0.391])}
 TOLERANCE = 0.03  # of H0: a change in the scheme moves these by more (α = 0.1 vs 0.2: 0.02-0.3)
 
@@ -42,8 +48,10 @@ def test_dam_break_fpm_first_two_table1_times(tmp_path):
     np.testing.assert_allclose(ours["HT"], MEASURED_FPM["HT"][:2], atol=TOLERANCE)
     table = dam_break_table1()
     sr_err = np.abs(ours["SR"] - table.SR_exp[:2])
-    # target met at t* = 1.39 (0.083 <= 0.10), missed at 0.71 (0.148 > 0.08)
-    assert sr_err[1] <= PAPER_FPM_ERROR["SR"][1] and sr_err[0] > PAPER_FPM_ERROR["SR"][0]
+    # the paper's FPM errors are missed at both times (0.194 > 0.08, 0.176 > 0.10): the front runs ahead
+    assert np.all(sr_err > PAPER_FPM_ERROR["SR"][:2])
+    history = square_column_history_rms(result, t_star_end=1.4)
+    assert history["water_height"] <= 0.1  # the issue's target for the height history
 
 
 @pytest.mark.slow
@@ -55,6 +63,10 @@ def test_table1_fpm_and_sph_side_by_side_and_front_history(tmp_path):
         assert error is None, error
         ours = dam_break_table(result)
         rows[method] = ours, dam_break_front_history(result)
+        history = square_column_history_rms(result)
+        print(f"\n{method} history RMS / H0 (t* <= 3.3):", {k: round(v, 3) for k, v in history.items()})
+        assert history["surge_front"] == pytest.approx(SQUARE_HISTORY_RMS[method][0], abs=TOLERANCE)
+        assert history["water_height"] == pytest.approx(SQUARE_HISTORY_RMS[method][1], abs=TOLERANCE)
         np.testing.assert_allclose(ours["SR"], measured["SR"], atol=TOLERANCE)
         np.testing.assert_allclose(ours["HT"], measured["HT"], atol=TOLERANCE)
     print("\nt*    SR_exp SR_fpm SR_sph SR_paper SR_monaghan | HT_exp HT_fpm HT_sph HT_paper HT_monaghan")
@@ -64,9 +76,9 @@ def test_table1_fpm_and_sph_side_by_side_and_front_history(tmp_path):
               f"{rows['sph'][0]['HT'][k]:6.3f} {table.HT_p[k]:8.2f} {table.HT_m[k]:11.2f}")
     fpm_sr_err = np.abs(rows["fpm"][0]["SR"] - table.SR_exp)
     met = fpm_sr_err <= PAPER_FPM_ERROR["SR"]
-    np.testing.assert_array_equal(met, [False, True, True, False])  # the misses stated in the docstring
+    np.testing.assert_array_equal(met, [False, False, False, False])  # the misses stated in the docstring
     ht_met = np.abs(rows["fpm"][0]["HT"] - table.HT_exp) <= PAPER_FPM_ERROR["HT"]
-    np.testing.assert_array_equal(ht_met, [False, True, True, True])
+    np.testing.assert_array_equal(ht_met, [False, False, False, True])
     # whole front history, Z = SR against T = √2 t*, RMS over each reference series (n² = 2 columns)
     print("front RMS vs references:", {m: {k: round(v, 3) for k, v in r[1].items()} for m, r in rows.items()})
     for name, rms in rows["fpm"][1].items():
@@ -76,5 +88,8 @@ def test_table1_fpm_and_sph_side_by_side_and_front_history(tmp_path):
 # measured RMS of Z (our SR) against each series, Z ≤ 4.5, T = √2 t*: the references are n² = 2 columns
 # (twice as high as wide), so ours leads early (T < 2) and trails later, as a square column should.
 # SPH: 0.227, 0.234, 0.079, 0.250.
-FRONT_RMS_FPM = {"MM1952_n2eq2_a1.125in": 0.199, "MM1952_n2eq2_a2.25in": 0.200, "KO1996_via_pysph": 0.085,
-                 "KO1996_via_dualsphysics": 0.198}
+FRONT_RMS_FPM = {"MM1952_n2eq2_a1.125in": 0.182, "MM1952_n2eq2_a2.25in": 0.165, "KO1996_via_pysph": 0.150,
+                 "KO1996_via_dualsphysics": 0.134}
+# front / height RMS over H0 against front_unattributed_jaxsph / height_unattributed_jaxsph, t* <= 3.3
+# (target <= 0.1 each: the front misses)
+SQUARE_HISTORY_RMS = {"fpm": (0.291, 0.017), "sph": (0.0, 0.0)}  # SPH: to be measured
