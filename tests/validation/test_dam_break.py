@@ -17,7 +17,7 @@ asserts pin what we measured, with tolerances that fail on a real change:
 | 3.20 | 3.80 | 4.999 | 3.86 | 5.00 | 0.32 | 0.316 | 0.34 | 0.37 |
 
 Against the histories over t* ≤ 3.3 (target ≤ 0.1 H0 each): front RMS 0.291 H0 (missed), height
-0.017 H0 (met). The front leads from the start (no gate in the model) and runs ahead: without the
+0.017 H0 (met); SPH 0.370 and 0.017 (SR 1.489 / 2.450 / 3.660 / 5.001, HT 0.909 / 0.742 / 0.568 / 0.354). The front leads from the start (no gate in the model) and runs ahead: without the
 artificial viscosity between fluid and wall particles, which acted as a bed friction, the front is
 faster than before issue 11 (SR 1.478 / 2.333 / 3.379 / 4.891 then, front RMS ≈ 0.12 H0), and it
 reaches the far wall (SR = 5) by t* = 3.2. Table 1: SR errors 0.194 / 0.176 / 0.337 / 1.199 against
@@ -35,7 +35,7 @@ from fpm_core.validation import dam_break_case, dam_break_front_history, dam_bre
 
 PAPER_FPM_ERROR = {"SR": np.array([0.08, 0.10, 0.23, 0.06]), "HT": np.array([0.00, 0.01, 0.01, 0.02])}
 MEASURED_FPM = {"SR": np.array([1.524, 2.426, 3.557, 4.999]), "HT": np.array([0.905, 0.739, 0.539, 0.316])}
-MEASURED_SPH = {"SR": np.array([1.448, 2.285, 3.291, 4.700]), "HT": np.array([0.927, 0.774, 0.602, 0.391])}
+MEASURED_SPH = {"SR": np.array([1.489, 2.450, 3.660, 5.001]), "HT": np.array([0.909, 0.742, 0.568, 0.354])}
 TOLERANCE = 0.03  # of H0: a change in the scheme moves these by more (α = 0.1 vs 0.2: 0.02-0.3)
 
 
@@ -87,9 +87,9 @@ def test_table1_fpm_and_sph_side_by_side_and_front_history(tmp_path):
 
 # measured RMS of Z (our SR) against each series, Z ≤ 4.5, T = √2 t*: the references are n² = 2 columns
 # (twice as high as wide), so ours leads early (T < 2) and trails later, as a square column should.
-# SPH: 0.227, 0.234, 0.079, 0.250.
+# SPH: 0.155, 0.153, 0.186, 0.110.
 FRONT_RMS_FPM = {"MM1952_n2eq2_a1.125in": 0.182, "MM1952_n2eq2_a2.25in": 0.165, "KO1996_via_pysph": 0.150,
                  "KO1996_via_dualsphysics": 0.134}
 # front / height RMS over H0 against front_unattributed_jaxsph / height_unattributed_jaxsph, t* <= 3.3
 # (target <= 0.1 each: the front misses)
-SQUARE_HISTORY_RMS = {"fpm": (0.291, 0.017), "sph": (0.0, 0.0)}  # SPH: to be measured
+SQUARE_HISTORY_RMS = {"fpm": (0.291, 0.017), "sph": (0.370, 0.017)}
