@@ -196,8 +196,8 @@ def test_dam_break_stiffer_fluid_c0_20_sqrt_gh(tmp_path):
 @pytest.mark.slow
 def test_dam_break_time_step_at_0_9_of_the_stability_limit(tmp_path):
     # dt = 0.9 × 0.5 h/c = 1.87e-3 s (1.3× the preset's 0.35 h/c). Measured (issue 11 defaults): runs to
-    # t* = 8; max |ρ/ρ0 − 1| 0.254 (worse than the 0.203 before; bound raised from 0.25), max speed 31.5 m/s
-    # and energy ≤ 1.003 E0 (15 % left) before. With h = 1.1 dx and the
+    # t* = 8; max |ρ/ρ0 − 1| 0.254 (worse than the 0.203 before; bound raised from 0.25), max speed 89.0 m/s
+    # (worse: 31.5 before, a splash particle), energy ≤ 1.0032 E0, 22 % left (1.003 E0, 15 % before). With h = 1.1 dx and the
     # surface threshold 0.75 it stopped between t* = 4.4 and 6.6 (chaotic: the time moved with
     # round-off changes).
     from fpm_core.timestep import stable_coefficients, time_step_limits

@@ -15,8 +15,9 @@ tests/validation/test_collapse_2to1.py``, preset physics, no AV with the walls):
 
 Both fronts lead: from T ≈ 1.5 (no gate in the model) and then run at dZ/dT ≈ 1.8 against the
 experiment's 1.65 (the inviscid shallow-water limit is 2). With Monaghan's AV also between fluid and
-wall particles (α = 0.2, the earlier preset) the front trails instead: FPM RMS 0.50 a against MM
-2.25 in by T = 7.7 and growing (docs/validation.md).
+wall particles (α = 0.2, the earlier preset) the front trails instead: FPM RMS 0.725 a against MM
+2.25 in at T = 10 (0.77 with α 0.1 at the walls, to T = 8.85). Free-slip walls: 0.412 / 0.522 / 0.330 /
+0.232 (docs/validation.md).
 """
 
 import numpy as np
