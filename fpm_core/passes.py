@@ -110,7 +110,7 @@ def _pair_pass(x, v, length, start, end, active, dw_r, p, rho, volume, h, c, bod
 
 @njit(cache=True)
 def _kick(rho_half, v_half, drho, dv, dt, surface, rho_surface):
-    """Eqs. 22/24: ρ and v of the fluid += dt (Dρ/Dt, Dv/Dt), in place; ρ = rho_surface (of its p) on the free surface."""
+    """Eqs. 22/24: ρ and v of the fluid += dt (Dρ/Dt, Dv/Dt), in place; ρ = rho_surface on the free surface."""
     for i in range(rho_half.shape[0]):
         rho_half[i] = rho_surface[i] if surface[i] else rho_half[i] + dt * drho[i]
         for a in range(v_half.shape[1]):

@@ -221,8 +221,8 @@ def still_water(method: str = "fpm", width: float = 1.0, depth: float = 0.5, res
 
     ``resolution`` counts particles across the depth; the physics is the dam break's
     (``_free_surface_case``), with the water in hydrostatic balance from the start and the tank
-    walls 1.5 depth high. Measures: t* = t √(g/depth); a frame every 0.5 in t*. The checks (level, floor pressure ρ0 g H,
-    speed, packing) are in tests/validation/test_still_water.py.
+    walls 1.5 depth high. Measures: t* = t √(g/depth); a frame every 0.5 in t*. The checks (level,
+    floor pressure ρ0 g H, speed, packing) are in tests/validation/test_still_water.py.
     """
     if resolution < 4:
         raise ValueError("resolution must be >= 4 (particles across the depth)")

@@ -20,7 +20,6 @@ wall particles (α = 0.2, the earlier preset) the front trails instead: FPM RMS 
 0.232 (docs/validation.md).
 """
 
-import numpy as np
 import pytest
 
 from fpm_core.validation import column_case, column_front_rms

@@ -17,7 +17,6 @@ Measured (``python -m pytest -m slow tests/validation/test_still_water.py -s``, 
 Before (issue 11, plain δ-SPH, p = 0 on the top row): FPM −19 %, SPH −41 %, floor −2.1 %.
 """
 
-import numpy as np
 import pytest
 
 from fpm_core.validation import still_water_case
