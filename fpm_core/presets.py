@@ -1,7 +1,8 @@
 """The paper's cases (Section 5) as small functions returning specs with its parameters.
 
-Every preset takes ``method``, ``resolution`` (fluid particles across the channel width or
-the cavity side; the paper's value by default) and ``t_end``.
+Every preset takes ``method``, ``resolution`` (fluid particles across the channel width, the
+cavity side, the dam-break column's width or the still water's depth; the paper's value by
+default) and ``t_end``.
 """
 
 from __future__ import annotations
