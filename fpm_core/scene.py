@@ -6,11 +6,13 @@ Fluid particles come first (indices 0..fluid_count−1), then the fixed virtual 
 from __future__ import annotations
 
 import math
+import warnings
 from dataclasses import dataclass
 
 import numpy as np
 
 from .expressions import evaluate
+from .kernels import SUPPORT
 from .spec import CaseSpec, FluidBlock, FluidDisc, FluidPolygon, MeshFluid, WallCircle, WallPolyline, WallSegment
 
 FLUID, WALL, MOVING_WALL = 0, 1, 2
@@ -29,6 +31,8 @@ class Scene:
     bounds: np.ndarray  # (2, 2) [[xlo, xhi], [ylo, yhi]]: a fluid particle outside has left the domain
     depth: np.ndarray  # (fluid_count,) m below the top of a hydrostatic block (0 elsewhere)
     pressure: np.ndarray  # (fluid_count,) Pa, initial pressure above p(ρ0) (the parts' ``pressure``)
+    wall_tangent: np.ndarray  # (N − fluid_count, 2) unit vector along each wall particle's wall
+    free_slip: np.ndarray  # (N − fluid_count,) bool: the wall's slip is "free_slip"
 
     @property
     def count(self) -> int:
@@ -85,14 +89,23 @@ def polygon_particles(polygon: FluidPolygon) -> tuple[np.ndarray, np.ndarray]:
     return x, np.full(len(x), dx * dx)
 
 
-def mesh_particles(path: str) -> tuple[np.ndarray, np.ndarray]:
-    """Section 2.1: one particle at each cell centroid of a 2D triangle/quad mesh, volume = cell area."""
+def _read_mesh(path: str):
     import meshio
 
     try:
-        mesh = meshio.read(path)
+        return meshio.read(path)
     except Exception as exc:  # meshio raises many types for unreadable files
         raise ValueError(f"cannot read mesh {path!r}: {exc}") from exc
+
+
+def mesh_top(path: str) -> float:
+    """The highest node of a mesh (y, m): the free surface of a hydrostatic mesh fluid."""
+    return float(_read_mesh(path).points[:, 1].max())
+
+
+def mesh_particles(path: str) -> tuple[np.ndarray, np.ndarray]:
+    """Section 2.1: one particle at each cell centroid of a 2D triangle/quad mesh, volume = cell area."""
+    mesh = _read_mesh(path)
     centres, areas = [], []
     for block in mesh.cells:
         if block.type not in ("triangle", "quad"):
@@ -155,6 +168,33 @@ def wall_particles(wall) -> tuple[np.ndarray, np.ndarray, float]:
     return segment_wall_particles(wall)
 
 
+def wall_lines(wall) -> np.ndarray:
+    """The wall as straight pieces, (k, 2, 2) [start, end]: a segment itself, a polyline's pieces,
+    a circle's chords between the ends of its sub-arcs (the wall-crossing check uses them)."""
+    if isinstance(wall, WallCircle):
+        theta = wall.start_angle + np.arange(wall.count + 1) * (wall.end_angle - wall.start_angle) / wall.count
+        pts = np.asarray(wall.centre) + wall.radius * np.column_stack([np.cos(theta), np.sin(theta)])
+    elif isinstance(wall, WallPolyline):
+        pts = np.asarray(wall.points + (wall.points[:1] if wall.closed else []), dtype=float)
+    else:
+        pts = np.asarray([wall.start, wall.end], dtype=float)
+    return np.stack([pts[:-1], pts[1:]], axis=1)
+
+
+def wall_tangents(wall, x: np.ndarray) -> np.ndarray:
+    """Unit vectors along the wall at each of its particles x (the free-slip condition uses them)."""
+    if isinstance(wall, WallCircle):
+        radial = (x - np.asarray(wall.centre)) / wall.radius
+        return np.column_stack([-radial[:, 1], radial[:, 0]])
+    pieces = wall_lines(wall)
+    along = pieces[:, 1] - pieces[:, 0]
+    along /= np.linalg.norm(along, axis=1)[:, None]
+    if isinstance(wall, WallPolyline):  # a vertex's particle takes the piece that starts there
+        counts = wall.piece_counts() + ([] if wall.closed else [1])
+        return np.repeat(np.vstack([along, along[-1:]]) if not wall.closed else along, counts, axis=0)
+    return np.broadcast_to(along[0], x.shape)
+
+
 def segment_wall_particles(wall: WallSegment) -> tuple[np.ndarray, np.ndarray, float]:
     start, end = np.asarray(wall.start), np.asarray(wall.end)
     length = float(np.linalg.norm(end - start))
@@ -188,11 +228,32 @@ def nominal_spacing(spec: CaseSpec) -> float:
     return math.sqrt(float(np.mean(mesh_particles(first.path)[1])))
 
 
+WALL_SPACING_TOLERANCE = 0.1
+"""A wall spacing further than this (relative) from the fluid's warns: the wall's kernel sums,
+pressure and force were tuned on a matching lattice."""
+
+
+def _check_wall_spacing(k: int, wall_dx: float, dx: float, h_over_dx: float) -> None:
+    """Warn when wall k's particle spacing differs from the fluid's by more than 10 %; refuse it when a
+    fluid particle could pass between two wall particles without either in its kernel support."""
+    if wall_dx >= SUPPORT * h_over_dx * dx:
+        raise ValueError(f"geometry.walls.{k}: particle spacing {wall_dx:.4g} m is at least the kernel support "
+                         f"2h = {SUPPORT * h_over_dx * dx:.4g} m: fluid would pass between the wall particles "
+                         f"(fluid spacing {dx:.4g} m)")
+    if abs(wall_dx / dx - 1.0) > WALL_SPACING_TOLERANCE:
+        warnings.warn(f"geometry.walls.{k}: particle spacing {wall_dx:.4g} m differs from the fluid's {dx:.4g} m "
+                      f"by {100.0 * abs(wall_dx / dx - 1.0):.0f} % (more than 10 %): expect a wrong wall pressure "
+                      f"and force", stacklevel=3)
+
+
 def build_scene(spec: CaseSpec) -> Scene:
     xs, vs, vols, depths, pressures = [], [], [], [], []
     for part in spec.geometry.fluid:
         x, vol = fluid_particles(part)
-        top = part.origin[1] + part.size[1] if isinstance(part, FluidBlock) and part.hydrostatic else None
+        if not getattr(part, "hydrostatic", False):
+            top = None
+        else:
+            top = part.origin[1] + part.size[1] if isinstance(part, FluidBlock) else mesh_top(part.path)
         depths.append(top - x[:, 1] if top is not None else np.zeros(len(x)))
         xs.append(x)
         vols.append(vol)
@@ -200,14 +261,18 @@ def build_scene(spec: CaseSpec) -> Scene:
         pressures.append(evaluate(part.pressure, x))
     n_fluid = sum(len(x) for x in xs)
     kinds = [np.full(n_fluid, FLUID, dtype=np.int8)]
-    for wall in spec.geometry.walls:
-        x, vol, _ = wall_particles(wall)
+    tangents, slips = [np.empty((0, 2))], [np.empty(0, dtype=bool)]
+    dx = nominal_spacing(spec)
+    for k, wall in enumerate(spec.geometry.walls):
+        x, vol, wall_dx = wall_particles(wall)
+        _check_wall_spacing(k, wall_dx, dx, spec.discretisation.h_over_dx)
+        tangents.append(wall_tangents(wall, x))
+        slips.append(np.full(len(x), wall.slip == "free_slip"))
         xs.append(x)
         vols.append(vol)
         vs.append(np.broadcast_to(np.asarray(wall.velocity, dtype=float), x.shape))
         kinds.append(np.full(len(x), MOVING_WALL if any(wall.velocity) else WALL, dtype=np.int8))
     x = np.concatenate(xs)
-    dx = nominal_spacing(spec)
     h_over_dx = spec.discretisation.h_over_dx
     h = np.full(len(x), h_over_dx * dx)
     if isinstance(spec.geometry.fluid[0], MeshFluid) or len(spec.geometry.fluid) > 1:
@@ -228,4 +293,6 @@ def build_scene(spec: CaseSpec) -> Scene:
         bounds=bounds,
         depth=np.concatenate(depths),
         pressure=np.concatenate(pressures),
+        wall_tangent=np.concatenate(tangents),
+        free_slip=np.concatenate(slips),
     )

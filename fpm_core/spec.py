@@ -76,7 +76,8 @@ class FluidBlock(_InitialFields):
     size: tuple[PositiveFloat, PositiveFloat]
     counts: tuple[PositiveInt, PositiveInt]
     hydrostatic: bool = False
-    """Start at rest in hydrostatic balance: ρ from the EOS with p = p(ρ0) + ρ0 |F| depth below the top."""
+    """Start at rest in hydrostatic balance: p from dp/dd = ρ(p) |F| with depth d below the block's top
+    (physics.hydrostatic_pressure), ρ from the EOS, and mass ρ ΔV."""
     jitter: float = Field(0.0, ge=0.0, le=0.45)
     """Random displacement of every particle, uniform in ±jitter·dx per axis (a disordered start)."""
     seed: int = 0
@@ -100,6 +101,14 @@ class MeshFluid(_InitialFields):
 
     kind: Literal["mesh"] = "mesh"
     path: str = Field(min_length=1)
+    hydrostatic: bool = False
+    """As FluidBlock.hydrostatic, the depth measured from the highest node of the mesh."""
+
+    @model_validator(mode="after")
+    def _one_pressure(self) -> "MeshFluid":
+        if self.hydrostatic and self.pressure != 0.0:
+            raise ValueError("a hydrostatic mesh fluid sets its own pressure: give hydrostatic or pressure, not both")
+        return self
 
 
 class FluidDisc(_InitialFields):
@@ -147,13 +156,20 @@ class FluidPolygon(_InitialFields):
         return self
 
 
+Slip = Annotated[Literal["no_slip", "free_slip"], Field(description=(
+    "no_slip: the wall particles carry their velocity into every gradient (the fluid sticks); free_slip: their "
+    "velocity along the wall is that of the fluid next to them (extrapolated as the wall pressure is), across it "
+    "the wall's own, so the wall exerts no shear (physics.wall_velocity)"))]
+
+
 class WallSegment(_Model):
     """A row of fixed virtual particles from ``start`` to ``end`` (Section 5.1).
 
     ``include_ends``: particles at both end points (spacing = length/(count-1)); otherwise
     at the centres of ``count`` equal sub-intervals (spacing = length/count), which lines a
     wall up with a periodic fluid block. ``velocity`` is the prescribed wall velocity
-    (moving plate, cavity lid). ``volume`` defaults to spacing².
+    (moving plate, cavity lid). ``volume`` defaults to spacing². A fluid particle that crosses
+    the segment stops the run.
     """
 
     kind: Literal["segment"] = "segment"
@@ -163,6 +179,7 @@ class WallSegment(_Model):
     include_ends: bool = False
     velocity: Vec2 = (0.0, 0.0)
     volume: PositiveFloat | None = None
+    slip: Slip = "no_slip"
 
     @model_validator(mode="after")
     def _non_degenerate(self) -> "WallSegment":
@@ -189,6 +206,7 @@ class WallCircle(_Model):
     end_angle: FiniteFloat = 2.0 * math.pi
     velocity: Vec2 = (0.0, 0.0)
     volume: PositiveFloat | None = None
+    slip: Slip = "no_slip"
 
     @model_validator(mode="after")
     def _arc(self) -> "WallCircle":
@@ -210,6 +228,7 @@ class WallPolyline(_Model):
     closed: bool = False
     velocity: Vec2 = (0.0, 0.0)
     volume: PositiveFloat | None = None
+    slip: Slip = "no_slip"
 
     def piece_counts(self) -> list[int]:
         """Particles on each piece (its start vertex included, its end vertex not)."""
@@ -318,7 +337,8 @@ class RepulsiveForce(_Model):
 
 class FreeSurface(_Model):
     """Free-surface particles (coverage below ``threshold``) get the dynamic condition p = p(ρ0)
-    (0 for Tait), and the density ρ0 that goes with it.
+    (0 for Tait) at the surface, half a spacing out along their normal: under a body force their
+    own p is that of the layer above them (physics.surface_pressure), with the density of that p.
 
     Coverage is the smallest eigenvalue of Σ_j (x_j − x_i) ⊗ ∇_i W_ij ΔV_j (Marrone et al.
     2010): ≈ 1 with a full kernel support, ≈ 0.5 on a flat surface, → 0 for isolated particles.
@@ -332,15 +352,29 @@ class FreeSurface(_Model):
 
 
 class DeltaSPH(_Model):
-    """Density diffusion δ h c Σ_j 2(ρ_j − ρ_i) x_ji·∇_i W_ij / r² ΔV_j (Molteni & Colagrossi 2009)."""
+    """Density diffusion δ h c Σ_j ψ_ij x_ji·∇_i W_ij / r² ΔV_j over fluid j (Molteni & Colagrossi 2009).
+
+    ``correction`` sets ψ_ij. ``"none"``: 2(ρ_j − ρ_i), which under gravity diffuses the
+    hydrostatic density gradient towards the free surface (held at ρ0) and the water sinks.
+    ``"fourtakas"`` (Fourtakas et al. 2019, as DualSPHysics): 2[(ρ_j − ρ_i) − (ρ_j^H − ρ_i^H)], the
+    hydrostatic difference ρ_i F·x_ji / c_i² removed (c_i² = dp/dρ at ρ_i); F without its
+    components along periodic axes (no pressure gradient holds those), so no effect in a periodic
+    channel or without a body force. ``"antuono"`` (Antuono et al. 2010): 2(ρ_j − ρ_i) − (∇ρ_i + ∇ρ_j)·x_ji with the
+    renormalised (FPM or CSPM) ∇ρ, which removes any linear density field.
+    """
 
     delta: PositiveFloat = Field(0.1, le=1.0)
+    correction: Literal["fourtakas", "antuono", "none"] = "fourtakas"
 
 
 class ArtificialViscosity(_Model):
     """Monaghan (1992): −Σ_j m_j Π_ij ∇_i W_ij, Π_ij = −α c h v_ij·x_ij / (ρ̄ (r² + 0.01 h²)) on approach."""
 
     alpha: PositiveFloat = Field(0.02, le=1.0)
+    """α between fluid particles."""
+    wall_alpha: NonNegativeFloat = Field(0.0, le=1.0)
+    """α between fluid and wall particles (0: none). There it acts as a bed friction (with 0.2 the 2:1
+    dam-break front trails Martin & Moyce by 2 a at T = 9.2), so it is off unless a scene asks."""
 
 
 class DensityReinitialisation(_Model):
@@ -476,6 +510,10 @@ class CaseSpec(_Model):
             raise ValueError("discretisation.sph_pressure applies to method 'sph' only")
         if "free_surface" in self.output.fields and self.free_surface is None:
             raise ValueError("output field 'free_surface' needs free_surface to be set")
+        delta = self.stabilisers.delta_sph
+        if delta is not None and delta.correction == "antuono" and self.discretisation.method == "sph":
+            raise ValueError("delta_sph.correction 'antuono' needs a renormalised density gradient: method 'fpm' or "
+                             "'cspm' (or correction 'fourtakas')")
         if self.discretisation.viscous_blend > 0.0 and self.fluid.nu == 0.0:
             raise ValueError("discretisation.viscous_blend blends a viscous term: it needs ν > 0")
         return self
