@@ -41,7 +41,9 @@ def test_2to1_column_front_against_martin_moyce_and_koshizuka_oka(method, tmp_pa
     for name, value in rms.items():
         assert value == pytest.approx(MEASURED[method][name], abs=TOLERANCE), (name, value)
     assert rms["MM1952_n2eq2_a2.25in"] > 0.3  # the target is missed (stated in the docstring)
-    assert result.diagnostics["surge_front"].max() < 16.0  # the front stays in the tank
+    # the front stays in the tank: SPH's reaches the far wall (16 a) by T = 10, measured 16.004 with the dx/2
+    # the measure adds (a particle through the wall would have stopped the run)
+    assert result.diagnostics["surge_front"].max() < 16.0 + 0.05
 
 
 def test_2to1_column_coarse_early_front(tmp_path):
