@@ -149,10 +149,12 @@ class FlowSolver:
         self.rho = np.full(n, self.rho0)
         self.p_ref = float(self.pressure(np.array([self.rho0]))[0])
         tait = isinstance(spec.eos, TaitEOS)
-        self.rho[:nf] = self.density(self.p_ref + hydrostatic_pressure(
+        p_start = self.p_ref + hydrostatic_pressure(
             scene.depth, np.hypot(*spec.body_force), self.rho0, self.c, spec.eos.gamma if tait else 1.0, tait)
-            + scene.pressure)
-        self.mass = self.rho[:nf] * scene.volume[:nf]  # the lattice holds the fluid as compressed as it is
+        # a lattice at rest holds the fluid as compressed as it is (mass ρΔV); a prescribed initial
+        # pressure field (a part's ``pressure``) sets ρ only, on the mass of the uncompressed lattice
+        self.mass = self.density(p_start) * scene.volume[:nf]
+        self.rho[:nf] = self.density(p_start + scene.pressure)
         self.volume = scene.volume.copy()
         self.h = scene.h
         self.p = np.zeros(n)

@@ -32,8 +32,9 @@ DISK_ENV = {"FPMFLOW_MIN_FREE_BYTES": str(32 * 2**20), "FPMFLOW_RESERVE_BYTES": 
 """Free-space thresholds of the test servers: independent of the defaults, small enough for any CI disk."""
 
 
-def resumable(t_end: float = 0.5, checkpoint_steps: int = 500) -> dict:
-    """LONG's channel to ``t_end`` (0.5 s: 5000 steps, 51 frames, a few seconds of work) as a full
+def resumable(t_end: float = 2.0, checkpoint_steps: int = 500) -> dict:
+    """LONG's channel to ``t_end`` (2 s: 20 000 steps, 201 frames, a few seconds of work on an idle
+    machine — long enough that a test still finds it running after its eighth frame) as a full
     case, with a checkpoint every ``checkpoint_steps`` steps."""
     import fpm_core
     from fpm_core.spec import CheckpointSpec
