@@ -32,6 +32,10 @@ DISK_ENV = {"FPMFLOW_MIN_FREE_BYTES": str(32 * 2**20), "FPMFLOW_RESERVE_BYTES": 
 """Free-space thresholds of the test servers: independent of the defaults, small enough for any CI disk."""
 
 
+RESUMABLE_STEPS, RESUMABLE_FRAMES = 20_000, 201
+"""Time steps and frames of :func:`resumable` at its default t_end."""
+
+
 def resumable(t_end: float = 2.0, checkpoint_steps: int = 500) -> dict:
     """LONG's channel to ``t_end`` (2 s: 20 000 steps, 201 frames, a few seconds of work on an idle
     machine — long enough that a test still finds it running after its eighth frame) as a full

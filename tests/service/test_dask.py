@@ -19,7 +19,17 @@ from pathlib import Path
 
 import pytest
 
-from .conftest import LONG, REPO, TINY, assert_same_results, free_port, resumable, wait_for
+from .conftest import (
+    LONG,
+    REPO,
+    RESUMABLE_FRAMES,
+    RESUMABLE_STEPS,
+    TINY,
+    assert_same_results,
+    free_port,
+    resumable,
+    wait_for,
+)
 
 pytest.importorskip("distributed")
 
@@ -76,15 +86,15 @@ def test_jobs_run_on_the_dask_workers_with_progress_in_the_store(dask_server):
     job = dask_server.submit(resumable())
     seen = wait_for(lambda: (j := dask_server.job(job["id"]))["state"] == "running" and j["frames"] >= 3 and j, 60,
                     what="progress of the running job in the store")
-    assert 0 < seen["step"] < 5000 and seen["n_steps"] == 5000 and seen["eta_s"] is not None
+    assert 0 < seen["step"] < RESUMABLE_STEPS and seen["n_steps"] == RESUMABLE_STEPS and seen["eta_s"] is not None
     tiny = [dask_server.submit(TINY)["id"] for _ in range(4)]
     done = dask_server.wait_state(job["id"], "succeeded", timeout=120)
-    assert done["frames"] == 51 and done["attempts"] == 1 and done["step"] == 5000
+    assert done["frames"] == RESUMABLE_FRAMES and done["attempts"] == 1 and done["step"] == RESUMABLE_STEPS
     for jid in tiny:
         j = dask_server.wait_state(jid, "succeeded", timeout=60)
         assert j["frames"] == 2 and j["attempts"] == 1
     listing = dask_server.client.get(f"/v1/jobs/{job['id']}/results").json()
-    assert listing["frames"] == 51
+    assert listing["frames"] == RESUMABLE_FRAMES
 
 
 def test_a_study_fans_out_and_writes_its_report(dask_server):
@@ -117,7 +127,7 @@ def test_a_job_running_when_the_service_stops_resumes_after_the_restart(dask_ser
     dask_server.stop()  # SIGTERM: the task is told to stop, the job goes back to the queue
     dask_server.start()
     done = dask_server.wait_state(job["id"], "succeeded", timeout=120)
-    assert done["attempts"] == 2 and done["frames"] == 51, done
+    assert done["attempts"] == 2 and done["frames"] == RESUMABLE_FRAMES, done
     stopped = [h for h in done["history"] if h["state"] == "queued" and h["attempt"] == 1]
     assert len(stopped) == 1 and stopped[0]["reason"].startswith("interrupted by service shutdown at step"), stopped
 
@@ -165,4 +175,4 @@ def test_a_killed_dask_worker_means_the_job_resumes_on_the_other(dask_server, tm
     lost = [h for h in done["history"] if h["state"] == "queued" and h["attempt"] == 1]
     assert len(lost) == 1 and lost[0]["reason"] == f"Dask worker {worker['address']} was lost while running the job"
     reference = dask_server.wait_state(dask_server.submit(resumable())["id"], "succeeded", timeout=120)
-    assert assert_same_results(dask_server, job["id"], reference["id"], tmp_path) == 51
+    assert assert_same_results(dask_server, job["id"], reference["id"], tmp_path) == RESUMABLE_FRAMES

@@ -13,7 +13,7 @@ import hashlib
 import os
 import signal
 
-from .conftest import TINY, Server, assert_same_results, resumable, wait_for
+from .conftest import RESUMABLE_FRAMES, TINY, Server, assert_same_results, resumable, wait_for
 
 FAKE = {"FPMFLOW_JOB_FUNCTION": "tests.service.fake_jobs:dispatch"}
 
@@ -36,7 +36,7 @@ def assert_resumed(srv: Server, job_id: str, reason: str, tmp_path) -> None:
     interrupted = [h for h in done["history"] if h["state"] == "queued" and h["attempt"] == 1]
     assert len(interrupted) == 1 and interrupted[0]["reason"].startswith(reason), done["history"]
     reference = srv.wait_state(srv.submit(resumable())["id"], "succeeded", timeout=120)
-    assert assert_same_results(srv, job_id, reference["id"], tmp_path) == 51
+    assert assert_same_results(srv, job_id, reference["id"], tmp_path) == RESUMABLE_FRAMES
 
 
 def test_graceful_restart_keeps_everything_and_resumes_the_running_job(make_server, tmp_path):

@@ -10,7 +10,7 @@ import signal
 import time
 from pathlib import Path
 
-from .conftest import LONG, TINY, assert_same_results, resumable, wait_for
+from .conftest import LONG, RESUMABLE_FRAMES, TINY, assert_same_results, resumable, wait_for
 
 
 def worker_of(client, job_id: str) -> dict:
@@ -55,9 +55,9 @@ def test_sigkill_of_a_worker_mid_job_resumes_from_the_checkpoint(make_server, tm
     assert done["history"][1]["worker"] == w["id"] != done["history"][3]["worker"]
 
     reference = srv.wait_state(srv.submit(resumable())["id"], "succeeded", timeout=120)
-    assert assert_same_results(srv, victim["id"], reference["id"], tmp_path) == 51
+    assert assert_same_results(srv, victim["id"], reference["id"], tmp_path) == RESUMABLE_FRAMES
     listing = c.get(f"/v1/jobs/{victim['id']}/results").json()
-    assert listing["frames"] == 51
+    assert listing["frames"] == RESUMABLE_FRAMES
     assert c.get(f"/v1/jobs/{victim['id']}/results/frames/50.vtu").status_code == 200
 
     # A replacement worker came up, and new jobs run.
