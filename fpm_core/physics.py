@@ -283,6 +283,26 @@ def _hydrostatic_slope(rho_i, rho0, c, gamma):
     return rho_i / (c * c) * (rho_i / rho0) ** (1.0 - gamma)
 
 
+@njit(cache=True, inline="always")
+def _kernel_gradient_sum(i, x, length, start, index, volume, h, kernel):
+    """Σ_j ∇_i W_ij ΔV_j over i's listed neighbours (walls included): minus it, normalised, is the outward surface normal."""
+    a = _normalisation(kernel, 2, h[i])
+    inv_h = 1.0 / h[i]
+    gx = 0.0
+    gy = 0.0
+    for k in range(start[i], start[i + 1]):
+        j = index[k]
+        dx = _minimum_image(x[i, 0] - x[j, 0], length[0])
+        dy = _minimum_image(x[i, 1] - x[j, 1], length[1])
+        r = math.sqrt(dx * dx + dy * dy)
+        if r == 0.0 or r >= SUPPORT * h[i]:
+            continue
+        dw = _w_and_dw(kernel, 2, r * inv_h, a, inv_h)[1]
+        gx += dw * dx / r * volume[j]
+        gy += dw * dy / r * volume[j]
+    return gx, gy
+
+
 @njit(cache=True, parallel=True)
 def surface_pressure(x, length, start, index, volume, h, kernel, surface, body_force, rho0, p_ref, fluid_count, p):
     """The dynamic condition p = p(ρ0) where the surface is, half a spacing out along the normal.
@@ -294,20 +314,7 @@ def surface_pressure(x, length, start, index, volume, h, kernel, surface, body_f
     for i in prange(fluid_count):
         if not surface[i]:
             continue
-        a = _normalisation(kernel, 2, h[i])
-        inv_h = 1.0 / h[i]
-        gx = 0.0
-        gy = 0.0
-        for k in range(start[i], start[i + 1]):
-            j = index[k]
-            dx = _minimum_image(x[i, 0] - x[j, 0], length[0])
-            dy = _minimum_image(x[i, 1] - x[j, 1], length[1])
-            r = math.sqrt(dx * dx + dy * dy)
-            if r == 0.0 or r >= SUPPORT * h[i]:
-                continue
-            dw = _w_and_dw(kernel, 2, r * inv_h, a, inv_h)[1]
-            gx += dw * dx / r * volume[j]
-            gy += dw * dy / r * volume[j]
+        gx, gy = _kernel_gradient_sum(i, x, length, start, index, volume, h, kernel)
         norm = math.sqrt(gx * gx + gy * gy)
         down = 0.0 if norm == 0.0 else (body_force[0] * gx + body_force[1] * gy) / norm  # −F·n
         p[i] = p_ref + rho0 * max(0.0, down) * 0.5 * math.sqrt(volume[i])
@@ -389,20 +396,7 @@ def free_surface_scan(x, length, start, index, volume, h, kernel, certain, fluid
     for i in prange(fluid_count):
         if not surface[i] or certain[i]:
             continue
-        a = _normalisation(kernel, 2, h[i])
-        inv_h = 1.0 / h[i]
-        gx = 0.0
-        gy = 0.0
-        for k in range(start[i], start[i + 1]):
-            j = index[k]
-            dx = _minimum_image(x[i, 0] - x[j, 0], length[0])
-            dy = _minimum_image(x[i, 1] - x[j, 1], length[1])
-            r = math.sqrt(dx * dx + dy * dy)
-            if r == 0.0:
-                continue
-            dw = _w_and_dw(kernel, 2, r * inv_h, a, inv_h)[1]
-            gx += dw * dx / r * volume[j]
-            gy += dw * dy / r * volume[j]
+        gx, gy = _kernel_gradient_sum(i, x, length, start, index, volume, h, kernel)
         norm = math.sqrt(gx * gx + gy * gy)
         if norm == 0.0:
             continue
