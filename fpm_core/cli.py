@@ -115,6 +115,19 @@ def _cmd_preset(args) -> int:
     return 0
 
 
+def _cmd_explain(args) -> int:
+    from .plan import compile_plan
+    from .solver import case_size
+
+    spec = load_case(args.case, args.set)
+    size = case_size(spec)
+    d = spec.discretisation
+    print(f"{spec.name}: {d.method.upper()}, {d.frame} frame, {size.particles:,} particles, {size.steps:,} steps, "
+          f"{size.frames:,} frames of {', '.join(['position', 'velocity', *spec.output.fields])}")
+    print(compile_plan(spec).describe())
+    return 0
+
+
 def _cmd_validate(args) -> int:
     from .validation import write_report
 
@@ -213,6 +226,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("name", choices=preset_names(), help="the preset")
     p.add_argument("params", nargs="*", metavar="KEY=VALUE", help="preset parameters (re=0.1 resolution=20)")
     p.set_defaults(func=_cmd_preset)
+
+    p = sub.add_parser("explain", help="print what a case computes each step (its plan of passes)",
+                       description="Print the passes a case's spec compiles into, in the order a step runs them: "
+                                   "what each computes, after which equation, and which terms share a pair loop. "
+                                   "A term the spec does not declare has no pass.")
+    p.add_argument("case", help="SPEC.json or a preset name")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="preset parameter (re=0.1) or spec field (time.t_end=0.1); repeatable")
+    p.set_defaults(func=_cmd_explain)
 
     p = sub.add_parser("validate", help="run the paper's validation cases, write a Markdown report with plots",
                        description="Run the paper's cases (Figs. 3-7 and 9, Table 1: channel flows, the cavity, "

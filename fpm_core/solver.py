@@ -21,6 +21,7 @@ from .kernels import SUPPORT, kernel_id, kernel_value
 from .neighbours import Box, _build
 from .operators import DEFAULT_MAX_CONDITION, _gradient_weights_2d, _laplacian_weights, method_id
 from .output import Result, ResultWriter
+from .plan import compile_plan
 from .passes import (
     ANTUONO,
     FOURTAKAS,
@@ -174,18 +175,16 @@ class FlowSolver:
             if spec.stabilisers.density_reinitialisation is not None else None
         self.search_radius = (SUPPORT + SKIN) * scene.h
         self._rebuild_moved2 = (0.5 * SKIN * self.h.min()) ** 2
+        self.plan = compile_plan(spec)
+        plan = self.plan
         # W_ij ΔV_j is needed at the walls (pressure) and, for the Shepard filter, in the fluid
-        self._weights_from = 0 if spec.stabilisers.density_reinitialisation is not None else nf
-        self.blend = spec.discretisation.viscous_blend
-        self.nested = self.mu > 0.0 and self.blend < 1.0  # the nested viscous term (Eq. 21) is computed
-        # gradients at the walls feed only the strain rate there (the nested viscous operator)
-        self._gradient_rows = n if self.nested else nf
-        # wall particles list only fluid neighbours (wall pressure, Shepard weights) unless gradients are taken there
-        self._listed_for_walls = self._gradient_rows
+        self._weights_from = 0 if plan.shepard_weights else nf
+        self.blend = spec.discretisation.viscous_blend if self.mu > 0.0 else 0.0
+        # gradients at the walls feed only the strain rate there (the nested viscous operator); wall
+        # particles list only fluid neighbours (wall pressure, Shepard weights) unless gradients are taken there
+        self._gradient_rows = n if plan.nested else nf
         stab = spec.stabilisers
-        # the symmetric SPH ∇p feeds the nested viscous pass, so then it is formed before it, alone
-        self._symmetric = spec.discretisation.sph_pressure == "symmetric"
-        self._pair_symmetric = self._symmetric and not self.nested
+        self._pair_symmetric = spec.discretisation.sph_pressure == "symmetric" and not plan.nested
         self._delta = stab.delta_sph.delta if stab.delta_sph is not None else 0.0
         self._correction = {"none": NO_CORRECTION, "fourtakas": FOURTAKAS, "antuono": ANTUONO}[
             stab.delta_sph.correction] if stab.delta_sph is not None else NO_CORRECTION
@@ -196,24 +195,22 @@ class FlowSolver:
         self._alpha, self._wall_alpha = (av.alpha, av.wall_alpha) if av is not None else (0.0, 0.0)
         wf = spec.wall_force
         self._wall_force = (wf.strength, wf.cutoff, wf.n1, wf.n2) if wf is not None else (0.0, 0.0, 0, 0)
-        self._pairs_need_kernel = self._pair_symmetric or self._delta > 0.0 or self._alpha + self._wall_alpha > 0.0
-        self._pair_terms = self._pairs_need_kernel or wf is not None or spec.free_surface is not None
+        self._passes = tuple(_PASSES[p.key] for p in plan.passes)
+        self._every_step = tuple(not p.once for p in plan.passes)
         self._moved = np.zeros((nf, 2))  # displacement since the neighbour list was built
         self._max_moved2 = np.inf  # its largest |·|²; inf: no list yet
         self.rebuilds = 0
         self.eulerian = spec.discretisation.frame == "eulerian"
         # ∇ρ feeds the convective term (Eulerian frame) and Antuono's δ-SPH correction
-        self._density_gradient = self.eulerian or self._correction == ANTUONO
-        self.fields1 = np.empty((n, 4 if self._density_gradient else 3))  # v^x, v^y, p (, ρ)
+        self.fields1 = np.empty((n, 4 if plan.density_gradient else 3))  # v^x, v^y, p (, ρ)
         self.grad1 = np.empty((n, self.fields1.shape[1], 2))
         self._shift = np.empty((nf if spec.stabilisers.particle_shifting is not None else 0, 2))
-        self.eps = np.empty((n if self.nested else 0, 3))
-        self.grad_eps = np.empty((nf if self.nested else 0, 3, 2))
+        self.eps = np.empty((n if plan.nested else 0, 3))
+        self.grad_eps = np.empty((nf if plan.nested else 0, 3, 2))
         lines = np.concatenate([wall_lines(w) for w in spec.geometry.walls] or [np.empty((0, 2, 2))])
         self._wall_ends = (np.ascontiguousarray(lines[:, 0]), np.ascontiguousarray(lines[:, 1]))
         self._x_checked = self.x[:nf].copy()  # positions at the last check (wall crossings)
         self._crossed = np.zeros(nf, dtype=bool)
-        self._free_slip = bool(scene.free_slip.any())
         self._wall_prescribed = scene.v[nf:].copy()
         self._packing_start = None  # mean interior number density of the first frame
 
@@ -221,7 +218,7 @@ class FlowSolver:
         """The Verlet list: radius (2 + SKIN) h, rebuilt once a particle has moved SKIN·h/2."""
         if self._max_moved2 > self._rebuild_moved2:
             self.start, self.index = _build(x, self.search_radius, self.box.lo, self.box.length,
-                                            self._listed_for_walls)
+                                            self._gradient_rows)
             self._allocate_pair_arrays()
             self._moved[:] = 0.0
             self._max_moved2 = 0.0
@@ -233,8 +230,8 @@ class FlowSolver:
         self.active = np.empty(self.index.size, dtype=self.index.dtype)  # pairs inside the support
         self.active_end = np.empty(self.scene.count, dtype=np.int64)
         self.grad_weight = np.empty((self.index.size, 2))
-        self.dw_r = np.empty(self.index.size if self._pairs_need_kernel else 0)
-        self.laplacian_weight = np.empty(self.index.size if self.blend > 0.0 else 0)
+        self.dw_r = np.empty(self.index.size if self.plan.pair_kernel else 0)
+        self.laplacian_weight = np.empty(self.index.size if "laplacian_weights" in self.plan else 0)
 
     # -- checkpoints -------------------------------------------------------------------------
     def state(self) -> dict[str, object]:
@@ -281,63 +278,87 @@ class FlowSolver:
         return p / self.c**2
 
     def derivatives(self, x, v, rho):
-        """Dρ/Dt and Dv/Dt of the fluid particles at (x, v, ρ) — Eq. 20 with Eq. 21 nested."""
-        nf, spec = self.nf, self.spec
-        if not self.eulerian or self.step_index == 0:  # fixed particles: the operator never changes
-            if not self.eulerian:
-                self.volume[:nf] = self.mass / rho[:nf]
-            self._neighbours(x)
-            _gradient_weights_2d(x, self.volume, self.h, self.box.length, self.start, self.index, self.kernel,
-                                 self.method, DEFAULT_MAX_CONDITION, self._weights_from, self._gradient_rows,
-                                 self.weight, self.active, self.grad_weight, self.dw_r,
-                                 self.active_end, self.condition, self.status, self.coverage)
-            if self.blend > 0.0:
-                _laplacian_weights(x, self.volume, self.h, self.box.length, self.start, self.active_end, self.active,
-                                   self.kernel, nf, self.laplacian_weight)
-        start, index = self.start, self.index
-        end, active = self.active_end, self.active  # the pairs inside the support (fluid rows)
-        self.p[:nf] = self.pressure(rho[:nf])
-        if spec.stabilisers.tensile_clamp:
-            tensile_clamp(self.p, self.p_ref, nf)
-        if spec.free_surface is not None:  # the dynamic condition p = p(ρ0) at the free surface
-            self.surface = self.coverage[:nf] < spec.free_surface.threshold
-            if spec.free_surface.scan:
-                free_surface_scan(x, self.box.length, start, index, self.volume, self.h, self.kernel,
-                                  self.coverage[:nf] < SURE_SURFACE, nf, self.surface)
-            surface_pressure(x, self.box.length, start, index, self.volume, self.h, self.kernel, self.surface,
-                             self.body_force, self.rho0, self.p_ref, nf, self.p)
-            self._rho_surface[self.surface] = self.density(self.p[:nf][self.surface])
-        if self.scene.count > nf:
-            wall_pressure(x, self.box.length, start, index, self.weight, nf, self.p, rho, self.body_force,
-                          self.p_ref)
-        if self._free_slip:  # the wall rows of v take the fluid's tangential velocity
-            wall_velocity(start, index, self.weight, nf, self._wall_prescribed, self.scene.wall_tangent,
-                          self.scene.free_slip, v)
+        """Dρ/Dt and Dv/Dt of the fluid particles at (x, v, ρ) — Eq. 20, by the passes of ``self.plan``."""
+        first = self.step_index == 0
+        for run_pass, every_step in zip(self._passes, self._every_step):
+            if every_step or first:
+                run_pass(self, x, v, rho)
+        return self.drho, self.dv
+
+    # the passes (fpm_core/plan.py names them, in this order)
+    def _weights(self, x, v, rho):
+        if not self.eulerian:
+            self.volume[: self.nf] = self.mass / rho[: self.nf]
+        self._neighbours(x)
+        _gradient_weights_2d(x, self.volume, self.h, self.box.length, self.start, self.index, self.kernel,
+                             self.method, DEFAULT_MAX_CONDITION, self._weights_from, self._gradient_rows,
+                             self.weight, self.active, self.grad_weight, self.dw_r,
+                             self.active_end, self.condition, self.status, self.coverage)
+
+    def _laplacian(self, x, v, rho):
+        _laplacian_weights(x, self.volume, self.h, self.box.length, self.start, self.active_end, self.active,
+                           self.kernel, self.nf, self.laplacian_weight)
+
+    def _pressure(self, x, v, rho):
+        self.p[: self.nf] = self.pressure(rho[: self.nf])
+
+    def _tensile_clamp(self, x, v, rho):
+        tensile_clamp(self.p, self.p_ref, self.nf)
+
+    def _free_surface(self, x, v, rho):
+        """The dynamic condition p = p(ρ0) at the free surface."""
+        nf, fs = self.nf, self.spec.free_surface
+        self.surface = self.coverage[:nf] < fs.threshold
+        if fs.scan:
+            free_surface_scan(x, self.box.length, self.start, self.index, self.volume, self.h, self.kernel,
+                              self.coverage[:nf] < SURE_SURFACE, nf, self.surface)
+        surface_pressure(x, self.box.length, self.start, self.index, self.volume, self.h, self.kernel, self.surface,
+                         self.body_force, self.rho0, self.p_ref, nf, self.p)
+        self._rho_surface[self.surface] = self.density(self.p[:nf][self.surface])
+
+    def _wall_pressure(self, x, v, rho):
+        wall_pressure(x, self.box.length, self.start, self.index, self.weight, self.nf, self.p, rho, self.body_force,
+                      self.p_ref)
+
+    def _wall_velocity(self, x, v, rho):
+        """The wall rows of v take the fluid's tangential velocity (free-slip walls)."""
+        wall_velocity(self.start, self.index, self.weight, self.nf, self._wall_prescribed, self.scene.wall_tangent,
+                      self.scene.free_slip, v)
+
+    def _gradients(self, x, v, rho):
         self.fields1[:, :2] = v
         self.fields1[:, 2] = self.p
-        if self._density_gradient:
+        if self.plan.density_gradient:
             self.fields1[:, 3] = rho
-        # the symmetric ∇p (Monaghan 1994) replaces the difference form before Eq. 20b
-        _first_pass(self.fields1, start, end, active, self.grad_weight, rho, self.body_force, nf, self._gradient_rows,
-                    not (self.nested or self._symmetric), self.grad1, self.drho, self.dv)
-        grad_v, grad_p = self.grad1[:, :2], self.grad1[:, 2]
-        if self._symmetric and self.nested:
-            sph_symmetric_pressure_gradient(x, self.box.length, start, end, active, self.p, rho, self.volume, self.h,
-                                            self.kernel, nf, grad_p)
-        if self.nested:  # Eq. 21, the share (1 − blend) of the viscous term
-            strain_rate(grad_v, self.eps)
-            _viscous_pass(self.eps, start, end, active, self.grad_weight, rho, self.grad1, (1.0 - self.blend) * self.mu,
-                          self.body_force, nf, self.grad_eps, self.dv)
-        if self._pair_terms:  # stabilisers, wall force, and ρ̇ = 0 on the free surface (ρ stays that of its p)
-            _pair_pass(x, v, self.box.length, start, end, active, self.dw_r, self.p, rho, self.volume, self.h, self.c,
-                       self.body_force, nf, self._pair_symmetric, self._delta, self._correction, self.rho0,
-                       self._gamma, self._held_force, self.grad1[:, 3] if self._density_gradient else self.grad1[:0, 0],
-                       self._alpha, self._wall_alpha, *self._wall_force, self.surface, grad_p, self.drho, self.dv)
-        if self.blend > 0.0:
-            direct_viscous(rho, v, start, end, active, self.laplacian_weight, self.blend * self.mu, nf, self.dv)
-        if self.eulerian:
-            convection(v, self.grad1, nf, self.drho, self.dv)
-        return self.drho, self.dv
+        momentum_here = not (self.plan.nested or self.spec.discretisation.sph_pressure == "symmetric")
+        _first_pass(self.fields1, self.start, self.active_end, self.active, self.grad_weight, rho, self.body_force,
+                    self.nf, self._gradient_rows, momentum_here, self.grad1, self.drho, self.dv)
+
+    def _symmetric_pressure(self, x, v, rho):
+        """The symmetric ∇p (Monaghan 1994) replaces the difference form before the nested viscous pass."""
+        sph_symmetric_pressure_gradient(x, self.box.length, self.start, self.active_end, self.active, self.p, rho,
+                                        self.volume, self.h, self.kernel, self.nf, self.grad1[:, 2])
+
+    def _nested_viscous(self, x, v, rho):
+        """Eq. 21, the share (1 − blend) of the viscous term."""
+        strain_rate(self.grad1[:, :2], self.eps)
+        _viscous_pass(self.eps, self.start, self.active_end, self.active, self.grad_weight, rho, self.grad1,
+                      (1.0 - self.blend) * self.mu, self.body_force, self.nf, self.grad_eps, self.dv)
+
+    def _pair_terms(self, x, v, rho):
+        """Stabilisers, wall force, and ρ̇ = 0 on the free surface (ρ stays that of its p)."""
+        grad_rho = self.grad1[:, 3] if self.plan.density_gradient else self.grad1[:0, 0]
+        _pair_pass(x, v, self.box.length, self.start, self.active_end, self.active, self.dw_r, self.p, rho,
+                   self.volume, self.h, self.c, self.body_force, self.nf, self._pair_symmetric, self._delta,
+                   self._correction, self.rho0, self._gamma, self._held_force, grad_rho, self._alpha,
+                   self._wall_alpha, *self._wall_force, self.surface, self.grad1[:, 2], self.drho, self.dv)
+
+    def _direct_viscous(self, x, v, rho):
+        direct_viscous(rho, v, self.start, self.active_end, self.active, self.laplacian_weight, self.blend * self.mu,
+                       self.nf, self.dv)
+
+    def _convection(self, x, v, rho):
+        convection(v, self.grad1, self.nf, self.drho, self.dv)
 
     def shift(self, v_half) -> None:
         """Particle shifting of the interior (spec.stabilisers.particle_shifting), velocity carried by δr·∇v."""
@@ -488,6 +509,24 @@ class FlowSolver:
         if _crossed_walls(self._x_checked, x, self.box.length, *self._wall_ends, self._crossed):
             raise RunError(self.step_index, self.t, "fluid particles crossed a wall", np.flatnonzero(self._crossed))
         self._x_checked[:] = x
+
+
+_PASSES = {
+    "weights": FlowSolver._weights,
+    "laplacian_weights": FlowSolver._laplacian,
+    "pressure": FlowSolver._pressure,
+    "tensile_clamp": FlowSolver._tensile_clamp,
+    "free_surface": FlowSolver._free_surface,
+    "wall_pressure": FlowSolver._wall_pressure,
+    "wall_velocity": FlowSolver._wall_velocity,
+    "gradients": FlowSolver._gradients,
+    "symmetric_pressure": FlowSolver._symmetric_pressure,
+    "nested_viscous": FlowSolver._nested_viscous,
+    "pair_terms": FlowSolver._pair_terms,
+    "direct_viscous": FlowSolver._direct_viscous,
+    "convection": FlowSolver._convection,
+}
+"""The implementation of each pass fpm_core.plan.compile_plan may name."""
 
 
 def run(spec: CaseSpec, out_dir, progress: Callable[[Progress], None] | None = None, resume: bool = False) -> Result:

@@ -1,0 +1,74 @@
+"""The plan of passes (fpm_core/plan.py): what each preset computes, and that a term the spec does
+not declare has no pass. A change in what a scene computes shows up here, in review."""
+
+import pytest
+
+from fpm_core.cli import main
+from fpm_core.plan import compile_plan
+from fpm_core.presets import preset, preset_names
+from fpm_core.solver import _PASSES
+
+EXPECTED = {
+    "cavity": ("weights", "pressure", "wall_pressure", "gradients", "nested_viscous", "convection"),
+    "couette": ("weights", "pressure", "wall_pressure", "gradients", "nested_viscous", "pair_terms"),
+    "poiseuille": ("weights", "pressure", "wall_pressure", "gradients", "nested_viscous", "pair_terms"),
+    "dam_break": ("weights", "pressure", "tensile_clamp", "free_surface", "wall_pressure", "gradients", "pair_terms"),
+    "still_water": ("weights", "pressure", "tensile_clamp", "free_surface", "wall_pressure", "gradients",
+                    "pair_terms"),
+    "elliptical_drop": ("weights", "pressure", "free_surface", "gradients", "pair_terms"),
+    "taylor_green": ("weights", "laplacian_weights", "pressure", "gradients", "direct_viscous", "shifting"),
+}
+
+
+@pytest.mark.parametrize("name", preset_names())
+def test_each_preset_compiles_to_its_listed_passes(name):
+    plan = compile_plan(preset(name))
+    assert plan.keys == EXPECTED[name]
+    assert all(p.key in _PASSES for p in plan.passes)  # every right-hand-side pass has an implementation
+
+
+def test_the_eulerian_cavity_computes_its_weights_once():
+    plan = compile_plan(preset("cavity"))
+    assert [p.key for p in plan.passes if p.once] == ["weights"]
+    assert plan.pair_loops() == 3  # wall pressure, gradients, nested viscous
+
+
+def _dam_break(**changes):
+    tree = preset("dam_break", resolution=10).model_dump(mode="json")
+    for path, value in changes.items():
+        *parents, last = path.split(".")
+        node = tree
+        for key in parents:
+            node = node[int(key)] if isinstance(node, list) else node[key]
+        node[last] = value
+    return type(preset("dam_break")).model_validate(tree)
+
+
+def test_terms_a_scene_does_not_declare_have_no_pass():
+    bare = _dam_break(**{"stabilisers.delta_sph": None, "stabilisers.artificial_viscosity": None,
+                         "stabilisers.tensile_clamp": False, "wall_force": None})
+    plan = compile_plan(bare)
+    assert "tensile_clamp" not in plan
+    terms = plan.passes[plan.keys.index("pair_terms")].terms
+    assert len(terms) == 1 and "free surface" in terms[0]  # only Dρ/Dt = 0 at the surface is left
+    assert not plan.pair_kernel  # so no W'/r per pair is kept
+
+
+def test_declared_terms_appear_with_their_options():
+    spec = _dam_break(**{"geometry.walls.0.slip": "free_slip", "stabilisers.delta_sph.correction": "antuono",
+                         "stabilisers.artificial_viscosity.wall_alpha": 0.05, "fluid.nu": 1e-3})
+    plan = compile_plan(spec)
+    assert "wall_velocity" in plan and "nested_viscous" in plan
+    assert plan.density_gradient and plan.nested
+    text = plan.describe()
+    assert "Antuono" in text and "α = 0.05 between fluid and wall particles" in text
+    assert "∇ρ" in plan.passes[plan.keys.index("gradients")].writes
+
+
+def test_fpmflow_explain_prints_the_plan_of_a_preset(capsys):
+    assert main(["explain", "dam_break", "--set", "resolution=10"]) == 0
+    out = capsys.readouterr().out
+    assert out.splitlines()[0].startswith("dam_break: FPM, lagrangian frame,")
+    for key in EXPECTED["dam_break"]:
+        assert f". {key} " in out
+    assert "pair loop(s) per step" in out
