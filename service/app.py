@@ -9,6 +9,7 @@ from __future__ import annotations
 import asyncio
 import json
 import logging
+import os
 import time
 import uuid
 from contextlib import asynccontextmanager
@@ -26,6 +27,7 @@ from starlette.responses import FileResponse, JSONResponse, Response, StreamingR
 from starlette.routing import Match
 
 from . import __version__, artifacts, disk
+from .downloads import OpenedFileResponse, open_regular
 from .auth import Principal, Tokens
 from .executor import Executor, executor_class
 from .guards import Guards
@@ -581,8 +583,16 @@ def create_app(settings: Settings | None = None,
 
     def _file(request: Request, info: artifacts.FileInfo, media_type: str, filename: str,
               background: BackgroundTask | None = None) -> FileResponse:
-        _check_range(request, info.size)
-        return FileResponse(info.path, media_type=media_type, filename=filename, background=background)
+        """The file opened now, so a DELETE from here on cannot break the download (service/downloads.py)."""
+        fd = open_regular(info.path)
+        if fd is None:
+            raise _not_found(f"{info.path.name} is gone (the job was deleted?)")
+        try:
+            _check_range(request, os.fstat(fd).st_size)
+            return OpenedFileResponse(fd, info.path, media_type, filename, background)
+        except BaseException:
+            os.close(fd)
+            raise
 
     @app.get("/v1/jobs/{job_id}/results/results.vtkhdf", tags=["results"], response_class=FileResponse,
              responses=_download_responses("application/x-hdf5", "the job is still writing it"),
