@@ -199,6 +199,13 @@ def _add_serve_parser(sub) -> None:
     p.set_defaults(func=_cmd_serve)
 
 
+def _add_case_arguments(p) -> None:
+    """A case, as ``load_case`` takes it: a spec file or preset, and ``--set`` overrides."""
+    p.add_argument("case", help="SPEC.json or a preset name")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="preset parameter (re=0.1) or spec field (time.t_end=0.1); repeatable")
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="fpmflow", description="Finite Particle Method flow solver")
     ap.add_argument("--version", action="version", version=f"fpmflow {_version()}")
@@ -208,9 +215,7 @@ def build_parser() -> argparse.ArgumentParser:
                        description="Run a case, a spec file or a preset (fpmflow presets lists them), writing "
                                    "results.vtkhdf, and results.pvd with frames/*.vtu unless output.vtu is false, "
                                    "into --out (docs/output.md).")
-    p.add_argument("case", help="SPEC.json or a preset name")
-    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
-                   help="preset parameter (re=0.1) or spec field (time.t_end=0.1); repeatable")
+    _add_case_arguments(p)
     p.add_argument("--out", required=True, type=Path, help="output directory")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--resume", action="store_true",
@@ -231,9 +236,7 @@ def build_parser() -> argparse.ArgumentParser:
                        description="Print the passes a case's spec compiles into, in the order a step runs them: "
                                    "what each computes, after which equation, and which terms share a pair loop. "
                                    "A term the spec does not declare has no pass.")
-    p.add_argument("case", help="SPEC.json or a preset name")
-    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
-                   help="preset parameter (re=0.1) or spec field (time.t_end=0.1); repeatable")
+    _add_case_arguments(p)
     p.set_defaults(func=_cmd_explain)
 
     p = sub.add_parser("validate", help="run the paper's validation cases, write a Markdown report with plots",
