@@ -29,7 +29,7 @@ class Scene:
     fluid_count: int
     spacing: float  # nominal fluid particle spacing dx, m
     bounds: np.ndarray  # (2, 2) [[xlo, xhi], [ylo, yhi]]: a fluid particle outside has left the domain
-    depth: np.ndarray  # (fluid_count,) m below the top of a hydrostatic block (0 elsewhere)
+    depth: np.ndarray  # (fluid_count,) m below the surface of a hydrostatic part, along F (0 elsewhere)
     pressure: np.ndarray  # (fluid_count,) Pa, initial pressure above p(ρ0) (the parts' ``pressure``)
     wall_tangent: np.ndarray  # (N − fluid_count, 2) unit vector along each wall particle's wall
     free_slip: np.ndarray  # (N − fluid_count,) bool: the wall's slip is "free_slip"
@@ -98,9 +98,18 @@ def _read_mesh(path: str):
         raise ValueError(f"cannot read mesh {path!r}: {exc}") from exc
 
 
-def mesh_top(path: str) -> float:
-    """The highest node of a mesh (y, m): the free surface of a hydrostatic mesh fluid."""
-    return float(_read_mesh(path).points[:, 1].max())
+def surface_height(part, up: np.ndarray) -> float:
+    """The highest point of a fluid part along the unit vector ``up`` (m): the free surface of a hydrostatic part."""
+    if isinstance(part, FluidBlock):
+        (x0, y0), (w, h) = part.origin, part.size
+        corners = np.array([[x0, y0], [x0 + w, y0], [x0, y0 + h], [x0 + w, y0 + h]])
+    elif isinstance(part, FluidPolygon):
+        corners = np.asarray(part.vertices, dtype=float)
+    elif isinstance(part, FluidDisc):
+        return float(np.dot(part.centre, up) + part.radius)
+    else:
+        corners = _read_mesh(part.path).points[:, :2]
+    return float((corners @ up).max())
 
 
 def mesh_particles(path: str) -> tuple[np.ndarray, np.ndarray]:
@@ -248,13 +257,11 @@ def _check_wall_spacing(k: int, wall_dx: float, dx: float, h_over_dx: float) -> 
 
 def build_scene(spec: CaseSpec) -> Scene:
     xs, vs, vols, depths, pressures = [], [], [], [], []
+    force = np.asarray(spec.body_force, dtype=float)
+    up = -force / np.linalg.norm(force) if force.any() else np.array([0.0, 1.0])  # against the body force
     for part in spec.geometry.fluid:
         x, vol = fluid_particles(part)
-        if not getattr(part, "hydrostatic", False):
-            top = None
-        else:
-            top = part.origin[1] + part.size[1] if isinstance(part, FluidBlock) else mesh_top(part.path)
-        depths.append(top - x[:, 1] if top is not None else np.zeros(len(x)))
+        depths.append(surface_height(part, up) - x @ up if part.hydrostatic else np.zeros(len(x)))
         xs.append(x)
         vols.append(vol)
         vs.append(np.column_stack([evaluate(component, x) for component in part.velocity]))

@@ -66,6 +66,17 @@ class _InitialFields(_Model):
     velocity: InitialVelocity = (0.0, 0.0)
     pressure: InitialValue = 0.0
     """Initial pressure above p(ρ0), Pa (ρ follows from the EOS); e.g. "5000*(1 - x**2 - y**2)"."""
+    hydrostatic: bool = False
+    """Start in hydrostatic balance under the body force F: p from dp/dd = ρ(p) |F|
+    (physics.hydrostatic_pressure), d the depth along F below the part's highest point against F (a
+    block's or polygon's highest corner, a disc's rim, a mesh's highest node), ρ from the EOS, mass ρ ΔV.
+    Each part is its own body of water: parts stacked into one need their own pressure instead."""
+
+    @model_validator(mode="after")
+    def _one_pressure(self):
+        if self.hydrostatic and self.pressure != 0.0:
+            raise ValueError("a hydrostatic fluid part sets its own pressure: give hydrostatic or pressure, not both")
+        return self
 
 
 class FluidBlock(_InitialFields):
@@ -75,9 +86,6 @@ class FluidBlock(_InitialFields):
     origin: Vec2
     size: tuple[PositiveFloat, PositiveFloat]
     counts: tuple[PositiveInt, PositiveInt]
-    hydrostatic: bool = False
-    """Start at rest in hydrostatic balance: p from dp/dd = ρ(p) |F| with depth d below the block's top
-    (physics.hydrostatic_pressure), ρ from the EOS, and mass ρ ΔV."""
     jitter: float = Field(0.0, ge=0.0, le=0.45)
     """Random displacement of every particle, uniform in ±jitter·dx per axis (a disordered start)."""
     seed: int = 0
@@ -91,8 +99,6 @@ class FluidBlock(_InitialFields):
         dx, dy = self.size[0] / self.counts[0], self.size[1] / self.counts[1]
         if not math.isclose(dx, dy, rel_tol=1e-9):
             raise ValueError(f"particle spacing must be equal along x and y (got {dx:g} and {dy:g} m)")
-        if self.hydrostatic and self.pressure != 0.0:
-            raise ValueError("a hydrostatic block sets its own pressure: give hydrostatic or pressure, not both")
         return self
 
 
@@ -101,14 +107,6 @@ class MeshFluid(_InitialFields):
 
     kind: Literal["mesh"] = "mesh"
     path: str = Field(min_length=1)
-    hydrostatic: bool = False
-    """As FluidBlock.hydrostatic, the depth measured from the highest node of the mesh."""
-
-    @model_validator(mode="after")
-    def _one_pressure(self) -> "MeshFluid":
-        if self.hydrostatic and self.pressure != 0.0:
-            raise ValueError("a hydrostatic mesh fluid sets its own pressure: give hydrostatic or pressure, not both")
-        return self
 
 
 class FluidDisc(_InitialFields):
@@ -502,8 +500,8 @@ class CaseSpec(_Model):
             raise ValueError("wall_force is set but the geometry has no walls")
         if len(set(self.output.fields)) != len(self.output.fields):
             raise ValueError("output.fields lists a field twice")
-        if any(getattr(b, "hydrostatic", False) for b in self.geometry.fluid) and not any(self.body_force):
-            raise ValueError("a hydrostatic fluid block needs a body force")
+        if any(part.hydrostatic for part in self.geometry.fluid) and not any(self.body_force):
+            raise ValueError("a hydrostatic fluid part needs a body force")
         if self.discretisation.frame == "eulerian" and (self.free_surface or self.wall_force):
             raise ValueError("free_surface and wall_force need moving particles (discretisation.frame = lagrangian)")
         if self.discretisation.sph_pressure != "difference" and self.discretisation.method != "sph":

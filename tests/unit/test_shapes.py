@@ -99,3 +99,33 @@ def test_a_polygon_without_lattice_points_is_refused():
     sliver = FluidPolygon(vertices=[(0.0, 0.0), (10.0, 0.0), (10.0, 0.012)], spacing=0.1)
     with pytest.raises(ValueError, match="no lattice point"):
         polygon_particles(sliver)
+
+
+def _scene_of(part, body_force=(0.0, -9.81)):
+    from fpm_core.presets import preset
+    from fpm_core.scene import build_scene
+
+    base = preset("elliptical_drop")
+    return build_scene(base.model_copy(update={"geometry": Geometry(fluid=[part]), "body_force": body_force}))
+
+
+def test_a_hydrostatic_polygon_and_disc_measure_depth_from_their_highest_point():
+    """A sloping-bed tank (a trapezoid) and a disc: depth below the highest vertex / the rim."""
+    trapezoid = FluidPolygon(vertices=[(0, 0), (2, 0.5), (2, 1), (0, 1)], spacing=0.05, hydrostatic=True)
+    scene = _scene_of(trapezoid)
+    np.testing.assert_allclose(scene.depth, 1.0 - scene.x[:, 1], atol=1e-12)
+    disc = FluidDisc(centre=(0.0, 2.0), radius=0.5, spacing=0.05, hydrostatic=True)
+    scene = _scene_of(disc)
+    np.testing.assert_allclose(scene.depth, 2.5 - scene.x[:, 1], atol=1e-12)
+
+
+def test_hydrostatic_depth_is_taken_along_the_body_force():
+    """Gravity along −x (a tank on its side): the surface is the part's largest x."""
+    trapezoid = FluidPolygon(vertices=[(0, 0), (2, 0.5), (2, 1), (0, 1)], spacing=0.05, hydrostatic=True)
+    scene = _scene_of(trapezoid, body_force=(-9.81, 0.0))
+    np.testing.assert_allclose(scene.depth, 2.0 - scene.x[:, 0], atol=1e-12)
+
+
+def test_a_hydrostatic_part_cannot_also_prescribe_its_pressure():
+    with pytest.raises(ValidationError, match="hydrostatic or pressure"):
+        FluidDisc(centre=(0.0, 0.0), radius=1.0, spacing=0.1, hydrostatic=True, pressure="1000*x")

@@ -17,8 +17,13 @@ Measured (``python -m pytest -m slow tests/validation/test_still_water.py -s``, 
 Before (issue 11, plain δ-SPH, p = 0 on the top row): FPM −19 %, SPH −41 %, floor −2.1 %.
 """
 
+import meshio
+import numpy as np
 import pytest
 
+from fpm_core.presets import preset
+from fpm_core.solver import run
+from fpm_core.spec import CaseSpec, MeshFluid
 from fpm_core.validation import still_water_case
 
 
@@ -59,3 +64,43 @@ def test_still_water_sph_40x20_to_t_star_100(tmp_path):
     assert -0.06 <= m.level_drift <= -0.02
     assert m.max_speed <= 1e-2
     assert m.packing <= 0.02  # met
+
+
+def _rotated_still_water(theta_deg: float, out_dir, t_star_end: float):
+    """The still_water preset (20×10) turned by theta as a whole: the water as a quad mesh of the
+    rotated lattice (MeshFluid, hydrostatic), the wall segments and the gravity turned with it."""
+    theta = np.radians(theta_deg)
+    turn = np.array([[np.cos(theta), -np.sin(theta)], [np.sin(theta), np.cos(theta)]])
+    base = preset("still_water", resolution=10)
+    block = base.geometry.fluid[0]
+    (nx, ny), dx = block.counts, block.spacing
+    nodes = np.stack(np.meshgrid(np.arange(nx + 1), np.arange(ny + 1), indexing="ij"), -1).reshape(-1, 2) * dx
+    node = np.arange((nx + 1) * (ny + 1)).reshape(nx + 1, ny + 1)
+    quads = np.stack([node[:-1, :-1], node[1:, :-1], node[1:, 1:], node[:-1, 1:]], -1).reshape(-1, 4)
+    mesh = out_dir / "water.vtu"
+    meshio.write(mesh, meshio.Mesh(np.column_stack([nodes @ turn.T, np.zeros(len(nodes))]), [("quad", quads)]))
+    walls = [w.model_copy(update={"start": tuple(turn @ w.start), "end": tuple(turn @ w.end)})
+             for w in base.geometry.walls]
+    spec = base.model_copy(update={
+        "geometry": base.geometry.model_copy(update={"fluid": [MeshFluid(path=str(mesh), hydrostatic=True)],
+                                                     "walls": walls}),
+        "body_force": tuple(turn @ base.body_force),
+        "time": base.time.model_copy(update={"t_end": t_star_end * base.output.measures[-1].scale})})
+    result = run(CaseSpec.model_validate(spec.model_dump()), out_dir / "run")
+    nf = result.metadata["fluid_particles"]
+    return result, result.frame(result.n_frames - 1)["position"][:nf] @ turn, dx  # positions turned back
+
+
+def test_still_water_is_the_same_in_a_tilted_frame(tmp_path):
+    """Rotation invariance: the whole tank turned by 30° (gravity with it) must do what the upright tank
+    does. The FPM operator, the wall terms and the free surface are invariant, so the reference is the
+    upright run itself (to round-off); before hydrostatic depths were taken along the body force (they
+    were taken along y), the turned tank started out of balance: 0.08 √(gH) at once, 0.11 dx off at t* = 20."""
+    (tmp_path / "up").mkdir()
+    (tmp_path / "turned").mkdir()
+    upright, x_upright, dx = _rotated_still_water(0.0, tmp_path / "up", t_star_end=5.0)
+    turned, x_turned, _ = _rotated_still_water(30.0, tmp_path / "turned", t_star_end=5.0)
+    speed_scale = np.sqrt(9.81 * 0.5)
+    assert turned.diagnostics["max_speed"].max() / speed_scale <= 2.0 * upright.diagnostics["max_speed"].max() / \
+        speed_scale + 1e-6
+    assert np.abs(x_turned - x_upright).max() <= 1e-6 * dx
