@@ -210,6 +210,23 @@ def _repulsive_pair(r2, strength, cutoff, n1, n2):
     return strength * (q**n1 - q**n2) / r2
 
 
+@njit(cache=True)
+def repulsive_force(x, length, start, index, fluid_count, strength, cutoff, n1, n2, out):
+    """Section 5.1: the wall force per unit mass on each fluid particle, Σ over its wall neighbours j ≥ fluid_count."""
+    for i in range(fluid_count):
+        fx = fy = 0.0
+        for k in range(start[i], start[i + 1]):
+            j = index[k]
+            if j < fluid_count:
+                continue
+            dx = _minimum_image(x[i, 0] - x[j, 0], length[0])
+            dy = _minimum_image(x[i, 1] - x[j, 1], length[1])
+            f = _repulsive_pair(dx * dx + dy * dy, strength, cutoff, n1, n2)
+            fx += f * dx
+            fy += f * dy
+        out[i, 0], out[i, 1] = fx, fy
+
+
 @njit(cache=True, parallel=True)
 def wall_pressure(x, length, start, index, weight, fluid_count, p, rho, body_force, p_empty):
     """Wall pressure extrapolated from the fluid (Adami, Hu & Adams 2012), hydrostatics included.

@@ -44,6 +44,7 @@ from .physics import (
     particle_shift,
     pressure_linear,
     pressure_tait,
+    repulsive_force,
     shepard_density,
     sph_symmetric_pressure_gradient,
     strain_rate,
@@ -500,6 +501,32 @@ class FlowSolver:
         if out.size:
             raise RunError(self.step_index, self.t, "particles left the domain (through a wall?)", out)
 
+    def check_wall_force_at_start(self) -> None:
+        """Refuse a scene whose wall force (Section 5.1) would throw fluid particles off at the start.
+
+        The force is meant to act only on a particle that comes closer to a wall particle than
+        r0; one that starts closer (a lattice cut by a sloping or curved wall) is pushed with
+        D (r0/r)^n1 / r, which beyond c²/h no pressure can hold: the run would blow up in a few steps.
+        """
+        wf = self.spec.wall_force
+        nf = self.nf
+        start, index = _build(self.x, np.full(self.scene.count, wf.cutoff), self.box.lo, self.box.length, nf)
+        force = np.empty((nf, 2))
+        repulsive_force(self.x, self.box.length, start, index, nf, wf.strength, wf.cutoff, wf.n1, wf.n2, force)
+        accel = np.hypot(force[:, 0], force[:, 1])
+        bearable = self.c**2 / float(self.h.max())
+        if accel.max() > bearable:
+            worst = int(np.argmax(accel))
+            walls = self.x[nf:]
+            closest = float(np.sqrt(((walls - self.x[worst]) ** 2).sum(axis=1)).min())
+            raise ValueError(
+                f"wall_force: {np.count_nonzero(accel > bearable)} fluid particles start closer than its cutoff "
+                f"r0 = {wf.cutoff:.4g} m to a wall particle (the closest, particle {worst}, {closest:.3g} m from one), where "
+                f"the force "
+                f"({accel.max():.3g} m/s²) exceeds what the pressure can hold (c²/h = {bearable:.3g} m/s²): lower "
+                f"wall_force.cutoff to at most the closest start distance, move the walls half a spacing out from "
+                f"the fluid, or leave wall_force out (the wall pressure alone holds the fluid)")
+
     def check_walls(self) -> None:
         """Raise RunError if a fluid particle crossed a wall segment since the last call (every step: one
         pass over particles × segments)."""
@@ -554,6 +581,8 @@ def _run(spec, scene, out_dir, progress, wall_start, resume) -> Result:
     n_steps = _step_count(spec.time.t_end, dt)
     solver = FlowSolver(spec, scene, dt)
     saved = checked_for_resume(out_dir, spec, dt) if resume else None
+    if saved is None and spec.wall_force is not None:
+        solver.check_wall_force_at_start()  # before anything is written
     fields = list(spec.output.fields)
     meta = {"version": __version__, "method": spec.discretisation.method, "dt": dt, "n_steps": n_steps,
             "particles": scene.count, "fluid_particles": scene.fluid_count, "sound_speed": solver.c,

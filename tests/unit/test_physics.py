@@ -70,6 +70,19 @@ def test_repulsive_force_only_inside_cutoff_and_along_centreline():
     assert np.all(out[1] == 0.0)
 
 
+def test_repulsive_force_kernel_matches_the_dense_reference():
+    rng = np.random.default_rng(3)
+    nf = 60
+    x = np.vstack([rng.random((nf, 2)), np.column_stack([np.linspace(0, 1, 30), np.full(30, -0.02)])])
+    cutoff = 0.08
+    start, index = _build(x, np.full(len(x), cutoff), np.zeros(2), np.zeros(2), nf)
+    out = np.empty((nf, 2))
+    physics.repulsive_force(x, np.zeros(2), start, index, nf, 2.0, cutoff, 12, 4, out)
+    ref = naive.repulsive_force(x, nf, 2.0, cutoff, 12, 4)
+    assert np.abs(ref).max() > 0.0  # some fluid particles are inside the cutoff
+    np.testing.assert_allclose(out, ref, rtol=1e-12, atol=1e-12 * np.abs(ref).max())
+
+
 def test_time_step_limits_and_refusal():
     spec = poiseuille(resolution=40)
     h = 1.1 * 1e-3 / 40

@@ -23,7 +23,7 @@ import pytest
 
 from fpm_core.presets import preset
 from fpm_core.solver import run
-from fpm_core.spec import CaseSpec, MeshFluid
+from fpm_core.spec import CaseSpec, FluidPolygon, MeshFluid, WallPolyline
 from fpm_core.validation import still_water_case
 
 
@@ -104,3 +104,47 @@ def test_still_water_is_the_same_in_a_tilted_frame(tmp_path):
     assert turned.diagnostics["max_speed"].max() / speed_scale <= 2.0 * upright.diagnostics["max_speed"].max() / \
         speed_scale + 1e-6
     assert np.abs(x_turned - x_upright).max() <= 1e-6 * dx
+
+
+def _sloping_bed(t_star_end: float, wall_force="preset") -> CaseSpec:
+    """Still water over a bed sloping 1:4, built from the spec by hand: the water a polygon (hydrostatic),
+    three rows of polyline walls half a spacing apart outward from its edges, the preset's physics."""
+    base = preset("still_water")
+    dx, length, depth, slope = 0.025, 1.0, 0.5, 0.25
+    fluid = FluidPolygon(vertices=[(0, 0), (length, slope * length), (length, depth), (0, depth)], spacing=dx,
+                         hydrostatic=True)
+    normal = np.array([slope, -1.0]) / np.hypot(slope, 1.0)  # out of the bed
+    walls = []
+    for row in range(3):
+        out = (row + 0.5) * dx
+        left, right = -out, length + out
+        bed = lambda x: slope * x + out * (normal[1] - slope * normal[0])  # the bed line moved out by ``out``
+        walls.append(WallPolyline(points=[(left, 1.5 * depth), (left, bed(left)), (right, bed(right)),
+                                          (right, 1.5 * depth)], spacing=dx))
+    update = {"geometry": base.geometry.model_copy(update={"fluid": [fluid], "walls": walls}),
+              "time": base.time.model_copy(update={"t_end": t_star_end * base.output.measures[-1].scale})}
+    if wall_force != "preset":
+        update["wall_force"] = wall_force
+    return CaseSpec.model_validate(base.model_copy(update=update).model_dump())
+
+
+def test_a_wall_force_that_would_throw_particles_off_is_refused():
+    """The lattice cut by the sloping bed leaves particles 0.62 dx from a wall particle, inside the preset's
+    cutoff r0 = dx: the force there (4.7e5 m/s²) is 30 × c²/h, and the run blew up at step 2 before."""
+    with pytest.raises(ValueError, match="wall_force.cutoff"):
+        run(_sloping_bed(1.0), "unused")
+
+
+def test_still_water_over_a_sloping_bed_holds(tmp_path):
+    """Without the wall force (the wall pressure holds the water) the tank stays at rest: the issue's still-water
+    targets, speed ≤ 1e-3 √(gH) and level drift ≤ 0.5 % of H, at t* = 10. Measured: 3.6e-5 √(gH), +0.13 %
+    at t* = 20 (the same with the cutoff lowered to 0.6 dx, where the force never acts)."""
+    result = run(_sloping_bed(10.0, wall_force=None), tmp_path)
+    nf = result.metadata["fluid_particles"]
+    first, last = result.frame(0)["position"][:nf], result.frame(result.n_frames - 1)["position"][:nf]
+    top = first[:, 1] > 0.5 - 0.025  # the top row of particles, followed
+    drift = (last[top, 1].mean() - first[top, 1].mean()) / 0.5
+    speed = result.diagnostics["max_speed"][-1] / np.sqrt(9.81 * 0.5)
+    print(f"\nsloping bed, t* = 10: max speed {speed:.2e} √(gH), level drift {100 * drift:+.3f} % H")
+    assert speed <= 1e-3
+    assert abs(drift) <= 0.005
