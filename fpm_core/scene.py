@@ -59,11 +59,12 @@ def _lattice(lo: np.ndarray, hi: np.ndarray, spacing: float) -> np.ndarray:
 
 
 def disc_particles(disc: FluidDisc) -> tuple[np.ndarray, np.ndarray]:
-    """Lattice points (centred on the disc) with |x − centre| < radius, volume spacing²."""
+    """Lattice points (centred on the disc) with inner_radius ≤ |x − centre| < radius, volume spacing²."""
     centre, dx = np.asarray(disc.centre), disc.spacing
     half = math.ceil(disc.radius / dx)  # lattice from centre − half·dx: symmetric about the centre
     x = _lattice(centre - half * dx, centre + half * dx, dx)
-    x = x[np.sum((x - centre) ** 2, axis=1) < disc.radius**2]
+    r2 = np.sum((x - centre) ** 2, axis=1)
+    x = x[(r2 < disc.radius**2) & (r2 >= disc.inner_radius**2)]
     return x, np.full(len(x), dx * dx)
 
 
@@ -145,6 +146,15 @@ def fluid_particles(part) -> tuple[np.ndarray, np.ndarray]:
     if isinstance(part, FluidPolygon):
         return polygon_particles(part)
     return mesh_particles(part.path)
+
+
+def wall_velocities(wall, x: np.ndarray) -> np.ndarray:
+    """The prescribed velocity (m/s) of wall particles x: a segment's or polyline's sliding velocity, or a
+    circle's ω × (x − centre)."""
+    if isinstance(wall, WallCircle):
+        r = x - np.asarray(wall.centre)
+        return wall.angular_velocity * np.column_stack([-r[:, 1], r[:, 0]])
+    return np.broadcast_to(np.asarray(wall.velocity, dtype=float), x.shape).copy()
 
 
 def circle_wall_particles(wall: WallCircle) -> tuple[np.ndarray, np.ndarray, float]:
@@ -277,8 +287,9 @@ def build_scene(spec: CaseSpec) -> Scene:
         slips.append(np.full(len(x), wall.slip == "free_slip"))
         xs.append(x)
         vols.append(vol)
-        vs.append(np.broadcast_to(np.asarray(wall.velocity, dtype=float), x.shape))
-        kinds.append(np.full(len(x), MOVING_WALL if any(wall.velocity) else WALL, dtype=np.int8))
+        v = wall_velocities(wall, x)
+        vs.append(v)
+        kinds.append(np.full(len(x), MOVING_WALL if v.any() else WALL, dtype=np.int8))
     x = np.concatenate(xs)
     h_over_dx = spec.discretisation.h_over_dx
     h = np.full(len(x), h_over_dx * dx)

@@ -120,11 +120,16 @@ class FluidDisc(_InitialFields):
     centre: Vec2
     radius: PositiveFloat
     spacing: PositiveFloat
+    inner_radius: NonNegativeFloat = 0.0
+    """> 0: an annulus, the lattice points with inner_radius ≤ |x − centre| < radius (the gap of a Couette cell)."""
 
     @model_validator(mode="after")
     def _resolved(self) -> "FluidDisc":
         if self.radius < self.spacing:
             raise ValueError(f"disc radius {self.radius:g} m is below its particle spacing {self.spacing:g} m")
+        if self.radius - self.inner_radius < self.spacing:
+            raise ValueError(f"the annulus {self.inner_radius:g}..{self.radius:g} m is narrower than its particle "
+                             f"spacing {self.spacing:g} m")
         if (2.0 * self.radius / self.spacing) ** 2 > MAX_LATTICE_POINTS:
             raise ValueError(f"a disc of radius {self.radius:g} m at spacing {self.spacing:g} m covers more than "
                              f"{MAX_LATTICE_POINTS} lattice points")
@@ -160,6 +165,18 @@ Slip = Annotated[Literal["no_slip", "free_slip"], Field(description=(
     "the wall's own, so the wall exerts no shear (physics.wall_velocity)"))]
 
 
+def _check_tangential(velocity, directions, what: str) -> None:
+    """Wall particles stay where they are: a prescribed velocity may only slide along every piece of the wall."""
+    speed = math.hypot(*velocity)
+    for k, (dx, dy) in enumerate(directions):
+        across = abs(velocity[0] * dy - velocity[1] * dx) / math.hypot(dx, dy)
+        if across > 1e-9 * speed:
+            piece = f" (piece {k})" if len(directions) > 1 else ""
+            raise ValueError(f"{what}: the velocity {tuple(velocity)} crosses the wall{piece} at {across:.4g} m/s; "
+                             "wall particles are fixed, so a wall velocity can only slide along the wall (a moving "
+                             "lid or plate), not push into the fluid")
+
+
 class WallSegment(_Model):
     """A row of fixed virtual particles from ``start`` to ``end`` (Section 5.1).
 
@@ -185,6 +202,7 @@ class WallSegment(_Model):
             raise ValueError("wall segment has zero length")
         if self.include_ends and self.count < 2:
             raise ValueError("a wall with include_ends needs count >= 2")
+        _check_tangential(self.velocity, [(self.end[0] - self.start[0], self.end[1] - self.start[1])], "segment")
         return self
 
 
@@ -192,8 +210,9 @@ class WallCircle(_Model):
     """Fixed virtual particles on a circle or an arc (a cylinder, a curved tank), ``count`` of them at
     the centres of equal sub-arcs from ``start_angle`` to ``end_angle`` (radians, anticlockwise from +x).
 
-    ``velocity`` is the prescribed wall velocity; ``volume`` defaults to spacing², spacing the arc
-    length between neighbours.
+    ``angular_velocity`` (rad/s, anticlockwise) turns the wall in place: its particles stay where they
+    are and carry the velocity ω × (x − centre), along the wall (a rotating cylinder); ``volume``
+    defaults to spacing², spacing the arc length between neighbours.
     """
 
     kind: Literal["circle"] = "circle"
@@ -202,7 +221,7 @@ class WallCircle(_Model):
     count: PositiveInt = Field(le=10_000_000)
     start_angle: FiniteFloat = 0.0
     end_angle: FiniteFloat = 2.0 * math.pi
-    velocity: Vec2 = (0.0, 0.0)
+    angular_velocity: FiniteFloat = 0.0
     volume: PositiveFloat | None = None
     slip: Slip = "no_slip"
 
@@ -247,6 +266,7 @@ class WallPolyline(_Model):
         total = sum(math.dist(a, b) for a, b in zip(pts[:-1], pts[1:]))
         if total / self.spacing > 10_000_000:
             raise ValueError("the polyline would hold more than 10 000 000 particles")
+        _check_tangential(self.velocity, [(b[0] - a[0], b[1] - a[1]) for a, b in zip(pts[:-1], pts[1:])], "polyline")
         return self
 
 

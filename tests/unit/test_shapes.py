@@ -129,3 +129,24 @@ def test_hydrostatic_depth_is_taken_along_the_body_force():
 def test_a_hydrostatic_part_cannot_also_prescribe_its_pressure():
     with pytest.raises(ValidationError, match="hydrostatic or pressure"):
         FluidDisc(centre=(0.0, 0.0), radius=1.0, spacing=0.1, hydrostatic=True, pressure="1000*x")
+
+
+def test_a_wall_velocity_may_only_slide_along_the_wall():
+    """Wall particles are fixed: a velocity across a wall (a 'piston') would be a silent mass source."""
+    WallSegment(start=(0, 0), end=(1, 1), count=10, velocity=(0.1, 0.1))  # along it: a moving plate
+    with pytest.raises(ValidationError, match="crosses the wall"):
+        WallSegment(start=(0, 0), end=(0, 1), count=10, velocity=(0.1, 0.0))
+    with pytest.raises(ValidationError, match=r"crosses the wall \(piece 1\)"):
+        WallPolyline(points=[(0, 0), (1, 0), (1, 1)], spacing=0.1, velocity=(1.0, 0.0))
+
+
+def test_a_turning_circle_wall_moves_along_itself():
+    from fpm_core.scene import wall_velocities
+
+    wall = WallCircle(centre=(1.0, 2.0), radius=0.5, count=40, angular_velocity=3.0)
+    x, _, _ = wall_particles(wall)
+    v = wall_velocities(wall, x)
+    r = x - [1.0, 2.0]
+    np.testing.assert_allclose(np.einsum("ij,ij->i", v, r), 0.0, atol=1e-12)  # tangential
+    np.testing.assert_allclose(np.hypot(*v.T), 3.0 * 0.5)  # ω R
+    assert np.all(r[:, 0] * v[:, 1] - r[:, 1] * v[:, 0] > 0)  # anticlockwise
