@@ -41,6 +41,23 @@ def bench(case: str, method: str, resolution: int, steps: int, threads: int | No
     }
 
 
+def profile_passes(spec, steps: int) -> tuple[list[tuple[str, float]], float, int]:
+    """Wall time of each pass of ``spec``'s plan over ``steps`` steps after one warm-up step.
+
+    Returns ([(pass key, seconds)], seconds of the whole steps, particles); the whole includes what
+    no pass holds (the leapfrog, the checks, after-kick corrections).
+    """
+    scene = build_scene(spec)
+    solver = FlowSolver(spec, scene, resolve_time_step(spec, float(scene.h.max())))
+    solver.step()  # compiles, or loads the cache
+    solver.pass_seconds = {}
+    start = time.perf_counter()
+    for _ in range(steps):
+        solver.step()
+    total = time.perf_counter() - start
+    return list(solver.pass_seconds.items()), total, scene.count
+
+
 def machine_description() -> str:
     """CPU core count and model (Linux /proc/cpuinfo), else the platform's processor name."""
     model = platform.processor() or platform.machine()

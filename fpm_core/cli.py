@@ -125,6 +125,15 @@ def _cmd_explain(args) -> int:
     print(f"{spec.name}: {d.method.upper()}, {d.frame} frame, {size.particles:,} particles, {size.steps:,} steps, "
           f"{size.frames:,} frames of {', '.join(['position', 'velocity', *spec.output.fields])}")
     print(compile_plan(spec).describe())
+    if args.profile:
+        from .bench import profile_passes
+
+        seconds, total, particles = profile_passes(spec, args.profile)
+        scale = 1e9 / (particles * args.profile)
+        print(f"\nprofile: {args.profile} steps after a warm-up, {particles:,} particles, "
+              f"{total * scale:.0f} ns per particle-step in all")
+        for key, s in [*seconds, ("(the rest)", total - sum(s for _, s in seconds))]:
+            print(f"  {key:<18} {s * scale:8.1f} ns  {100 * s / total:5.1f} %")
     return 0
 
 
@@ -237,6 +246,8 @@ def build_parser() -> argparse.ArgumentParser:
                                    "what each computes, after which equation, and which terms share a pair loop. "
                                    "A term the spec does not declare has no pass.")
     _add_case_arguments(p)
+    p.add_argument("--profile", type=int, default=0, metavar="STEPS",
+                   help="also run STEPS steps (after one warm-up step) and print each pass's time per particle-step")
     p.set_defaults(func=_cmd_explain)
 
     p = sub.add_parser("validate", help="run the paper's validation cases, write a Markdown report with plots",

@@ -198,6 +198,7 @@ class FlowSolver:
         self._wall_force = (wf.strength, wf.cutoff, wf.n1, wf.n2) if wf is not None else (0.0, 0.0, 0, 0)
         self._passes = tuple(_PASSES[p.key] for p in plan.passes)
         self._every_step = tuple(not p.once for p in plan.passes)
+        self.pass_seconds: dict[str, float] | None = None  # a dict: derivatives() adds each pass's wall time
         self._moved = np.zeros((nf, 2))  # displacement since the neighbour list was built
         self._max_moved2 = np.inf  # its largest |·|²; inf: no list yet
         self.rebuilds = 0
@@ -281,9 +282,14 @@ class FlowSolver:
     def derivatives(self, x, v, rho):
         """Dρ/Dt and Dv/Dt of the fluid particles at (x, v, ρ) — Eq. 20, by the passes of ``self.plan``."""
         first = self.step_index == 0
-        for run_pass, every_step in zip(self._passes, self._every_step):
+        for run_pass, every_step, p in zip(self._passes, self._every_step, self.plan.passes):
             if every_step or first:
-                run_pass(self, x, v, rho)
+                if self.pass_seconds is None:
+                    run_pass(self, x, v, rho)
+                else:
+                    start = time.perf_counter()
+                    run_pass(self, x, v, rho)
+                    self.pass_seconds[p.key] = self.pass_seconds.get(p.key, 0.0) + time.perf_counter() - start
         return self.drho, self.dv
 
     # the passes (fpm_core/plan.py names them, in this order)

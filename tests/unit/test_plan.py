@@ -72,3 +72,12 @@ def test_fpmflow_explain_prints_the_plan_of_a_preset(capsys):
     for key in EXPECTED["dam_break"]:
         assert f". {key} " in out
     assert "pair loop(s) per step" in out
+
+
+def test_fpmflow_explain_profile_times_every_pass(capsys):
+    assert main(["explain", "poiseuille", "--set", "resolution=10", "--profile", "3"]) == 0
+    out = capsys.readouterr().out.split("profile:")[1]
+    for key in EXPECTED["poiseuille"] + ("(the rest)",):
+        assert f"  {key} " in out
+    shares = [float(line.split()[-2]) for line in out.splitlines()[1:] if line.strip()]
+    assert abs(sum(shares) - 100.0) < 0.5  # the passes and the rest make up the whole step
