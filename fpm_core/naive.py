@@ -156,3 +156,25 @@ def number_density(x, volume0, h, surface, fluid_count, periodic=None, kernel="c
         if surface[i] or surface[fluid_near].any():
             out[i] = np.nan
     return out
+
+
+def pressure_self_coupling(x, p, grad_p, rho, volume, h, surface, fluid_count, method="fpm", kernel="cubic_spline",
+                           periodic=None):
+    """Dense Dv_i/Dt change −2 (p_i − p̂_i) G_i / ρ_i, G_i = −∂∇f_i/∂f_i of the dense gradient (f = 1 at i only),
+    p̂_i the W ΔV average over fluid j ≠ i of p_j + ∇p_j·(x_i − x_j); 0 on the surface."""
+    n = x.shape[0]
+    d = displacements(x, periodic)
+    r = np.linalg.norm(d, axis=2)
+    out = np.zeros((fluid_count, x.shape[1]))
+    for i in range(fluid_count):
+        if surface[i]:
+            continue
+        unit = np.zeros(n)
+        unit[i] = 1.0
+        g_self = -approximate(x, volume, unit, h, method, kernel, periodic)[1][i]
+        near = (r[i, :fluid_count] < SUPPORT * h[i]) & (np.arange(fluid_count) != i)
+        w = kernel_value(r[i, :fluid_count][near], h[i], x.shape[1], kernel) * volume[:fluid_count][near]
+        p_hat = np.sum(w * (p[:fluid_count][near] - np.einsum("ja,ja->j", grad_p[:fluid_count][near],
+                                                               d[i, :fluid_count][near]))) / w.sum()
+        out[i] = -2.0 * (p[i] - p_hat) * g_self / rho[i]
+    return out

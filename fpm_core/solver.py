@@ -42,6 +42,7 @@ from .physics import (
     number_density,
     particle_shift,
     pressure_linear,
+    pressure_self_coupling,
     pressure_tait,
     shepard_density,
     sph_symmetric_pressure_gradient,
@@ -333,6 +334,9 @@ class FlowSolver:
                        self.body_force, nf, self._pair_symmetric, self._delta, self._correction, self.rho0,
                        self._gamma, self._held_force, self.grad1[:, 3] if self._density_gradient else self.grad1[:0, 0],
                        self._alpha, self._wall_alpha, *self._wall_force, self.surface, grad_p, self.drho, self.dv)
+        if spec.stabilisers.stable_self_coupling:
+            pressure_self_coupling(x, self.box.length, start, end, active, self.grad_weight, self.p, grad_p, rho,
+                                   self.volume, self.h, self.kernel, self.surface, nf, self.dv)
         if self.blend > 0.0:
             direct_viscous(rho, v, start, end, active, self.laplacian_weight, self.blend * self.mu, nf, self.dv)
         if self.eulerian:

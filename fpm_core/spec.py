@@ -401,6 +401,12 @@ class Stabilisers(_Model):
     particle_shifting: ParticleShifting | None = None
     tensile_clamp: bool = False
     """p ≥ p(ρ0) (0 for Tait): no tension, the usual cure of clumping where a breaking front stretches."""
+    stable_self_coupling: bool = False
+    """Reverse the self-coupling of the difference-form ∇p (physics.pressure_self_coupling): where a
+    particle's support is lopsided, Eqs. 20a/20b with the same gradient let its own density grow at
+    rate c|Σ_j g_ij| (a particle next to a void compresses itself in a few dozen steps); the added
+    force 2(p_i − p̂_i) Σ_j g_ij/ρ_i, zero for a linear pressure field, turns that into an oscillation.
+    Not with the symmetric SPH pressure term (stable by construction)."""
 
 
 class SurgeFront(_Model):
@@ -514,6 +520,9 @@ class CaseSpec(_Model):
         if delta is not None and delta.correction == "antuono" and self.discretisation.method == "sph":
             raise ValueError("delta_sph.correction 'antuono' needs a renormalised density gradient: method 'fpm' or "
                              "'cspm' (or correction 'fourtakas')")
+        if self.stabilisers.stable_self_coupling and self.discretisation.sph_pressure == "symmetric":
+            raise ValueError("stabilisers.stable_self_coupling reverses the difference-form pressure gradient's "
+                             "self-coupling; the symmetric SPH pressure term has none to reverse")
         if self.discretisation.viscous_blend > 0.0 and self.fluid.nu == 0.0:
             raise ValueError("discretisation.viscous_blend blends a viscous term: it needs ν > 0")
         return self

@@ -222,3 +222,85 @@ def test_surface_pressure_is_the_hydrostatic_pressure_of_half_a_spacing():
     np.testing.assert_allclose(p[top], 5.0 + 1000.0 * g * 0.5 * dx, rtol=1e-12)
     np.testing.assert_array_equal(p[surface & (x[:, 1] < dx)], 5.0)
     assert np.all(p[~surface] == -1.0)
+
+
+def _fpm_pairs(x, vol, h, rows):
+    """The solver's FPM pair weights for x: (start, end, active, grad_weight)."""
+    from fpm_core.operators import _gradient_weights_2d, method_id
+
+    n = len(x)
+    start, index = _build(x, (SUPPORT + 0.3) * h, np.zeros(2), np.zeros(2), n)
+    pairs = index.size
+    active, grad_weight, end = np.empty(pairs, dtype=index.dtype), np.empty((pairs, 2)), np.empty(n, dtype=np.int64)
+    _gradient_weights_2d(x, vol, h, np.zeros(2), start, index, 0, method_id("fpm"), 1e6, n, rows, np.empty(pairs),
+                         active, grad_weight, np.empty(0), end, np.empty(n), np.empty(n, dtype=np.int8), np.empty(n))
+    return start, end, active, grad_weight
+
+
+def test_pressure_self_coupling_matches_the_dense_reference():
+    rng = np.random.default_rng(7)
+    dx = 1.0
+    x = _lattice(7, dx) + rng.uniform(-0.2, 0.2, (49, 2))
+    x = x[np.hypot(x[:, 0] - 4.0, x[:, 1] - 3.5) > 1.0]  # a void: lopsided supports around it
+    n = nf = len(x)
+    vol, h = rng.uniform(0.8, 1.2, n), np.full(n, 1.3 * dx)
+    p, rho = rng.uniform(0.0, 5.0, n), rng.uniform(990.0, 1010.0, n)
+    grad_p = rng.normal(size=(n, 2))
+    surface = rng.random(nf) < 0.2
+    start, end, active, grad_weight = _fpm_pairs(x, vol, h, n)
+    dv = np.zeros((nf, 2))
+    physics.pressure_self_coupling(x, np.zeros(2), start, end, active, grad_weight, p, grad_p, rho, vol, h, 0, surface,
+                                   nf, dv)
+    ref = naive.pressure_self_coupling(x, p, grad_p, rho, vol, h, surface, nf)
+    assert np.abs(ref).max() > 1e-3 and np.all(dv[surface] == 0.0)
+    np.testing.assert_allclose(dv, ref, rtol=1e-9, atol=1e-12)
+
+
+def test_pressure_self_coupling_leaves_a_linear_pressure_field_alone():
+    # p̂_i = p_i for p linear in x (FPM's ∇p exact): a hydrostatic field feels nothing, lopsided supports too
+    rng = np.random.default_rng(8)
+    x = _lattice(8, 1.0) + rng.uniform(-0.25, 0.25, (64, 2))
+    n = len(x)
+    vol, h = np.ones(n), np.full(n, 1.3)
+    p = 1000.0 * 9.81 * (8.0 - x[:, 1]) + 30.0 * x[:, 0]
+    grad_p = np.tile([30.0, -9810.0], (n, 1))
+    start, end, active, grad_weight = _fpm_pairs(x, vol, h, n)
+    dv = np.zeros((n, 2))
+    physics.pressure_self_coupling(x, np.zeros(2), start, end, active, grad_weight, p, grad_p, np.full(n, 1000.0), vol,
+                                   h, 0, np.zeros(n, bool), n, dv)
+    assert np.abs(dv).max() < 1e-9 * 9.81
+
+
+def test_fpm_self_mode_grows_at_rate_c_g_and_the_reversed_coupling_makes_it_oscillate():
+    # one particle beside a void, its own pressure and velocity perturbed, neighbours frozen (linearised
+    # Eqs. 20a/20b with the difference-form FPM gradient): δρ̈ = ±c²|G|²δρ, G = Σ_j g_ij
+    x = _lattice(9, 1.0)
+    x = x[~((x[:, 1] > 4.6) & (x[:, 1] < 6.4) & (x[:, 0] > 2.6) & (x[:, 0] < 6.4))]  # a void above particle 4.5, 4.5
+    n = len(x)
+    i = int(np.argmin(np.hypot(x[:, 0] - 4.5, x[:, 1] - 4.5)))
+    vol, h = np.ones(n), np.full(n, 1.3)
+    start, end, active, grad_weight = _fpm_pairs(x, vol, h, n)
+    g = grad_weight[start[i]:end[i]].sum(axis=0)
+    assert np.hypot(*g) * 1.3 > 0.3  # lopsided
+    c, rho0 = 10.0, 1.0
+    for reversed_coupling, grows in ((False, True), (True, False)):
+        rho, v = np.full(n, rho0), np.zeros((n, 2))
+        rho[i] += 1e-12  # stays linear: e^10 · 1e-12 ≪ ρ0
+        dt = 0.05 / (c * np.hypot(*g))
+        for _ in range(200):
+            p = c * c * (rho - rho0)
+            grad_p = np.zeros((n, 2))
+            grad_p[i] = ((p[active[start[i]:end[i]]] - p[i])[:, None] * grad_weight[start[i]:end[i]]).sum(axis=0)
+            dv = np.zeros((n, 2))
+            dv[i] = -grad_p[i] / rho[i]
+            if reversed_coupling:
+                physics.pressure_self_coupling(x, np.zeros(2), start, end, active, grad_weight, p, grad_p, rho, vol, h,
+                                               0, np.zeros(n, bool), n, dv)
+            v[i] += dt * dv[i]
+            div = ((v[active[start[i]:end[i]]] - v[i]) * grad_weight[start[i]:end[i]]).sum()
+            rho[i] += dt * (-rho[i] * div)
+        growth = abs(rho[i] - rho0) / 1e-12
+        if grows:  # 200 steps of 0.05/(c|G|): cosh(10) if the rate is c|G|
+            assert growth == pytest.approx(math.cosh(10.0), rel=0.1)
+        else:
+            assert growth < 1.01
