@@ -1,0 +1,103 @@
+"""Free-surface detection (coverage < threshold, Marrone et al. 2010, and their umbrella scan) on scenes
+built by hand, where the true surface is known: a calm layer on a wall floor, a disc, a lattice with a
+void and a perturbed layer. A particle has a full kernel support when every point within 2h of it is
+inside the fluid (or the wall); such a particle must not be flagged (it would get p = 0: a hole in
+the bulk), and the outermost particles must be. h = 1.3 dx and the threshold 0.65 are the
+free-surface presets' (presets._free_surface_case).
+"""
+
+import numpy as np
+import pytest
+
+from fpm_core import physics
+from fpm_core.kernels import SUPPORT
+from fpm_core.neighbours import _build
+from fpm_core.operators import _gradient_weights_2d, method_id
+from fpm_core.presets import H_OVER_DX_FREE_SURFACE
+
+THRESHOLD = 0.65  # presets._free_surface_case
+H = H_OVER_DX_FREE_SURFACE  # dx = 1
+
+
+def _detect(x, fluid, scan=False):
+    """The solver's flags for the first ``fluid`` rows of x (unit volumes): coverage, then the scan if asked."""
+    n = len(x)
+    h, vol = np.full(n, H), np.ones(n)
+    start, index = _build(x, (SUPPORT + 0.3) * h, np.zeros(2), np.zeros(2), fluid)
+    pairs = index.size
+    coverage = np.empty(n)
+    _gradient_weights_2d(x, vol, h, np.zeros(2), start, index, 0, method_id("fpm"), 1e6, n, fluid, np.empty(pairs),
+                         np.empty(pairs, dtype=index.dtype), np.empty((pairs, 2)), np.empty(0),
+                         np.empty(n, dtype=np.int64), np.empty(n), np.empty(n, dtype=np.int8), coverage)
+    surface = coverage[:fluid] < THRESHOLD
+    if scan:
+        physics.free_surface_scan(x, np.zeros(2), start, index, vol, h, 0, coverage[:fluid] < 0.2, fluid, surface)
+    return surface
+
+
+def _layer(nx=30, ny=10, jitter=0.0, seed=0):
+    """A lattice layer nx × ny on a floor and between side walls of three rows of wall particles (as the
+    presets build them); returns (x, fluid count, lattice row of each fluid particle)."""
+    rng = np.random.default_rng(seed)
+    i, j = np.meshgrid(np.arange(nx), np.arange(ny), indexing="ij")
+    fluid = np.column_stack([i.ravel() + 0.5, j.ravel() + 0.5])
+    row = j.ravel()
+    fluid = fluid + rng.uniform(-jitter, jitter, fluid.shape)
+    fluid[:, 1] = np.maximum(fluid[:, 1], 0.1)
+    floor = [(a + 0.5, -(r + 0.5)) for r in range(3) for a in range(-3, nx + 3)]
+    sides = [(s, b + 0.5) for r in range(3) for s in (-(r + 0.5), nx + r + 0.5) for b in range(ny + 3)]
+    return np.vstack([fluid, floor, sides]), len(fluid), row
+
+
+@pytest.mark.parametrize("scan", [False, True])
+def test_a_calm_layer_flags_its_top_row_only(scan):
+    x, nf, row = _layer()
+    surface = _detect(x, nf, scan)
+    np.testing.assert_array_equal(surface, row == row.max())  # the walls complete the bed's and sides' supports
+
+
+@pytest.mark.parametrize("scan", [False, True])
+def test_a_disc_flags_its_rim_and_nothing_with_a_full_support(scan):
+    radius = 10.0
+    i, j = np.meshgrid(np.arange(-10, 10) + 0.5, np.arange(-10, 10) + 0.5, indexing="ij")
+    x = np.column_stack([i.ravel(), j.ravel()])
+    x = x[np.hypot(*x.T) < radius]
+    r = np.hypot(*x.T)
+    surface = _detect(x, len(x), scan)
+    assert np.all(surface[r > radius - 0.5])  # the outermost particles (every direction they face is dry)
+    assert not surface[r < radius - SUPPORT * H].any()  # full support
+    assert not surface[r < radius - 1.0].any()  # nothing deeper than the stair-stepped rim
+
+
+def test_a_one_particle_void_is_not_a_surface():
+    n = 14
+    i, j = np.meshgrid(np.arange(n) + 0.5, np.arange(n) + 0.5, indexing="ij")
+    x = np.column_stack([i.ravel(), j.ravel()])
+    x = x[np.hypot(x[:, 0] - 6.5, x[:, 1] - 6.5) > 0.1]
+    ring = np.isclose(x, 0.5).any(axis=1) | np.isclose(x, n - 0.5).any(axis=1)
+    np.testing.assert_array_equal(_detect(x, len(x)), ring)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_a_perturbed_layer_coverage_holds_to_a_quarter_spacing(seed):
+    # ±0.25 dx: the interior's smallest coverage is ≈ 0.72 (measured), above the threshold
+    x, nf, row = _layer(jitter=0.25, seed=seed)
+    surface = _detect(x, nf)
+    assert not surface[row < row.max() - 1].any()
+    assert surface[row == row.max()].mean() >= 0.9
+
+
+def test_a_strongly_perturbed_layer_coverage_alone_makes_holes_the_scan_clears_them():
+    # ±0.4 dx (particles as disordered as after the dam break's impact): coverage alone flags particles
+    # with a full support (p = 0 holes in the bulk, measured 1 and 5 of them for seeds 0 and 2); the
+    # umbrella scan clears every one and keeps most of the top row (a top particle sitting below its
+    # neighbours has them in its umbrella)
+    holes = 0
+    for seed in (0, 2):
+        x, nf, row = _layer(jitter=0.4, seed=seed)
+        full = row < row.max() - SUPPORT * H  # ≥ 2h below the top row
+        holes += int(_detect(x, nf)[full].sum())
+        scanned = _detect(x, nf, scan=True)
+        assert not scanned[row < row.max() - 1].any()
+        assert scanned[row == row.max()].mean() >= 0.85
+    assert holes > 0
