@@ -212,8 +212,10 @@ def _free_surface_case(name, *, method, fluid, walls, dx, depth, h_over_dx, cour
     surface (coverage < 0.65), LJ wall force (D = 5 g depth, r0 = dx), δ-SPH (δ = 0.1) with the
     hydrostatic part removed (Fourtakas et al. 2019), Monaghan's artificial viscosity (α = 0.2)
     between fluid particles only, and the tensile clamp p ≥ 0; dt = courant·h/c0. SPH uses
-    Monaghan's (1994) symmetric pressure term. The measurements behind each choice are in
-    ``dam_break`` and docs/validation.md.
+    Monaghan's (1994) symmetric pressure term; FPM and CSPM reverse the self-coupling of their
+    difference-form ∇p (``stable_self_coupling``: without it a particle beside a void compresses
+    itself at rate c|Σ_j g_ij| and is launched, 2.68 √(gH0) after the dam break's impact, 1.88 with
+    it). The measurements behind each choice are in ``dam_break`` and docs/validation.md.
     """
     c0 = sound_speed_factor * (GRAVITY * depth) ** 0.5
     dt = courant * h_over_dx * dx / c0
@@ -226,7 +228,8 @@ def _free_surface_case(name, *, method, fluid, walls, dx, depth, h_over_dx, cour
         wall_force=RepulsiveForce(strength=5.0 * GRAVITY * depth, cutoff=dx),
         free_surface=FreeSurface(threshold=0.65),
         stabilisers=Stabilisers(delta_sph=DeltaSPH(delta=0.1, correction="fourtakas"),
-                                artificial_viscosity=ArtificialViscosity(alpha=0.2), tensile_clamp=True),
+                                artificial_viscosity=ArtificialViscosity(alpha=0.2), tensile_clamp=True,
+                                stable_self_coupling=method != "sph"),
         discretisation=Discretisation(method=method, h_over_dx=h_over_dx,
                                       sph_pressure="symmetric" if method == "sph" else "difference"),
         time=TimeSpec(t_end=t_end, dt=dt),

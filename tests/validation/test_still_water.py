@@ -59,3 +59,35 @@ def test_still_water_sph_40x20_to_t_star_100(tmp_path):
     assert -0.06 <= m.level_drift <= -0.02
     assert m.max_speed <= 1e-2
     assert m.packing <= 0.02  # met
+
+
+def _first_accelerations(method):
+    """Dv_y/Dt / g at t = 0 of the still_water preset, averaged per lattice row (middle of the tank), top row first."""
+    import numpy as np
+
+    import fpm_core
+    from fpm_core.scene import build_scene
+    from fpm_core.solver import FlowSolver
+    from fpm_core.timestep import resolve_time_step
+
+    spec = fpm_core.preset("still_water", method=method)
+    scene = build_scene(spec)
+    solver = FlowSolver(spec, scene, resolve_time_step(spec, float(scene.h.max())))
+    _, dv = solver.derivatives(solver.x, solver.v, solver.rho)
+    x = solver.x[: solver.nf]
+    dx = spec.geometry.fluid[0].spacing
+    row = np.round(x[:, 1] / dx - 0.5).astype(int)
+    middle = (x[:, 0] > 0.2) & (x[:, 0] < 0.8)
+    return np.array([dv[middle & (row == r), 1].mean() for r in range(row.max(), -1, -1)]) / 9.81
+
+
+def test_why_sph_still_water_sinks_its_start_is_not_at_rest_under_the_symmetric_pressure_term():
+    # the hydrostatic start is exact for a consistent ∇p (FPM: |Dv/Dt| < 1e-3 g in every row); Monaghan's
+    # symmetric term is not consistent where the support is cut: measured −4.5 % g on the top row, +6.5 % g on
+    # the second, +1.05 % g below (ρ varies with depth). The top two rows close up, the surface particles
+    # settle into the second row (layer spacing 0.61 dx at t* = 63, the bulk's within 2 %), the level falls
+    # although the water's volume Σ m/ρ holds to 1e-4: the SPH miss in the table above
+    sph, fpm = _first_accelerations("sph"), _first_accelerations("fpm")
+    assert abs(fpm).max() < 1e-3
+    assert sph[0] == pytest.approx(-0.0445, abs=0.003) and sph[1] == pytest.approx(0.0653, abs=0.003)
+    assert abs(sph[5:-3] - 0.0105).max() < 0.002
