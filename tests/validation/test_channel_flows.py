@@ -81,6 +81,9 @@ STABILISER_COST = {
                                    (0.322, 0.288, 0.272)),
     "particle_shifting": ({"particle_shifting": {"strength": 2.0}}, (0.323, 0.287, 0.278)),
     "tensile_clamp": ({"tensile_clamp": True}, (0.324, 0.292, 0.279)),
+    "stable_self_coupling": ({"stable_self_coupling": True}, (0.324, 0.292, 0.279)),
+    "free_surface_set": ({"delta_sph": {"delta": 0.1}, "artificial_viscosity": {"alpha": 0.2}, "tensile_clamp": True,
+                          "stable_self_coupling": True}, (0.324, 0.296, 0.285)),  # the free-surface presets' FPM set
 }
 
 

@@ -52,5 +52,6 @@ def test_2to1_column_coarse_early_front(tmp_path):
     assert error is None, error
     rms = column_front_rms(result, spec)
     print("\nfpm 25x50 front RMS / a:", {k: round(v, 3) for k, v in rms.items()})
-    # measured: 0.254 a (MM 2.25 in 0.224, MM 1.125 in 0.222, KO DualSPHysics 0.160); the target (0.2) is missed
-    assert rms["KO1996_via_pysph"] == pytest.approx(0.254, abs=TOLERANCE)
+    # measured: 0.299 a (MM 2.25 in 0.267, MM 1.125 in 0.261, KO DualSPHysics 0.205; 0.254 / 0.224 / 0.222 / 0.160
+    # before the pressure self-coupling was reversed); the target (0.2) is missed
+    assert rms["KO1996_via_pysph"] == pytest.approx(0.299, abs=TOLERANCE)
