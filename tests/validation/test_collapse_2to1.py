@@ -6,11 +6,12 @@ the digitisations of one experiment differ by 5–10 % in time, see the referenc
 
 Issue 11 targets, 50×100 to T = 10: RMS ≤ 0.3 a against MM a = 2.25 in over T ≤ 9.2, ≤ 0.2 a
 against MM a = 1.125 in and KO. Not met (measured, ``python -m pytest -m slow -s
-tests/validation/test_collapse_2to1.py``, preset physics, no AV with the walls):
+tests/validation/test_collapse_2to1.py``, preset physics, no AV with the walls; FPM with the reversed
+pressure self-coupling, which moved it from 0.441 / 0.474 / 0.322 / 0.223):
 
 | method | MM 2.25 in (T ≤ 9.2) | MM 1.125 in | KO pysph | KO DualSPHysics |
 |---|---|---|---|---|
-| FPM | 0.441 | 0.474 | 0.322 | 0.223 |
+| FPM | 0.336 | 0.511 | 0.348 | 0.248 |
 | SPH | 0.736 | 0.645 | 0.353 | 0.260 |
 
 Both fronts lead: from T ≈ 1.5 (no gate in the model) and then run at dZ/dT ≈ 1.8 against the
@@ -24,8 +25,8 @@ import pytest
 
 from fpm_core.validation import column_case, column_front_rms
 
-MEASURED = {"fpm": {"MM1952_n2eq2_a2.25in": 0.441, "MM1952_n2eq2_a1.125in": 0.474, "KO1996_via_pysph": 0.322,
-                    "KO1996_via_dualsphysics": 0.223},
+MEASURED = {"fpm": {"MM1952_n2eq2_a2.25in": 0.336, "MM1952_n2eq2_a1.125in": 0.511, "KO1996_via_pysph": 0.348,
+                    "KO1996_via_dualsphysics": 0.248},
             "sph": {"MM1952_n2eq2_a2.25in": 0.736, "MM1952_n2eq2_a1.125in": 0.645, "KO1996_via_pysph": 0.353,
                     "KO1996_via_dualsphysics": 0.260}}
 TOLERANCE = 0.05  # of a: the wall-AV choice moves these by 0.1–0.5
