@@ -98,7 +98,7 @@ def test_two_particles_and_one_particle(tmp_path):
 
 
 # -- dam break (Section 5.4), preset defaults: FPM 50×50, h = 1.3 dx, δ-SPH 0.1 (Fourtakas), AV α = 0.2 (not with
-# the walls), tensile clamp --
+# the walls), tensile clamp, reversed pressure self-coupling --
 
 DAM_DX = 0.5  # m: H0 = 25 m over 50 particles
 TANK_LENGTH = 125.0
@@ -161,10 +161,10 @@ def _check_stopped(result, error, t_star_range):
 @pytest.mark.slow
 def test_dam_break_past_the_far_wall_impact_to_t_star_8(tmp_path):
     # measured: runs to t* = 8 (the front hits the far wall at t* ≈ 3.3, the overturning wave falls
-    # back and reflects off the back wall); max |ρ/ρ0 − 1| 0.264 (at t* = 7.24), max speed 49.4 m/s (t* =
-    # 4.86), energy ≤ 1.0033 E0, 22.7 % of it left at the end. Worse than before issue 11 (0.178, 44.2 m/s,
-    # 15.6 % left): without the AV between fluid and walls the flow keeps more energy and the late splashes
-    # are harder. ~50 s on one core.
+    # back and reflects off the back wall); max |ρ/ρ0 − 1| 0.136 (at t* = 3.53), max speed 29.9 m/s (t* =
+    # 2.51), energy ≤ 1.0032 E0, 26.5 % of it left at the end. Without the reversed pressure self-coupling
+    # (issue 11, session 1): 0.264 (t* = 7.24), 49.4 m/s, 22.7 % left; before issue 11 0.178, 44.2 m/s,
+    # 15.6 % left (AV between fluid and walls dissipated more). ~50 s on one core.
     _, result, error = _dam_break(tmp_path)
     assert error is None, error
     assert result.diagnostics["t_star"][-1] == pytest.approx(8.0, abs=1e-3)
@@ -174,8 +174,9 @@ def test_dam_break_past_the_far_wall_impact_to_t_star_8(tmp_path):
 
 @pytest.mark.slow
 def test_dam_break_from_a_25_percent_perturbed_start(tmp_path):
-    # measured (issue 11 defaults): runs to t* = 8; max |ρ/ρ0 − 1| 0.194, max speed 32.7 m/s, energy
-    # ≤ 1.019 E0, 21 % left (before: 0.205, 48.7 m/s, ≤ 1.018 E0). The perturbed start is not in
+    # measured (issue 11 defaults, reversed self-coupling): runs to t* = 8; max |ρ/ρ0 − 1| 0.198, max speed
+    # 43.2 m/s, energy ≤ 1.0199 E0, 30.5 % left (without the reversed coupling 0.194, 32.7 m/s, ≤ 1.019 E0,
+    # 21 %; before issue 11: 0.205, 48.7 m/s, ≤ 1.018 E0). The perturbed start is not in
     # hydrostatic balance: the first steps convert its excess into motion
     _, result, error = _dam_break(tmp_path, **{"geometry.fluid.0.jitter": 0.25})
     assert error is None, error

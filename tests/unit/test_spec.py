@@ -110,3 +110,13 @@ def test_antuono_correction_needs_a_renormalised_gradient():
     tree = preset("dam_break", method="fpm").model_dump(mode="json")
     tree["stabilisers"]["delta_sph"]["correction"] = "antuono"
     CaseSpec.model_validate(tree)
+
+
+def test_the_reversed_self_coupling_is_refused_with_the_symmetric_sph_term():
+    assert preset("dam_break", method="fpm").stabilisers.stable_self_coupling
+    assert preset("still_water", method="cspm").stabilisers.stable_self_coupling
+    tree = preset("dam_break", method="sph").model_dump(mode="json")
+    assert not tree["stabilisers"]["stable_self_coupling"]
+    tree["stabilisers"]["stable_self_coupling"] = True
+    with pytest.raises(ValueError, match="symmetric SPH pressure term has none"):
+        CaseSpec.model_validate(tree)
