@@ -185,8 +185,9 @@ def test_dam_break_from_a_25_percent_perturbed_start(tmp_path):
 
 @pytest.mark.slow
 def test_dam_break_stiffer_fluid_c0_20_sqrt_gh(tmp_path):
-    # measured (issue 11 defaults): runs to t* = 8; max |ρ/ρ0 − 1| 0.213, max speed 32.1 m/s, energy
-    # ≤ 1.0008 E0, 21 % left (before: 0.141 — worse now —, 42.1 m/s, ≤ 1.0007 E0, 22 %). With h = 1.1 dx and the surface threshold 0.75 it stopped at t* = 6.13: a surface
+    # measured (issue 11 defaults, reversed self-coupling): runs to t* = 8; max |ρ/ρ0 − 1| 0.100, max speed
+    # 28.2 m/s, energy ≤ 1.0008 E0, 22 % left (without the reversed coupling 0.213, 32.1 m/s, 21 %; before
+    # issue 11: 0.141, 42.1 m/s, ≤ 1.0007 E0, 22 %). With h = 1.1 dx and the surface threshold 0.75 it stopped at t* = 6.13: a surface
     # particle at the bed launched by its wall neighbours' extrapolated pressure.
     _, result, error = _dam_break(tmp_path, sound_speed_factor=20.0)
     assert error is None, error
