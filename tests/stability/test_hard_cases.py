@@ -168,7 +168,7 @@ def test_dam_break_past_the_far_wall_impact_to_t_star_8(tmp_path):
     _, result, error = _dam_break(tmp_path)
     assert error is None, error
     assert result.diagnostics["t_star"][-1] == pytest.approx(8.0, abs=1e-3)
-    energy = _check_finished(result, max_deviation=0.3, energy_growth=0.01)
+    energy = _check_finished(result, max_deviation=0.25, energy_growth=0.01)
     assert 0.05 < energy[-1] / energy[0] < 0.3
 
 
@@ -197,9 +197,10 @@ def test_dam_break_stiffer_fluid_c0_20_sqrt_gh(tmp_path):
 
 @pytest.mark.slow
 def test_dam_break_time_step_at_0_9_of_the_stability_limit(tmp_path):
-    # dt = 0.9 × 0.5 h/c = 1.87e-3 s (1.3× the preset's 0.35 h/c). Measured (issue 11 defaults): runs to
-    # t* = 8; max |ρ/ρ0 − 1| 0.254 (worse than the 0.203 before; bound raised from 0.25), max speed 89.0 m/s
-    # (worse: 31.5 before, a splash particle), energy ≤ 1.0032 E0, 22 % left (1.003 E0, 15 % before). With h = 1.1 dx and the
+    # dt = 0.9 × 0.5 h/c = 1.87e-3 s (1.3× the preset's 0.35 h/c). Measured (issue 11 defaults, reversed
+    # self-coupling): runs to t* = 8; max |ρ/ρ0 − 1| 0.109, max speed 31.1 m/s, energy ≤ 1.0032 E0, 28 % left
+    # (without the reversed coupling 0.254 and a 89.0 m/s splash particle; before issue 11 0.203, 31.5 m/s,
+    # ≤ 1.003 E0, 15 %). With h = 1.1 dx and the
     # surface threshold 0.75 it stopped between t* = 4.4 and 6.6 (chaotic: the time moved with
     # round-off changes).
     from fpm_core.timestep import stable_coefficients, time_step_limits
@@ -210,7 +211,7 @@ def test_dam_break_time_step_at_0_9_of_the_stability_limit(tmp_path):
     _, result, error = _dam_break(tmp_path, **{"time.dt": dt})
     assert result.metadata["dt"] == pytest.approx(1.87e-3, rel=0.01)
     assert error is None, error
-    _check_finished(result, max_deviation=0.3, energy_growth=0.01)
+    _check_finished(result, max_deviation=0.25, energy_growth=0.01)
 
 
 def test_dam_break_without_stabilisers_stops_with_a_diagnosis(tmp_path):
