@@ -15,7 +15,7 @@ Measured (``python -m pytest -m slow tests/validation/test_still_water.py -s``, 
 | FPM 20×10, t* = 20 (default suite) | −0.09 % | 1.0032 | | 5.2e-5 | 0.11 % |
 
 FPM now also reverses its pressure self-coupling (``stabilisers.stable_self_coupling``); the 40×20 run to
-t* = 100 gave the FPM row above to every printed digit (−0.277 %, 1.0018, 0.9969, 2.94e-5, 0.29 %).
+t* = 100 gave the FPM row above to every printed digit (−0.276 %, 1.0018, 0.9969, 2.94e-5, 0.29 %).
 
 Before (issue 11, plain δ-SPH, p = 0 on the top row): FPM −19 %, SPH −41 %, floor −2.1 %.
 """
