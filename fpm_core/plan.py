@@ -126,6 +126,9 @@ def compile_plan(spec: CaseSpec) -> Plan:
     if pair_terms:
         passes.append(Pass("pair_terms", "the fused pair terms", "see each term", ("Dρ/Dt", "Dv/Dt"), "pair",
                            terms=tuple(pair_terms)))
+    if stab.stable_self_coupling:
+        passes.append(Pass("self_coupling", "the difference-form ∇p's self-coupling reversed: −2 (p_i − p̂_i) G_i/ρ_i",
+                           "stable_self_coupling, docs/method.md", ("Dv/Dt",), "pair"))
     if direct:
         share = "" if d.viscous_blend == 1.0 else f", share {d.viscous_blend:g}"
         passes.append(Pass("direct_viscous", f"viscous term by the direct Laplacian{share}", "(μ/ρ) ∇²v",

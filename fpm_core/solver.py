@@ -43,6 +43,7 @@ from .physics import (
     number_density,
     particle_shift,
     pressure_linear,
+    pressure_self_coupling,
     pressure_tait,
     repulsive_force,
     shepard_density,
@@ -360,6 +361,11 @@ class FlowSolver:
                    self._correction, self.rho0, self._gamma, self._held_force, grad_rho, self._alpha,
                    self._wall_alpha, *self._wall_force, self.surface, self.grad1[:, 2], self.drho, self.dv)
 
+    def _self_coupling(self, x, v, rho):
+        """The difference-form ∇p's self-coupling reversed (spec.stabilisers.stable_self_coupling)."""
+        pressure_self_coupling(x, self.box.length, self.start, self.active_end, self.active, self.grad_weight, self.p,
+                               self.grad1[:, 2], rho, self.volume, self.h, self.kernel, self.surface, self.nf, self.dv)
+
     def _direct_viscous(self, x, v, rho):
         direct_viscous(rho, v, self.start, self.active_end, self.active, self.laplacian_weight, self.blend * self.mu,
                        self.nf, self.dv)
@@ -556,6 +562,7 @@ _PASSES = {
     "symmetric_pressure": FlowSolver._symmetric_pressure,
     "nested_viscous": FlowSolver._nested_viscous,
     "pair_terms": FlowSolver._pair_terms,
+    "self_coupling": FlowSolver._self_coupling,
     "direct_viscous": FlowSolver._direct_viscous,
     "convection": FlowSolver._convection,
 }

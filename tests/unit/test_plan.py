@@ -12,9 +12,10 @@ EXPECTED = {
     "cavity": ("weights", "pressure", "wall_pressure", "gradients", "nested_viscous", "convection"),
     "couette": ("weights", "pressure", "wall_pressure", "gradients", "nested_viscous", "pair_terms"),
     "poiseuille": ("weights", "pressure", "wall_pressure", "gradients", "nested_viscous", "pair_terms"),
-    "dam_break": ("weights", "pressure", "tensile_clamp", "free_surface", "wall_pressure", "gradients", "pair_terms"),
+    "dam_break": ("weights", "pressure", "tensile_clamp", "free_surface", "wall_pressure", "gradients", "pair_terms",
+                  "self_coupling"),
     "still_water": ("weights", "pressure", "tensile_clamp", "free_surface", "wall_pressure", "gradients",
-                    "pair_terms"),
+                    "pair_terms", "self_coupling"),
     "elliptical_drop": ("weights", "pressure", "free_surface", "gradients", "pair_terms"),
     "taylor_green": ("weights", "laplacian_weights", "pressure", "gradients", "direct_viscous", "shifting"),
 }

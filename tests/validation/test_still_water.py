@@ -14,6 +14,9 @@ Measured (``python -m pytest -m slow tests/validation/test_still_water.py -s``, 
 | SPH 40×20, t* = 100 | −4.37 % (target missed) | 1.0032 | 0.9983 | 6.3e-3 (missed) | 0.97 % |
 | FPM 20×10, t* = 20 (default suite) | −0.09 % | 1.0032 | | 5.2e-5 | 0.11 % |
 
+FPM now also reverses its pressure self-coupling (``stabilisers.stable_self_coupling``); the 40×20 run to
+t* = 100 gave the FPM row above to every printed digit (−0.276 %, 1.0018, 0.9969, 2.94e-5, 0.29 %).
+
 Before (issue 11, plain δ-SPH, p = 0 on the top row): FPM −19 %, SPH −41 %, floor −2.1 %.
 """
 
@@ -148,3 +151,33 @@ def test_still_water_over_a_sloping_bed_holds(tmp_path):
     print(f"\nsloping bed, t* = 10: max speed {speed:.2e} √(gH), level drift {100 * drift:+.3f} % H")
     assert speed <= 1e-3
     assert abs(drift) <= 0.005
+
+
+def _first_accelerations(method):
+    """Dv_y/Dt / g at t = 0 of the still_water preset, averaged per lattice row (middle of the tank), top row first."""
+    import fpm_core
+    from fpm_core.scene import build_scene
+    from fpm_core.solver import FlowSolver
+    from fpm_core.timestep import resolve_time_step
+
+    spec = fpm_core.preset("still_water", method=method)
+    scene = build_scene(spec)
+    solver = FlowSolver(spec, scene, resolve_time_step(spec, float(scene.h.max())))
+    _, dv = solver.derivatives(solver.x, solver.v, solver.rho)
+    x = solver.x[: solver.nf]
+    dx = spec.geometry.fluid[0].spacing
+    row = np.round(x[:, 1] / dx - 0.5).astype(int)
+    middle = (x[:, 0] > 0.2) & (x[:, 0] < 0.8)
+    return np.array([dv[middle & (row == r), 1].mean() for r in range(row.max(), -1, -1)]) / 9.81
+
+
+def test_why_sph_still_water_sinks_its_start_is_not_at_rest_under_the_symmetric_pressure_term():
+    # the hydrostatic start is exact for a consistent ∇p (FPM: |Dv/Dt| < 1e-3 g in every row); Monaghan's
+    # symmetric term is not consistent where the support is cut: measured −4.5 % g on the top row, +6.5 % g on
+    # the second, +1.05 % g below (ρ varies with depth). The top two rows close up, the surface particles
+    # settle into the second row (layer spacing 0.61 dx at t* = 63, the bulk's within 2 %), the level falls
+    # although the water's volume Σ m/ρ holds to 1e-4: the SPH miss in the table above
+    sph, fpm = _first_accelerations("sph"), _first_accelerations("fpm")
+    assert abs(fpm).max() < 1e-3
+    assert sph[0] == pytest.approx(-0.0445, abs=0.003) and sph[1] == pytest.approx(0.0653, abs=0.003)
+    assert abs(sph[5:-3] - 0.0105).max() < 0.002
