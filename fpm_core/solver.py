@@ -69,6 +69,10 @@ SKIN = 0.3
 The pairs beyond the support are dropped every step, so a wider skin costs only the distance
 test of a few more candidates; in the dam break 0.3 instead of 0.2 makes a third fewer
 rebuilds and steps 10 % faster (measured); on a lattice at h = 1.1 dx it adds no pairs."""
+MAX_START_KICK = 0.25
+"""Spacings the wall force may move a fluid particle in the first time step (a dt²/dx) before the start is
+refused: the sloping bed the check was written for has 4.6 and blew up at step 2; the Poiseuille
+stability test's ±25 % start, 0.013, recovers."""
 PARALLEL_MIN_PARTICLES = 20_000
 """Below this, one thread: launching a parallel region costs more than it saves (measured)."""
 _SCRATCH = frozenset({"fields1", "grad1", "eps", "grad_eps", "_shift"})
@@ -518,26 +522,25 @@ class FlowSolver:
 
         The force is meant to act only on a particle that comes closer to a wall particle than
         r0; one that starts closer (a lattice cut by a sloping or curved wall) is pushed with
-        D (r0/r)^n1 / r, which beyond c²/h no pressure can hold: the run would blow up in a few steps.
+        D (r0/r)^n1 / r. Where that moves it more than MAX_START_KICK spacings in one time step
+        (a dt²), the run blows up within a few steps; below, it is a kick the flow recovers from.
         """
         wf = self.spec.wall_force
         nf = self.nf
         start, index = _build(self.x, np.full(self.scene.count, wf.cutoff), self.box.lo, self.box.length, nf)
         force = np.empty((nf, 2))
         repulsive_force(self.x, self.box.length, start, index, nf, wf.strength, wf.cutoff, wf.n1, wf.n2, force)
-        accel = np.hypot(force[:, 0], force[:, 1])
-        bearable = self.c**2 / float(self.h.max())
-        if accel.max() > bearable:
-            worst = int(np.argmax(accel))
-            walls = self.x[nf:]
-            closest = float(np.sqrt(((walls - self.x[worst]) ** 2).sum(axis=1)).min())
+        kick = np.hypot(force[:, 0], force[:, 1]) * self.dt**2 / self.scene.spacing  # in spacings per step
+        if kick.max() > MAX_START_KICK:
+            worst = int(np.argmax(kick))
+            closest = float(np.sqrt(((self.x[nf:] - self.x[worst]) ** 2).sum(axis=1)).min())
             raise ValueError(
-                f"wall_force: {np.count_nonzero(accel > bearable)} fluid particles start closer than its cutoff "
-                f"r0 = {wf.cutoff:.4g} m to a wall particle (the closest, particle {worst}, {closest:.3g} m from one), where "
-                f"the force "
-                f"({accel.max():.3g} m/s²) exceeds what the pressure can hold (c²/h = {bearable:.3g} m/s²): lower "
-                f"wall_force.cutoff to at most the closest start distance, move the walls half a spacing out from "
-                f"the fluid, or leave wall_force out (the wall pressure alone holds the fluid)")
+                f"wall_force: {np.count_nonzero(kick > MAX_START_KICK)} fluid particles start so far inside its "
+                f"cutoff r0 = {wf.cutoff:.4g} m of a wall particle that the force would move them up to "
+                f"{kick.max():.3g} spacings in the first time step (the closest, particle {worst}, starts "
+                f"{closest:.3g} m from one): lower wall_force.cutoff to at most the closest start distance, move "
+                f"the walls half a spacing out from the fluid, or leave wall_force out (the wall pressure alone "
+                f"holds the fluid)")
 
     def check_walls(self) -> None:
         """Raise RunError if a fluid particle crossed a wall segment since the last call (every step: one

@@ -342,8 +342,8 @@ class RepulsiveForce(_Model):
     """
 
     strength: PositiveFloat = Field(description="D, m²/s²")
-    cutoff: PositiveFloat = Field(description="r0, m: at rest no fluid particle should be closer (a start that "
-                                              "pushes one harder than c²/h is refused)")
+    cutoff: PositiveFloat = Field(description="r0, m: at rest no fluid particle should be closer (a start where "
+                                              "it would move one a quarter spacing in a step is refused)")
     n1: PositiveInt = 12
     n2: PositiveInt = 4
 

@@ -133,7 +133,8 @@ def _sloping_bed(t_star_end: float, wall_force="preset") -> CaseSpec:
 
 def test_a_wall_force_that_would_throw_particles_off_is_refused():
     """The lattice cut by the sloping bed leaves particles 0.62 dx from a wall particle, inside the preset's
-    cutoff r0 = dx: the force there (4.7e5 m/s²) is 30 × c²/h, and the run blew up at step 2 before."""
+    cutoff r0 = dx: the force there (4.7e5 m/s²) would move it 4.6 spacings in the first step, and the run blew
+    up at step 2 before."""
     with pytest.raises(ValueError, match="wall_force.cutoff"):
         run(_sloping_bed(1.0), "unused")
 
