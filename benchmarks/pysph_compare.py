@@ -1,27 +1,39 @@
 """Side-by-side benchmark of fpmflow against PySPH on this machine, in one run.
 
     python benchmarks/pysph_compare.py --pysph-python /work/pysph-venv/bin/python \\
-        [--steps 1000] [--resolution 40] [--t-star 0.1] [--threads 1,2] [--no-dam-break]
+        [--steps 1000] [--resolution 40] [--re 0.1] [--t-star 0.1] [--threads 1,2] [--rounds 3] [--no-dam-break]
 
 PySPH runs in its own interpreter (``--pysph-python``) through
-``benchmarks/pysph_poiseuille_driver.py``, so fpmflow's venv needs no PySPH; fpmflow runs
-in-process (``fpm_core.bench.bench`` for timing, ``fpm_core.run`` for accuracy). Every
-process runs one after the other, never two at once.
+``benchmarks/pysph_poiseuille_driver.py``, so fpmflow's venv needs no PySPH, and in the
+environment this script was started with: without what importing fpm_core added
+(``fpm_core.ENVIRONMENT_SET_ON_IMPORT``, OMP_WAIT_POLICY=PASSIVE), so its OpenMP build keeps its
+own defaults. fpmflow runs in-process (``fpm_core.bench.bench`` for timing, ``fpm_core.run`` for
+accuracy). Every process runs one after the other, never two at once.
 
-Poiseuille (Re = 0.1, Mach 0.1 in both codes, fluid at rest at t = 0):
+Timing: every configuration (code, method, thread count) is timed once per round, ``--rounds``
+rounds, the order reversed every other round so that a drift of the machine's load falls on
+every configuration alike; tables give the median and range over rounds, and the speed ratio
+is taken within each round (fpmflow against the fastest PySPH run of that round with the same
+thread count, and against its fastest of any thread count), then its median and range.
+
+Poiseuille (Re ``--re`` in both codes, PySPH through its example's own ``--re`` option; Mach 0.1
+in both, fluid at rest at t = 0). Not the same work per particle: PySPH's example has ~25
+neighbours per particle (quintic spline, h = dx), five ghost rows per plate and a neighbour
+search every step, fpmflow ~13 (cubic spline, h = 1.1 dx), one wall row per plate and a reused
+Verlet list.
 
 * timing: the same number of steps in each code, timed after one warm-up step;
-  particle-steps/s is given per total particle (fluid + wall/ghost, as ``fpm_core.bench``
-  counts) and per fluid particle (the fluid counts are equal, so the speed ratio on that
-  column is the inverse ratio of the loop wall times);
+  particle-steps/s is given per fluid particle (the fluid counts are equal, so the ratio
+  is the inverse ratio of the loop wall times);
 * accuracy: each code runs with its own dt to the same dimensionless time t* = t ν / L²
   and its fluid u(y) is compared with the Morris et al. (1997) series
   (``fpm_core.references.poiseuille_series`` with that code's own F, ν, L); the error is
   the max over fluid particles, in % of the steady peak F L² / (8 ν).
 
-Dam break (optional): PySPH's WCSPH ``dam_break_2d`` example at dx = 1/35 (35 × 70 = 2450
-fluid particles) against ``preset("dam_break", method="fpm", resolution=50)`` (2500), a
-fixed number of steps after a warm-up step, timing only.
+Dam break (the like-for-like comparison; optional): PySPH's WCSPH ``dam_break_2d`` example at
+dx = 1/35 (a 36 × 71 = 2556 particle column, four layers of boundary particles) against
+``preset("dam_break", method="fpm", resolution=50)`` (2500 fluid particles, one wall row), a fixed
+number of steps after a warm-up step, timing only, per fluid particle-step.
 """
 
 from __future__ import annotations
@@ -33,12 +45,15 @@ import platform
 import subprocess
 import sys
 import tempfile
+from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 HERE = Path(__file__).resolve().parent
 DRIVER = HERE / "pysph_poiseuille_driver.py"
+PYSPH_DAM_DX = 1.0 / 35.0  # dam_break_2d's column is 1 m wide: 36 × 71 fluid particles at this dx
 
 
 def pysph_versions(python: str) -> dict:
@@ -46,35 +61,111 @@ def pysph_versions(python: str) -> dict:
             "print(json.dumps({'pysph': pysph.__version__, 'numpy': numpy.__version__,"
             " 'cython': Cython.__version__, 'compyle': compyle.__version__,"
             " 'cyarray': getattr(cyarray, '__version__', '?'), 'python': platform.python_version()}))")
-    out = subprocess.run([python, "-c", code], capture_output=True, text=True, env=_pysph_env(1), check=True)
+    out = subprocess.run([python, "-c", code], capture_output=True, text=True, env=pysph_env(1), check=True)
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
-def _pysph_env(threads: int) -> dict:
-    env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "VIRTUAL_ENV", "PYTHONHOME")}
+def pysph_env(threads: int) -> dict:
+    """The environment PySPH runs in: ours without what importing fpm_core added, nor our venv's paths.
+
+    fpm_core sets OMP_WAIT_POLICY=PASSIVE for its own short parallel regions; PySPH's OpenMP build
+    gets its own default (GNU OpenMP's spinning workers), which is 10-33 % faster for it on 2 threads.
+    """
+    import fpm_core
+
+    added = fpm_core.ENVIRONMENT_SET_ON_IMPORT
+    env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "VIRTUAL_ENV", "PYTHONHOME", *added)}
     env["OMP_NUM_THREADS"] = str(threads)
     return env
 
 
 def run_pysph(python: str, args: list[str], threads: int = 1, openmp: bool = False) -> dict:
     cmd = [python, str(DRIVER), *args] + (["--openmp"] if openmp else [])
-    print(f"# PySPH: OMP_NUM_THREADS={threads} {' '.join(cmd)}", file=sys.stderr, flush=True)
-    proc = subprocess.run(cmd, capture_output=True, text=True, env=_pysph_env(threads))
+    env = pysph_env(threads)
+    omp = " ".join(f"{k}={v}" for k, v in sorted(env.items()) if k.startswith(("OMP_", "GOMP_")))
+    print(f"# PySPH: {omp} {' '.join(cmd)}", file=sys.stderr, flush=True)
+    proc = subprocess.run(cmd, capture_output=True, text=True, env=env)
     if proc.returncode != 0:
         raise RuntimeError(f"PySPH driver failed ({proc.returncode}):\n{proc.stdout[-3000:]}\n{proc.stderr[-3000:]}")
     return json.loads(proc.stdout.strip().splitlines()[-1])
 
 
-def fpm_timing(case: str, scheme: str, resolution: int, steps: int, threads: int) -> dict:
-    """``scheme``: a study method name (fpm, fpm-dl, cspm, sph; fpm_core.report.SCHEMES)."""
+def fpm_timing(case: str, scheme: str, resolution: int, steps: int, threads: int, **params) -> dict:
+    """``scheme``: a study method name (fpm, fpm-dl, cspm, sph; fpm_core.report.SCHEMES); ``params``: preset's."""
     from fpm_core.bench import bench
     from fpm_core.report import SCHEMES
 
     method, blend = SCHEMES[scheme]
-    params = {"viscous_blend": blend} if blend else {}
+    if blend:
+        params = {**params, "viscous_blend": blend}
     print(f"# fpmflow: bench({case!r}, {method!r}, {resolution}, {steps}, threads={threads}, **{params})",
           file=sys.stderr, flush=True)
     return bench(case, method, resolution, steps, threads, **params)
+
+
+# ---- timing machinery shared by every comparison: interleaved rounds, medians, ratios per round ----
+
+@dataclass(frozen=True)
+class Job:
+    """One timed configuration: ``run()`` returns a row with fluid_particles, total_particles, wall_s, steps."""
+
+    code: str  # "PySPH" or "fpmflow"
+    method: str
+    threads: int
+    run: Callable[[], dict]
+
+
+def interleaved(jobs: list[Job], rounds: int) -> list[list[dict]]:
+    """Run every job once per round, forwards in even rounds and backwards in odd ones; rows[job][round]."""
+    rows: list[list[dict]] = [[] for _ in jobs]
+    for r in range(rounds):
+        order = range(len(jobs)) if r % 2 == 0 else reversed(range(len(jobs)))
+        for j in order:
+            rows[j].append({**jobs[j].run(), "round": r})
+    return rows
+
+
+def fluid_rate(r: dict) -> float:
+    return r["fluid_particles"] * r.get("steps_timed", r["steps"]) / r["wall_s"]
+
+
+def _median_range(values) -> str:
+    v = np.asarray(values, dtype=float)
+    return f"{np.median(v):.3g} ({v.min():.3g}–{v.max():.3g})"
+
+
+def ratios_per_round(jobs: list[Job], rows: list[list[dict]], j: int, same_threads: bool = True) -> list[float]:
+    """fpmflow's fluid rate over the fastest PySPH job of each round (with the same thread count, or any)."""
+    refs = [q for q, job in enumerate(jobs) if job.code == "PySPH" and (job.threads == jobs[j].threads
+                                                                         or not same_threads)]
+    if jobs[j].code == "PySPH" or not refs:
+        return []
+    return [fluid_rate(rows[j][r]) / max(fluid_rate(rows[q][r]) for q in refs) for r in range(len(rows[j]))]
+
+
+def timing_table(jobs: list[Job], rows: list[list[dict]], extra: dict[str, Callable[[Job], str]] | None = None) -> str:
+    """Markdown: per job the median and range over rounds of wall time, fluid rate and the per-round ratios
+    (against PySPH's fastest run with the same thread count, and against its fastest run of any)."""
+    extra = extra or {}
+    head = ["code", "method", "fluid particles", "total particles", "steps", "threads", "wall s",
+            "fluid particle-steps/s (M)", "spread", *extra, "fpmflow/PySPH, same threads", "fpmflow/PySPH's best"]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for j, job in enumerate(jobs):
+        rs = rows[j]
+        rates = [fluid_rate(r) / 1e6 for r in rs]
+        spread = (max(rates) - min(rates)) / float(np.median(rates))
+        ratios = [_median_range(x) if x else "" for x in (ratios_per_round(jobs, rows, j),
+                                                          ratios_per_round(jobs, rows, j, same_threads=False))]
+        cells = [job.code, job.method, str(rs[0]["fluid_particles"]), str(rs[0]["total_particles"]),
+                 str(rs[0].get("steps_timed", rs[0]["steps"])), str(job.threads),
+                 _median_range([r["wall_s"] for r in rs]), _median_range(rates), f"{100 * spread:.0f} %",
+                 *(f(job) for f in extra.values()), *ratios]
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def load_average() -> str:
+    return " ".join(f"{x:.2f}" for x in os.getloadavg())
 
 
 def fpm_fluid_count(case: str, resolution: int) -> int:
@@ -125,32 +216,42 @@ def fpm_accuracy(scheme: str, resolution: int, re: float, t_star: float, threads
         err = np.abs(u - ref) / scale
         steps = int(result.metadata["n_steps"])
     dt = float(spec.time.dt)
-    return {"t": t, "t_star": t * nu / width**2, "dt": dt, "dt_star": dt * nu / width**2, "steps": steps,
+    return {"re": re, "t": t, "t_star": t * nu / width**2, "dt": dt, "dt_star": dt * nu / width**2, "steps": steps,
             "max_error": float(err.max()), "rms_error": float(np.sqrt(np.mean(err**2))), "run_s": wall,
             "force": spec.body_force[0], "nu": nu, "width": width}
 
 
-def _fmt_rate(x: float) -> str:
-    return f"{x / 1e6:.3f} M"
+def poiseuille_jobs(args, threads: list[int], methods: list[str]) -> list[Job]:
+    R, N = args.resolution, args.steps
+    base = ["--resolution", str(R), "--re", repr(args.re), "--steps", str(N)]
+    py = args.pysph_python
+    jobs = [Job("PySPH", "TVF (serial build)", 1, lambda: run_pysph(py, base))]
+    if not args.no_openmp:
+        jobs += [Job("PySPH", "TVF (OpenMP)", t, lambda t=t: {**run_pysph(py, base, threads=t, openmp=True),
+                                                               "threads": t}) for t in threads]
+    n_fluid = fpm_fluid_count("poiseuille", R)
+
+    def fpm(m: str, t: int) -> dict:
+        row = fpm_timing("poiseuille", m, R, N, t, re=args.re)
+        return {**row, "fluid_particles": n_fluid, "total_particles": row["particles"]}
+
+    return jobs + [Job("fpmflow", m.upper(), t, lambda m=m, t=t: fpm(m, t)) for m in methods for t in threads]
 
 
-def _fluid_rate(r: dict) -> float:
-    return r["fluid_particles"] * r.get("steps_timed", r["steps"]) / r["wall_s"]
+def dam_break_jobs(args, threads: list[int]) -> list[Job]:
+    py = args.pysph_python
+    base = ["--case", "dam_break", "--dx", repr(PYSPH_DAM_DX), "--steps", str(args.dam_steps)]
+    jobs = [Job("PySPH", "WCSPH (serial build)", 1, lambda: run_pysph(py, base))]
+    if not args.no_openmp:
+        jobs += [Job("PySPH", "WCSPH (OpenMP)", t, lambda t=t: {**run_pysph(py, base, threads=t, openmp=True),
+                                                                 "threads": t}) for t in threads]
+    n_fluid = fpm_fluid_count("dam_break", 50)
 
+    def fpm(t: int) -> dict:
+        row = fpm_timing("dam_break", "fpm", 50, args.dam_steps, t)
+        return {**row, "fluid_particles": n_fluid, "total_particles": row["particles"]}
 
-def _speed_ratio(r: dict, rows: list[dict]) -> str:
-    """fpmflow's fluid-particle-steps/s over the fastest PySPH row with the same thread count."""
-    if r["label"] == "PySPH":
-        return ""
-    refs = [q for q in rows if q["label"] == "PySPH" and q["threads"] == r["threads"]]
-    return f"{_fluid_rate(r) / max(map(_fluid_rate, refs)):.2f}" if refs else "n/a"
-
-
-def _timing_cells(r: dict) -> str:
-    """The table cells up to the fluid rate, as "| code | method | ... | fluid rate |"."""
-    return (f"| {r['label']} | {r['method']} | {r['fluid_particles']} | {r['total_particles']} "
-            f"| {r.get('steps_timed', r['steps'])} | {r['threads']} | {r['wall_s']:.3f} "
-            f"| {_fmt_rate(r['particle_steps_per_s'])} | {_fmt_rate(_fluid_rate(r))} |")
+    return jobs + [Job("fpmflow", "FPM", t, lambda t=t: fpm(t)) for t in threads]
 
 
 def main(argv=None) -> int:
@@ -158,10 +259,11 @@ def main(argv=None) -> int:
     p.add_argument("--pysph-python", required=True, help="interpreter of the venv that has pysph")
     p.add_argument("--steps", type=int, default=1000, help="timed steps (Poiseuille)")
     p.add_argument("--resolution", type=int, default=40, help="fluid particles across the channel")
-    p.add_argument("--re", type=float, default=0.1)
+    p.add_argument("--re", type=float, default=0.1, help="Reynolds number of both codes' Poiseuille runs")
     p.add_argument("--t-star", type=float, default=0.1, help="dimensionless time t nu / L^2 of the error")
     p.add_argument("--threads", default="1,2", help="thread counts to time, comma-separated")
     p.add_argument("--methods", default="fpm,fpm-dl,sph", help="fpmflow schemes (fpm, fpm-dl, cspm, sph)")
+    p.add_argument("--rounds", type=int, default=3, help="interleaved timing rounds (median and range reported)")
     p.add_argument("--no-openmp", action="store_true", help="skip PySPH's OpenMP runs")
     p.add_argument("--no-dam-break", action="store_true")
     p.add_argument("--dam-steps", type=int, default=500)
@@ -171,102 +273,79 @@ def main(argv=None) -> int:
     methods = args.methods.split(",")
     R, N = args.resolution, args.steps
 
-    from fpm_core.bench import machine_description
-
-    info = {"machine": machine_description(), "pysph": pysph_versions(args.pysph_python)}
     import numba
 
     import fpm_core
-    info["fpmflow"] = {"fpmflow": fpm_core.__version__, "numba": numba.__version__, "numpy": np.__version__}
+    from fpm_core.bench import machine_description
 
-    # ---- Poiseuille, accuracy at the same t* (each code with its own dt) ----
+    info = {"machine": machine_description(), "pysph": pysph_versions(args.pysph_python),
+            "fpmflow": {"fpmflow": fpm_core.__version__, "numba": numba.__version__, "numpy": np.__version__},
+            "load_before": load_average()}
+
+    # ---- Poiseuille, accuracy at the same t* (each code with its own dt; run once, not timed) ----
     acc_pysph = run_pysph(args.pysph_python, ["--resolution", str(R), "--re", repr(args.re),
                                               "--t-star", repr(args.t_star)])
     acc_pysph["max_error"], acc_pysph["rms_error"] = pysph_error(acc_pysph)
     acc_fpm = {m: fpm_accuracy(m, R, args.re, args.t_star, 1) for m in methods}
 
-    # ---- Poiseuille, timing: N steps after a warm-up step ----
-    timing = []
-    base = ["--resolution", str(R), "--re", repr(args.re), "--steps", str(N)]
-    row = run_pysph(args.pysph_python, base)
-    timing.append({**row, "label": "PySPH", "method": "TVF (serial build)"})
-    if not args.no_openmp:
-        for t in threads:
-            try:
-                row = run_pysph(args.pysph_python, base, threads=t, openmp=True)
-                timing.append({**row, "label": "PySPH", "method": "TVF (OpenMP)", "threads": t})
-            except RuntimeError as exc:
-                print(f"# PySPH OpenMP with {t} threads failed: {exc}", file=sys.stderr)
-    n_fluid_fpm = fpm_fluid_count("poiseuille", R)
-    for m in methods:
-        for t in threads:
-            row = fpm_timing("poiseuille", m, R, N, t)
-            timing.append({**row, "label": "fpmflow", "method": m.upper(), "fluid_particles": n_fluid_fpm,
-                           "total_particles": row["particles"]})
+    # ---- timing: every configuration once per round, rounds interleaved ----
+    pois_jobs = poiseuille_jobs(args, threads, methods)
+    dam_jobs = [] if args.no_dam_break else dam_break_jobs(args, threads)
+    rows = interleaved(pois_jobs + dam_jobs, args.rounds)
+    pois_rows, dam_rows = rows[:len(pois_jobs)], rows[len(pois_jobs):]
+    info["load_after"] = load_average()
+
+    def error(job: Job) -> str:
+        a = acc_pysph if job.code == "PySPH" else acc_fpm[job.method.lower()]
+        return f"{100 * a['max_error']:.3f}"
 
     print()
-    print(f"## Poiseuille, Re {args.re:g}, {R} fluid particles across, {N} timed steps")
+    print(f"## Poiseuille, Re {args.re:g}, {R} fluid particles across, {N} timed steps, {args.rounds} rounds")
     print()
-    print(f"Error: max over fluid particles at t* = t ν/L² = {args.t_star:g} against the Morris et al. (1997) "
-          f"series, % of the steady peak (each code with its own dt). Ratio: fpmflow fluid-particle-steps/s "
-          f"over the fastest PySPH run with the same thread count (> 1: fpmflow faster).")
+    print(f"Median (min–max) over {args.rounds} interleaved rounds. Error: max over fluid particles at "
+          f"t* = t ν/L² = {args.t_star:g} against the Morris et al. (1997) series, % of the steady peak (each code "
+          f"with its own dt). Ratios: fpmflow fluid-particle-steps/s over the fastest PySPH run of the same round "
+          f"with the same thread count, and with any (> 1: fpmflow faster). Not the same work per particle: PySPH's example has ~25 "
+          f"neighbours (quintic spline, h = dx), five ghost rows per plate and a neighbour search every step; "
+          f"fpmflow ~13 neighbours (cubic spline, h = 1.1 dx), one wall row and a reused Verlet list.")
     print()
-    print("| code | method | fluid particles | total particles | steps | threads | wall s | particle-steps/s "
-          "| fluid particle-steps/s | error at t* (% peak) | fpmflow/PySPH |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|")
-    for r in timing:
-        err = acc_pysph["max_error"] if r["label"] == "PySPH" else acc_fpm[r["method"].lower()]["max_error"]
-        print(f"{_timing_cells(r)} {100 * err:.3f} | {_speed_ratio(r, timing)} |")
+    print(timing_table(pois_jobs, pois_rows, {"error at t* (% peak)": error}))
     print()
     print(f"### Accuracy runs (to t* = {args.t_star:g}, 1 thread)")
     print()
-    print("| code | method | F | ν | L | dt | dt ν/L² | steps | t reached | max error (% peak) | RMS error (% peak) "
-          "| run wall s |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
+    print("| code | method | Re | F | ν | L | dt | dt ν/L² | steps | t reached | max error (% peak) "
+          "| RMS error (% peak) | run wall s |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     a = acc_pysph
-    print(f"| PySPH | TVF | {a['force']:.4g} | {a['nu']:.3g} | {a['width']:g} | {a['dt']:.4g} | {a['dt_star']:.3g} "
-          f"| {a['steps']} | {a['t']:.5g} | {100 * a['max_error']:.3f} | {100 * a['rms_error']:.3f} "
-          f"| {a['solve_s']:.2f} |")
+    print(f"| PySPH | TVF | {a['re']:g} | {a['force']:.4g} | {a['nu']:.3g} | {a['width']:g} | {a['dt']:.4g} "
+          f"| {a['dt_star']:.3g} | {a['steps']} | {a['t']:.5g} | {100 * a['max_error']:.3f} "
+          f"| {100 * a['rms_error']:.3f} | {a['solve_s']:.2f} |")
     for m, a in acc_fpm.items():
-        print(f"| fpmflow | {m.upper()} | {a['force']:.4g} | {a['nu']:.3g} | {a['width']:g} | {a['dt']:.4g} "
-              f"| {a['dt_star']:.3g} | {a['steps']} | {a['t']:.5g} | {100 * a['max_error']:.3f} "
+        print(f"| fpmflow | {m.upper()} | {a['re']:g} | {a['force']:.4g} | {a['nu']:.3g} | {a['width']:g} "
+              f"| {a['dt']:.4g} | {a['dt_star']:.3g} | {a['steps']} | {a['t']:.5g} | {100 * a['max_error']:.3f} "
               f"| {100 * a['rms_error']:.3f} | {a['run_s']:.2f} |")
 
-    dam = []
-    if not args.no_dam_break:
-        dx = 1.0 / 35.0
-        base = ["--case", "dam_break", "--dx", repr(dx), "--steps", str(args.dam_steps)]
-        dam.append({**run_pysph(args.pysph_python, base), "label": "PySPH", "method": "WCSPH (serial build)"})
-        if not args.no_openmp and 2 in threads:
-            try:
-                dam.append({**run_pysph(args.pysph_python, base, threads=2, openmp=True), "label": "PySPH",
-                            "method": "WCSPH (OpenMP)", "threads": 2})
-            except RuntimeError as exc:
-                print(f"# PySPH dam break OpenMP failed: {exc}", file=sys.stderr)
-        n_fluid = fpm_fluid_count("dam_break", 50)
-        for t in threads:
-            row = fpm_timing("dam_break", "fpm", 50, args.dam_steps, t)
-            dam.append({**row, "label": "fpmflow", "method": "FPM", "fluid_particles": n_fluid,
-                        "total_particles": row["particles"]})
+    if dam_jobs:
         print()
-        print(f"## Dam break 2D, {args.dam_steps} timed steps after a warm-up step (timing only)")
+        print(f"## Dam break 2D, {args.dam_steps} timed steps after a warm-up step, {args.rounds} rounds "
+              f"(timing only; the like-for-like comparison)")
         print()
-        print("| code | method | fluid particles | total particles | steps | threads | wall s | particle-steps/s "
-              "| fluid particle-steps/s | fpmflow/PySPH |")
-        print("|---|---|---|---|---|---|---|---|---|---|")
-        for r in dam:
-            print(f"{_timing_cells(r)} {_speed_ratio(r, dam)} |")
+        print(timing_table(dam_jobs, dam_rows))
 
     print()
-    print(f"Machine: {info['machine']}; "
+    print(f"Machine: {info['machine']}; load average {info['load_before']} before, {info['load_after']} after; "
           f"PySPH {info['pysph']['pysph']} (Python {info['pysph']['python']}, numpy {info['pysph']['numpy']}, "
-          f"Cython {info['pysph']['cython']}, compyle {info['pysph']['compyle']}); "
+          f"Cython {info['pysph']['cython']}, compyle {info['pysph']['compyle']}; environment without "
+          f"{', '.join(fpm_core.ENVIRONMENT_SET_ON_IMPORT) or 'nothing'} set by fpm_core); "
           f"fpmflow {info['fpmflow']['fpmflow']} (Python {platform.python_version()}, numba {info['fpmflow']['numba']}, "
           f"numpy {info['fpmflow']['numpy']}).")
     if args.json:
         strip = lambda r: {k: v for k, v in r.items() if k not in ("y", "u")}  # noqa: E731
+        dump = lambda jobs, rows: [{"code": j.code, "method": j.method, "threads": j.threads,  # noqa: E731
+                                    "rounds": [strip(r) for r in rs]} for j, rs in zip(jobs, rows)]
         args.json.write_text(json.dumps({"info": info, "accuracy": {"pysph": strip(acc_pysph), "fpmflow": acc_fpm},
-                                         "timing": [strip(r) for r in timing], "dam_break": dam}, indent=1))
+                                         "poiseuille": dump(pois_jobs, pois_rows),
+                                         "dam_break": dump(dam_jobs, dam_rows)}, indent=1))
     return 0
 
 

@@ -22,8 +22,10 @@ timing, the parameters (F, nu, L) and the final fluid (y, u) for the error compu
 the caller does against the Morris et al. (1997) series.
 
 ``--case dam_break`` instead runs PySPH's ``pysph.examples.dam_break_2d.DamBreak2D`` (default
-scheme: WCSPH, Wendland quintic, hdx = 1.3, PEC integrator, adaptive dt, two boundary layers)
-with ``--dx`` chosen by the caller, for ``--steps`` steps after one warm-up step (timing only).
+scheme: WCSPH, Wendland quintic, hdx = 1.3, PEC integrator, adaptive dt, four layers of boundary
+particles, a 1 × 2 column: 36 × 71 particles at dx = 1/35) with ``--dx`` chosen by the caller (and
+the module-level h and m that the example derives from its default dx set for that dx), for
+``--steps`` steps after one warm-up step (timing only).
 """
 
 from __future__ import annotations
@@ -144,6 +146,12 @@ def dam_break(args) -> int:
         def post_step(self, solver):
             stamps.append(time.perf_counter())
 
+    if args.dx is not None:
+        # the example sets the particles' h and m from its module-level dx = 0.03 whatever --dx says
+        # (h = 1.37 dx and m = 1.10 dx² ρ at dx = 1/35): set them for this dx, h = hdx dx as in its scheme
+        ex.dx = args.dx
+        ex.h = ex.hdx * args.dx
+        ex.m = args.dx**2 * ex.ro
     out_dir = args.output_dir or tempfile.mkdtemp(prefix="pysph_dam_break_")
     app = Flow(fname="dam_break_bench", output_dir=out_dir)
     argv_app = ["-q", "--disable-output", "-d", out_dir, "--max-steps", str(args.steps + 1),
