@@ -62,6 +62,16 @@ class Box:
 
 
 @njit(cache=True)
+def _extent(x, a):
+    """(min, max) of column a: a loop, not x[:, a].min(), whose strided reductions cost seconds to compile."""
+    lo = hi = x[0, a]
+    for i in range(1, x.shape[0]):
+        lo = min(lo, x[i, a])
+        hi = max(hi, x[i, a])
+    return lo, hi
+
+
+@njit(cache=True)
 def _grid(x, radius_max, lo_p, length):
     """Cell origin, size and count per axis (3 axes, unused ones have one cell)."""
     n, dim = x.shape
@@ -74,8 +84,7 @@ def _grid(x, radius_max, lo_p, length):
             origin[a] = lo_p[a]
             size[a] = length[a] / ncell[a]
         else:
-            lo = x[:, a].min()
-            hi = x[:, a].max()
+            lo, hi = _extent(x, a)
             ncell[a] = int((hi - lo) / radius_max) + 1
             origin[a] = lo
             size[a] = radius_max
@@ -211,25 +220,35 @@ def _build(x, radius, lo_p, length, lead):
     """The gather list (start, index) of positions x; particles i >= lead list only neighbours j < lead."""
     if lead < 0 or lead > x.shape[0]:
         raise ValueError("lead must be in 0..len(x)")
-    origin, size, ncell = _grid(x, radius.max(), lo_p, length)
-    coord, cell_start, cell_lead, order = _sort_into_cells(x, origin, size, ncell, lead)
     n, dim = x.shape
-    x3 = np.zeros((n, 3))
-    x3[:, :dim] = x
-    xs3 = x3[order]
-    length3 = np.zeros(3)
-    length3[:dim] = length
-    reach = np.zeros(3, dtype=np.int64)
-    reach[:dim] = 1
-    fold = (length3 > 0.0) & (ncell < 3)
-    empty = np.zeros(0, dtype=np.int32)
-    start = np.zeros(n + 1, dtype=np.int64)
-    counts = _scan(x3, xs3, radius, length3, reach, fold, coord, cell_start, cell_lead, order, ncell, lead, start,
-                   empty, False)
+    radius_max = radius[0]
     for i in range(n):
-        start[i + 1] = start[i] + counts[i]
-    index = np.empty(start[n], dtype=np.int32)
-    _scan(x3, xs3, radius, length3, reach, fold, coord, cell_start, cell_lead, order, ncell, lead, start, index, True)
+        radius_max = max(radius_max, radius[i])
+    origin, size, ncell = _grid(x, radius_max, lo_p, length)
+    coord, cell_start, cell_lead, order = _sort_into_cells(x, origin, size, ncell, lead)
+    # element loops instead of slice assignments, whose shape checks cost seconds to compile
+    x3 = np.zeros((n, 3))
+    xs3 = np.zeros((n, 3))
+    for i in range(n):
+        for a in range(dim):
+            x3[i, a] = x[i, a]
+            xs3[i, a] = x[order[i], a]
+    length3 = np.zeros(3)
+    reach = np.zeros(3, dtype=np.int64)
+    for a in range(dim):
+        length3[a] = length[a]
+        reach[a] = 1
+    fold = (length3 > 0.0) & (ncell < 3)
+    start = np.zeros(n + 1, dtype=np.int64)
+    index = np.zeros(0, dtype=np.int32)
+    # count, then fill: a loop variable, not the literals False and True, so _scan is compiled once
+    for fill in (False, True):
+        counts = _scan(x3, xs3, radius, length3, reach, fold, coord, cell_start, cell_lead, order, ncell, lead,
+                       start, index, fill)
+        if not fill:
+            for i in range(n):
+                start[i + 1] = start[i] + counts[i]
+            index = np.empty(start[n], dtype=np.int32)
     return start, index
 
 

@@ -121,7 +121,7 @@ def _basis_and_moments(i, x, vol, h, length, start, index, kernel, phi, base, a,
                 a[mm, 1 + q] += pm * dx[q]
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _factor(a, hi, method, max_cond, sph_difference, cmat, offset, s, inv, work):
     """C_i and o_i of one particle from its moment matrix a; returns (condition, status)."""
     m = a.shape[0]
