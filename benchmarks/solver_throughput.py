@@ -18,6 +18,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import resource
 import subprocess
 import sys
 import tempfile
@@ -103,19 +104,24 @@ def child_first_step():
     solver_for("poiseuille", "fpm", 40).step()
 
 
-def run_child(args, env=None) -> tuple[float, str]:
+def run_child(args, env=None) -> tuple[float, str, float]:
+    """Wall seconds, stdout and CPU seconds (user + system) of a fresh process running this script."""
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.perf_counter()
     out = subprocess.run([sys.executable, __file__, *args], check=True, capture_output=True, text=True,
                          env={**os.environ, **(env or {})})
-    return time.perf_counter() - t0, out.stdout
+    wall = time.perf_counter() - t0
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return wall, out.stdout, (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
 
 
 def start_times(repeat: int) -> dict:
+    """Cold and warm start; the CPU time is what an idle machine would take (Numba compiles on one thread)."""
     with tempfile.TemporaryDirectory() as cache:
         env = {"NUMBA_CACHE_DIR": cache}
-        cold, _ = run_child(["--child-first-step"], env)
+        cold, _, cold_cpu = run_child(["--child-first-step"], env)
         warm = min(run_child(["--child-first-step"], env)[0] for _ in range(repeat))
-    return {"cold_s": cold, "warm_s": warm}
+    return {"cold_s": cold, "cold_cpu_s": cold_cpu, "warm_s": warm}
 
 
 def dam_break(steps: int = 1000) -> dict:
@@ -173,7 +179,7 @@ def main():
           f"above the {rss['base_bytes'] / 2**20:.0f} MiB of a process that has compiled and run a small case)")
     st = start_times(args.repeat)
     print(f"\nFresh process to the end of its first step (Poiseuille, 40 across, FPM): cold (empty Numba cache) "
-          f"{st['cold_s']:.1f} s, warm (cache filled, best of {args.repeat}) {st['warm_s']:.2f} s")
+          f"{st['cold_s']:.1f} s ({st['cold_cpu_s']:.1f} s of CPU), warm (cache filled, best of {args.repeat}) {st['warm_s']:.2f} s")
     if args.dam:
         d = dam_break()
         print(f"\nDam break 50×50 ({d['particles']:,} particles incl. walls), FPM, 1 thread: {d['ms_per_step']:.3f} "

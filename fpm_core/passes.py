@@ -64,6 +64,7 @@ def _pair_pass(x, v, length, start, end, active, dw_r, p, rho, volume, h, c, bod
     """
     no_eps = np.empty((0, 1, 1))
     viscous = alpha > 0.0 or wall_alpha > 0.0
+    fluid_pairs = symmetric or delta > 0.0 or viscous  # else only fluid-wall pairs add anything (the wall force)
     for i in prange(fluid_count):
         h_i, rho_i = h[i], rho[i]
         p_rho2 = p[i] / (rho_i * rho_i)
@@ -72,10 +73,12 @@ def _pair_pass(x, v, length, start, end, active, dw_r, p, rho, volume, h, c, bod
         gpx = gpy = fx = fy = diffusion = 0.0
         for k in range(start[i], end[i]):
             j = active[k]
+            fluid_j = j < fluid_count
+            if fluid_j and not fluid_pairs:
+                continue
             dx = _minimum_image(x[i, 0] - x[j, 0], length[0])
             dy = _minimum_image(x[i, 1] - x[j, 1], length[1])
             r2 = dx * dx + dy * dy
-            fluid_j = j < fluid_count
             f = 0.0  # the pair's share of dv_i, along x_i − x_j
             if symmetric:
                 g = _sph_pressure_pair(rho_i, rho[j], volume[j], p_rho2, p[j], dw_r[k])

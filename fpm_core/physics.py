@@ -210,7 +210,7 @@ def _repulsive_pair(r2, strength, cutoff, n1, n2):
     return strength * (q**n1 - q**n2) / r2
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True)  # serial: the wall rows are a thin boundary, and a parallel kernel costs ~1.5 s to compile
 def wall_pressure(x, length, start, index, weight, fluid_count, p, rho, body_force, p_empty):
     """Wall pressure extrapolated from the fluid (Adami, Hu & Adams 2012), hydrostatics included.
 
@@ -219,7 +219,7 @@ def wall_pressure(x, length, start, index, weight, fluid_count, p, rho, body_for
     the wall in hydrostatic balance under gravity, which a fixed wall density does not.
     """
     n, dim = x.shape
-    for w in prange(fluid_count, n):
+    for w in range(fluid_count, n):
         num = 0.0
         den = 0.0
         for k in range(start[w], start[w + 1]):

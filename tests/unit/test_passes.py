@@ -91,7 +91,7 @@ def test_weights_keep_the_kernel_derivative_over_r_of_each_active_pair():
 @pytest.mark.parametrize("symmetric, delta, correction, alpha, wall_alpha, strength", [
     (False, 0.1, "none", 0.2, 0.2, 3.0), (True, 0.1, "none", 0.2, 0.0, 3.0),
     (False, 0.1, "fourtakas", 0.2, 0.05, 3.0), (False, 0.1, "antuono", 0.0, 0.1, 0.0),
-    (False, 0.0, "none", 0.0, 0.0, 0.0)])
+    (False, 0.0, "none", 0.0, 0.0, 0.0), (False, 0.0, "none", 0.0, 0.0, 3.0)])  # last: the wall force alone
 def test_pair_pass_equals_the_dense_references(symmetric, delta, correction, alpha, wall_alpha, strength):
     rng = np.random.default_rng(11)
     x, vol, h, start, end, active, dw_r = _fluid_and_wall(rng)
