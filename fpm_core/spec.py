@@ -130,7 +130,8 @@ class FluidDisc(_InitialFields):
         if self.radius - self.inner_radius < self.spacing:
             raise ValueError(f"the annulus {self.inner_radius:g}..{self.radius:g} m is narrower than its particle "
                              f"spacing {self.spacing:g} m")
-        if (2.0 * self.radius / self.spacing) ** 2 > MAX_LATTICE_POINTS:
+        across = 2.0 * self.radius / self.spacing
+        if across * across > MAX_LATTICE_POINTS:  # a product, not **: a huge ratio is inf, not OverflowError
             raise ValueError(f"a disc of radius {self.radius:g} m at spacing {self.spacing:g} m covers more than "
                              f"{MAX_LATTICE_POINTS} lattice points")
         return self
@@ -151,8 +152,9 @@ class FluidPolygon(_InitialFields):
     def _non_degenerate(self) -> "FluidPolygon":
         xs, ys = zip(*self.vertices)
         area = 0.5 * abs(sum(xs[i] * ys[i - 1] - xs[i - 1] * ys[i] for i in range(len(xs))))
-        if area < self.spacing**2:
-            raise ValueError(f"polygon area {area:g} m² is below one particle's (spacing² = {self.spacing**2:g} m²)")
+        cell = self.spacing * self.spacing
+        if not area >= cell:  # NaN (an overflowing area) included
+            raise ValueError(f"polygon area {area:g} m² is below one particle's (spacing² = {cell:g} m²)")
         cells = ((max(xs) - min(xs)) / self.spacing + 1) * ((max(ys) - min(ys)) / self.spacing + 1)
         if cells > MAX_LATTICE_POINTS:
             raise ValueError(f"the polygon's bounding box covers more than {MAX_LATTICE_POINTS} lattice points")

@@ -150,3 +150,14 @@ def test_a_turning_circle_wall_moves_along_itself():
     np.testing.assert_allclose(np.einsum("ij,ij->i", v, r), 0.0, atol=1e-12)  # tangential
     np.testing.assert_allclose(np.hypot(*v.T), 3.0 * 0.5)  # ω R
     assert np.all(r[:, 0] * v[:, 1] - r[:, 1] * v[:, 0] > 0)  # anticlockwise
+
+
+@pytest.mark.parametrize("make", [
+    lambda: FluidDisc(centre=(0, 0), radius=1e300, spacing=1e-300),
+    lambda: FluidPolygon(vertices=[(0, 0), (1e300, 0), (0, 1e300)], spacing=1e-300),
+    lambda: FluidPolygon(vertices=[(0, 0), (1, 0), (0, 1)], spacing=1e300),
+], ids=["disc", "polygon-box", "polygon-spacing"])
+def test_shapes_whose_sizes_overflow_are_refused_not_crashed(make):
+    """Found by the service's schema fuzzing: (2r/dx)**2 raised OverflowError, a 500 at POST /v1/jobs."""
+    with pytest.raises(ValidationError):
+        make()
