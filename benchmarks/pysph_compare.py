@@ -22,6 +22,14 @@ Poiseuille (Re = 0.1, Mach 0.1 in both codes, fluid at rest at t = 0):
 Dam break (optional): PySPH's WCSPH ``dam_break_2d`` example at dx = 1/35 (35 × 70 = 2450
 fluid particles) against ``preset("dam_break", method="fpm", resolution=50)`` (2500), a
 fixed number of steps after a warm-up step, timing only.
+
+Examples (``--examples``, instead of the above): PySPH's ``taylor_green`` (TVF, Re 100, 50 × 50,
+t = 2) and ``elliptical_drop`` (WCSPH, dx = 0.025 m, t = 0.0076 s) examples through
+``benchmarks/pysph_examples_driver.py``, against fpmflow's ``taylor_green`` and
+``elliptical_drop`` presets at the same resolution; both codes' final particles are measured
+by the same functions (``fpm_core.validation``), each code with its own dt, to its end time::
+
+    python benchmarks/pysph_compare.py --pysph-python /work/pysph-venv/bin/python --examples
 """
 
 from __future__ import annotations
@@ -39,6 +47,7 @@ import numpy as np
 
 HERE = Path(__file__).resolve().parent
 DRIVER = HERE / "pysph_poiseuille_driver.py"
+EXAMPLES_DRIVER = HERE / "pysph_examples_driver.py"
 
 
 def pysph_versions(python: str) -> dict:
@@ -51,7 +60,10 @@ def pysph_versions(python: str) -> dict:
 
 
 def _pysph_env(threads: int) -> dict:
-    env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "VIRTUAL_ENV", "PYTHONHOME")}
+    """This environment without Python paths and without the threading settings fpm_core's import makes
+    (OMP_WAIT_POLICY, ...): PySPH runs with its own defaults, OMP_NUM_THREADS = ``threads``."""
+    env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "VIRTUAL_ENV", "PYTHONHOME")
+           and not k.startswith(("OMP_", "GOMP_", "KMP_", "NUMBA_"))}
     env["OMP_NUM_THREADS"] = str(threads)
     return env
 
@@ -153,6 +165,81 @@ def _timing_cells(r: dict) -> str:
             f"| {_fmt_rate(r['particle_steps_per_s'])} | {_fmt_rate(_fluid_rate(r))} |")
 
 
+def pysph_example(python: str, case: str, args: list[str]) -> dict:
+    """Run PySPH's example ``case`` (pysph_examples_driver.py) in its own interpreter, one thread."""
+    cmd = [python, str(EXAMPLES_DRIVER), case, *args]
+    print(f"# PySPH: {' '.join(cmd)}", file=sys.stderr, flush=True)
+    proc = subprocess.run(cmd, capture_output=True, text=True, env=_pysph_env(1))
+    if proc.returncode != 0:
+        raise RuntimeError(f"PySPH example failed ({proc.returncode}):\n{proc.stdout[-3000:]}\n{proc.stderr[-3000:]}")
+    return json.loads(proc.stdout.strip().splitlines()[-1])
+
+
+def pysph_taylor_green_errors(row: dict, re: float) -> tuple[float, float]:
+    """(decay error, L1 error) of PySPH's final particles, as fpm_core.validation.taylor_green_errors."""
+    from fpm_core.references import taylor_green_velocity
+
+    x = np.column_stack([row["x"], row["y"]])
+    ours, exact = np.column_stack([row["u"], row["v"]]), taylor_green_velocity(x, row["t"], re)
+    peak = np.linalg.norm(exact, axis=1).max()
+    decay = np.linalg.norm(ours, axis=1).max() / peak - 1.0
+    return float(decay), float((np.linalg.norm(ours - exact, axis=1) / peak).mean())
+
+
+def pysph_drop_errors(row: dict) -> dict[str, float]:
+    """Semi-axes of PySPH's final particles against the ODE, as fpm_core.validation.elliptical_drop_errors."""
+    from fpm_core.references import elliptical_drop_axes
+
+    ref = elliptical_drop_axes(row["t"])
+    stretch_x = max(row["x"]) / max(row["x0"])
+    stretch_y = max(row["y"]) / max(row["y0"])
+    return {"semi_major": stretch_y / ref.b[-1] - 1.0, "semi_minor": stretch_x / ref.a[-1] - 1.0}
+
+
+def examples(python: str, tg_resolution: int = 50, re: float = 100.0, tg_t_end: float = 2.0,
+             drop_resolution: int = 40) -> list[dict]:
+    """Both codes on the Taylor–Green vortex and the elliptical drop, one after the other, one thread each."""
+    import time
+
+    import numba
+
+    from fpm_core.validation import elliptical_drop_case, taylor_green_case
+
+    numba.set_num_threads(1)
+    rows = []
+    tg = pysph_example(python, "taylor_green", ["--nx", str(tg_resolution), "--re", repr(re), "--tf", repr(tg_t_end)])
+    decay, l1 = pysph_taylor_green_errors(tg, re)
+    rows.append({"case": "Taylor–Green", "code": "PySPH", "scheme": tg["scheme"], "particles": tg["fluid_particles"],
+                 "steps": tg["steps"], "t": tg["t"], "errors": {"decay": decay, "L1": l1}, "wall_s": tg["solve_s"]})
+    with tempfile.TemporaryDirectory(prefix="fpm_pysph_examples_") as out:
+        start = time.perf_counter()
+        _, _, err = taylor_green_case(Path(out) / "tg", resolution=tg_resolution, re=re, t_end=tg_t_end)
+        rows.append({"case": "Taylor–Green", "code": "fpmflow", "scheme": "fpm (preset taylor_green)",
+                     "particles": err.particles, "steps": err.steps, "t": err.t,
+                     "errors": {"decay": err.decay_error, "L1": err.l1_error}, "wall_s": err.wall_s,
+                     "total_s": time.perf_counter() - start})
+        drop = pysph_example(python, "elliptical_drop", ["--nx", str(drop_resolution)])
+        rows.append({"case": "elliptical drop", "code": "PySPH", "scheme": drop["scheme"],
+                     "particles": drop["fluid_particles"], "steps": drop["steps"], "t": drop["t"],
+                     "errors": pysph_drop_errors(drop), "wall_s": drop["solve_s"]})
+        _, _, ours = elliptical_drop_case(Path(out) / "drop", resolution=drop_resolution)
+        rows.append({"case": "elliptical drop", "code": "fpmflow", "scheme": "fpm (preset elliptical_drop)",
+                     "particles": ours["particles"], "steps": ours["steps"], "t": ours["t"],
+                     "errors": {"semi_major": ours["semi_major"], "semi_minor": ours["semi_minor"]},
+                     "wall_s": ours["wall_s"]})
+    return rows
+
+
+def print_examples(rows: list[dict]) -> None:
+    print("| case | code | scheme | fluid particles | steps | t | error | wall s (1 thread) |")
+    print("|---|---|---|---|---|---|---|---|")
+    for r in rows:
+        errors = "; ".join(f"{name} {100 * value:+.3f} %" if name != "L1" else f"L1 {100 * value:.3f} %"
+                           for name, value in r["errors"].items())
+        print(f"| {r['case']} | {r['code']} | {r['scheme']} | {r['particles']} | {r['steps']} | {r['t']:.4g} "
+              f"| {errors} | {r['wall_s']:.1f} |")
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--pysph-python", required=True, help="interpreter of the venv that has pysph")
@@ -166,7 +253,19 @@ def main(argv=None) -> int:
     p.add_argument("--no-dam-break", action="store_true")
     p.add_argument("--dam-steps", type=int, default=500)
     p.add_argument("--json", type=Path, default=None, help="also write all raw rows here")
+    p.add_argument("--examples", action="store_true",
+                   help="only the Taylor–Green vortex and the elliptical drop, error and cost side by side")
     args = p.parse_args(argv)
+    if args.examples:
+        from fpm_core.bench import machine_description
+
+        rows = examples(args.pysph_python)
+        print_examples(rows)
+        print()
+        print(f"Machine: {machine_description()}; PySPH {pysph_versions(args.pysph_python)['pysph']}.")
+        if args.json:
+            args.json.write_text(json.dumps(rows, indent=1))
+        return 0
     threads = [int(t) for t in args.threads.split(",")]
     methods = args.methods.split(",")
     R, N = args.resolution, args.steps

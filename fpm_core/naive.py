@@ -156,3 +156,21 @@ def number_density(x, volume0, h, surface, fluid_count, periodic=None, kernel="c
         if surface[i] or surface[fluid_near].any():
             out[i] = np.nan
     return out
+
+
+def upwind_dissipation(x, v, rho, grad, gradient_weights, fluid_count, theta):
+    """θ Σ_j |v_i·g_ij| (f_j − f_i − ½(∇f_i + ∇f_j)·(x_j − x_i)) over fluid j ≠ i, for f = v^x, v^y, ρ.
+
+    ``gradient_weights[i, j]`` = g_ij (zero where j is not a neighbour), ``grad[i]`` rows ∇v^x, ∇v^y, ∇p, ∇ρ.
+    Returns (Δ∂ρ/∂t, Δ∂v/∂t) of the fluid particles.
+    """
+    fields = np.column_stack([v, rho])
+    grads = np.concatenate([grad[:, :2], grad[:, 3:4]], axis=1)  # ∇v^x, ∇v^y, ∇ρ
+    out = np.zeros((fluid_count, 3))
+    for i in range(fluid_count):
+        j = np.arange(fluid_count)
+        r = x[j] - x[i]
+        jump = fields[j] - fields[i] - 0.5 * np.einsum("jfa,ja->jf", grads[i][None] + grads[j], r)
+        weight = np.abs(gradient_weights[i, j] @ v[i])
+        out[i] = theta * weight @ jump
+    return out[:, 2], out[:, :2]

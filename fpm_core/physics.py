@@ -115,6 +115,38 @@ def convection(v, grad, fluid_count, drho, dv):
 
 
 @njit(cache=True, parallel=True)
+def upwind_dissipation(x, length, v, rho, grad, start, end, index, grad_weight, fluid_count, theta, drho, dv):
+    """Eulerian frame: ∂f_i/∂t += θ Σ_j |v_i·g_ij| δf_ij for f = v^x, v^y, ρ, over fluid pairs (upwind bias).
+
+    g_ij: the FPM gradient weights (∇f_i = Σ_j g_ij (f_j − f_i)). With δf_ij = f_j − f_i this is
+    the dissipative half of first-order upwinding, (v·∇)f by the weights g_ij·v − |g_ij·v|; here
+    δf_ij = f_j − f_i − ½(∇f_i + ∇f_j)·(x_j − x_i), the jump left after a linear reconstruction
+    from both ends (MUSCL; the same jump as Antuono et al.'s 2010 δ-SPH): O(dx³) where f is
+    smooth, so the term is a third-order upwind dissipation ~ |v| dx³ ∂⁴f that acts on the
+    grid-scale modes a central difference leaves undamped. ``grad[i]`` rows: ∇v^x, ∇v^y, ∇p, ∇ρ.
+    """
+    dim = v.shape[1]
+    for i in prange(fluid_count):
+        acc_x = acc_y = acc_rho = 0.0
+        for k in range(start[i], end[i]):
+            j = index[k]
+            if j >= fluid_count:  # no gradients at the walls
+                continue
+            rx = _minimum_image(x[j, 0] - x[i, 0], length[0])
+            ry = _minimum_image(x[j, 1] - x[i, 1], length[1])
+            weight = abs(grad_weight[k, 0] * v[i, 0] + grad_weight[k, 1] * v[i, 1])
+            acc_x += weight * (v[j, 0] - v[i, 0] - 0.5 * ((grad[i, 0, 0] + grad[j, 0, 0]) * rx
+                                                          + (grad[i, 0, 1] + grad[j, 0, 1]) * ry))
+            acc_y += weight * (v[j, 1] - v[i, 1] - 0.5 * ((grad[i, 1, 0] + grad[j, 1, 0]) * rx
+                                                          + (grad[i, 1, 1] + grad[j, 1, 1]) * ry))
+            acc_rho += weight * (rho[j] - rho[i] - 0.5 * ((grad[i, dim + 1, 0] + grad[j, dim + 1, 0]) * rx
+                                                          + (grad[i, dim + 1, 1] + grad[j, dim + 1, 1]) * ry))
+        dv[i, 0] += theta * acc_x
+        dv[i, 1] += theta * acc_y
+        drho[i] += theta * acc_rho
+
+
+@njit(cache=True, parallel=True)
 def strain_rate(grad_v, out):
     """Eqs. 19/21: ε^{αβ} = ∂v^β/∂x^α + ∂v^α/∂x^β − (2/3)(∇·v)δ^{αβ}, stored as the upper triangle.
 

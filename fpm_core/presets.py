@@ -57,6 +57,7 @@ Reynolds = Annotated[float, Field(gt=0.0, le=1e4, description="Reynolds number")
 Resolution = Annotated[int, Field(ge=4, le=4000, description="particles across the channel, cavity or column")]
 EndTime = Annotated[float, Field(gt=0.0, le=1e6, description="simulated time, s")]
 Blend = Annotated[float, Field(ge=0.0, le=1.0, description="0: nested viscous term (Eq. 21), 1: direct Laplacian")]
+Upwinding = Annotated[float, Field(ge=0.0, le=2.0, description="weight of the upwind dissipation (Eulerian frame)")]
 Length = Annotated[float, Field(ge=1e-3, le=1e4, description="m")]
 SoundSpeedFactor = Annotated[float, Field(ge=1.0, le=1e3, description="c0 / sqrt(g H0)")]
 SmoothingRatio = Annotated[float, Field(ge=1.0, le=3.0, description="h / dx")]
@@ -123,7 +124,7 @@ def couette(re: Reynolds = 0.025, method: Method = "fpm", resolution: Resolution
 
 def cavity(re: Reynolds = 1.0, method: Method = "fpm", resolution: Resolution = PAPER_RESOLUTION,
            t_end: EndTime = 0.5, frame: Literal["eulerian", "lagrangian"] = "eulerian",
-           viscous_blend: Blend | None = None) -> CaseSpec:
+           viscous_blend: Blend | None = None, upwinding: Upwinding | None = None) -> CaseSpec:
     """Section 5.3: lid-driven square cavity, l = 1 mm; one row of 4n + 4 wall particles.
 
     The paper's wall rows (spacing dx/2, 316 particles at n = 40) are replaced by rows at
@@ -144,6 +145,13 @@ def cavity(re: Reynolds = 1.0, method: Method = "fpm", resolution: Resolution = 
     t = 0.01 s (measured at 32² and 64²); at Re 400, 32², the blend 0.5 stops within 1.6 L/U
     and the blend 1 runs (measured to 6 L/U). Re 1000 at 32² still stops with it (1.3 L/U).
 
+    ``upwinding`` (Eulerian frame; ``Discretisation.upwinding``): default 2 above Re 100 (in 1D
+    the dissipation of the classical third-order upwind difference, |v| dx³/12 ∂⁴), else 0; above
+    Re 100 also h = 1.0 dx (1.1 below; dt stays 0.275 dx/c). Measured (docs/validation.md): at
+    Re 1000, 32², the central terms stop at 1.3 L/U at the downstream lid corner, upwinding 2
+    runs; at Re 400, 64², 30 L/U the max deviation from Ghia falls from 2.93 % (u) / 3.73 % (v,
+    without Ghia's odd point) to 2.83 / 2.45 % (h = 1.1 dx) and 2.49 / 2.26 % (h = 1.0 dx).
+
     ``frame="eulerian"`` (default) keeps the particles fixed and adds the convective terms:
     with moving particles the recirculation disorders them near the lid corners, and the
     nested viscous operator, blind to grid-scale modes, lets the noise grow until the run
@@ -154,6 +162,9 @@ def cavity(re: Reynolds = 1.0, method: Method = "fpm", resolution: Resolution = 
         raise ValueError("resolution must be >= 4 (particles across the cavity)")
     if viscous_blend is None:
         viscous_blend = 0.0 if re <= 1.0 else 0.5 if re <= 100.0 else 1.0
+    high_re = re > 100.0 and frame == "eulerian"
+    if upwinding is None:
+        upwinding = 2.0 if high_re else 0.0
     side = CHANNEL_WIDTH
     lid = re * WATER.nu / side
     dx = side / resolution
@@ -177,7 +188,9 @@ def cavity(re: Reynolds = 1.0, method: Method = "fpm", resolution: Resolution = 
         fluid=Fluid(rho0=WATER.rho0, nu=WATER.nu),
         eos=LinearEOS(sound_speed=sound),
         wall_force=RepulsiveForce(strength=(10.0 * lid) ** 2, cutoff=0.5 * dx) if frame == "lagrangian" else None,
-        discretisation=Discretisation(method=method, h_over_dx=H_OVER_DX, frame=frame, viscous_blend=viscous_blend),
+        discretisation=Discretisation(method=method, h_over_dx=1.0 if high_re else H_OVER_DX, frame=frame,
+                                      viscous_blend=viscous_blend, upwinding=upwinding,
+                                      wall_density="extrapolated" if high_re else "rest"),
         time=TimeSpec(t_end=t_end, dt=dt),
         output=OutputSpec(every=max(1, round(0.05 / dt)), fields=["density", "pressure", "kind"]),
     )

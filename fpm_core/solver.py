@@ -48,6 +48,7 @@ from .physics import (
     strain_rate,
     surface_pressure,
     tensile_clamp,
+    upwind_dissipation,
     wall_pressure,
     wall_velocity,
 )
@@ -202,6 +203,8 @@ class FlowSolver:
         self._max_moved2 = np.inf  # its largest |·|²; inf: no list yet
         self.rebuilds = 0
         self.eulerian = spec.discretisation.frame == "eulerian"
+        self.upwinding = spec.discretisation.upwinding
+        self._extrapolated_wall_density = spec.discretisation.wall_density == "extrapolated"
         # ∇ρ feeds the convective term (Eulerian frame) and Antuono's δ-SPH correction
         self._density_gradient = self.eulerian or self._correction == ANTUONO
         self.fields1 = np.empty((n, 4 if self._density_gradient else 3))  # v^x, v^y, p (, ρ)
@@ -317,6 +320,8 @@ class FlowSolver:
         self.fields1[:, 2] = self.p
         if self._density_gradient:
             self.fields1[:, 3] = rho
+            if self._extrapolated_wall_density:
+                self.fields1[nf:, 3] = self.density(self.p[nf:])
         # the symmetric ∇p (Monaghan 1994) replaces the difference form before Eq. 20b
         _first_pass(self.fields1, start, end, active, self.grad_weight, rho, self.body_force, nf, self._gradient_rows,
                     not (self.nested or self._symmetric), self.grad1, self.drho, self.dv)
@@ -337,6 +342,9 @@ class FlowSolver:
             direct_viscous(rho, v, start, end, active, self.laplacian_weight, self.blend * self.mu, nf, self.dv)
         if self.eulerian:
             convection(v, self.grad1, nf, self.drho, self.dv)
+            if self.upwinding > 0.0:
+                upwind_dissipation(x, self.box.length, v, rho, self.grad1, start, end, active, self.grad_weight, nf,
+                                   self.upwinding, self.drho, self.dv)
         return self.drho, self.dv
 
     def shift(self, v_half) -> None:

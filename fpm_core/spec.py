@@ -446,6 +446,15 @@ class Discretisation(_Model):
     the kernel-weighted quadratic fit: exact on quadratic fields, and it damps the grid-scale
     zig-zag modes that the nested operator cannot see; its ∇(∇·v)/3 part is dropped (weakly
     compressible flow)."""
+    upwinding: float = Field(0.0, ge=0.0, le=2.0)
+    """Eulerian frame only: weight θ of an upwind-biased dissipation added to the convective terms
+    (physics.upwind_dissipation): θ Σ_j |v_i·g_ij| of the jump each field keeps after a linear
+    reconstruction, a third-order term ~ |v| dx³ ∂⁴ that damps the grid-scale modes a lid corner
+    excites at cell Reynolds numbers U dx/ν of 10 and more (0: central, the paper's)."""
+    wall_density: Literal["rest", "extrapolated"] = "rest"
+    """Eulerian frame only: the walls' ρ in ∇ρ of the convective term −v·∇ρ: ρ0 ("rest"), or the ρ
+    of their extrapolated pressure ("extrapolated"). With ρ0 the gradient next to a wall is off by
+    (ρ − ρ0)/dx and the mass is not kept (cavity Re 400, 64²: mean ρ −2.4 % over 30 L/U)."""
 
 
 class TimeSpec(_Model):
@@ -506,6 +515,11 @@ class CaseSpec(_Model):
             raise ValueError("a hydrostatic fluid block needs a body force")
         if self.discretisation.frame == "eulerian" and (self.free_surface or self.wall_force):
             raise ValueError("free_surface and wall_force need moving particles (discretisation.frame = lagrangian)")
+        eulerian_only = {"upwinding": self.discretisation.upwinding > 0.0,
+                         "wall_density": self.discretisation.wall_density != "rest"}
+        for name, used in eulerian_only.items():
+            if used and self.discretisation.frame != "eulerian":
+                raise ValueError(f"discretisation.{name} applies to the Eulerian frame only (convective terms)")
         if self.discretisation.sph_pressure != "difference" and self.discretisation.method != "sph":
             raise ValueError("discretisation.sph_pressure applies to method 'sph' only")
         if "free_surface" in self.output.fields and self.free_surface is None:

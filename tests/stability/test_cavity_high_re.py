@@ -8,8 +8,9 @@ direct Laplacian alone (viscous_blend = 1).
 
 import pytest
 
-from fpm_core import RunError
-from fpm_core.validation import cavity_case
+from fpm_core import RunError, run
+from fpm_core.scene import FLUID
+from fpm_core.validation import cavity_case, cavity_spec
 
 L_OVER_U_RE400 = 1e-3 / 0.4  # s
 
@@ -23,9 +24,34 @@ def test_re400_at_32_runs_past_where_the_old_default_stopped(tmp_path):
     assert result.diagnostics["max_density_deviation"].max() < 0.05
 
 
-def test_re400_at_32_with_the_old_blend_stops(tmp_path):
-    with pytest.raises(RunError, match=r"rho/rho0"):
-        cavity_case("fpm", 32, tmp_path, re=400.0, t_end=3.0 * L_OVER_U_RE400, viscous_blend=0.5)
+L_OVER_U_RE1000 = 1e-3 / 1.0  # s
+
+
+def test_re1000_at_32_runs_with_the_upwind_dissipation_and_stops_without(tmp_path):
+    # measured: the defaults (upwinding 2, h = 1.0 dx) run to 6 L/U (max |ρ/ρ0 − 1| 0.012); with upwinding 0 the
+    # run stops at 3.0 L/U next to the downstream lid corner (at h = 1.1 dx and the walls' ρ0: at 1.3 L/U)
+    spec, result, _, _ = cavity_case("fpm", 32, tmp_path / "upwind", re=1000.0, t_end=4.0 * L_OVER_U_RE1000)
+    assert spec.discretisation.upwinding == 2.0 and spec.discretisation.h_over_dx == 1.0
+    assert result.times[-1] >= 4.0 * L_OVER_U_RE1000
+    assert result.diagnostics["max_density_deviation"].max() < 0.03
+    with pytest.raises(RunError, match=r"rho/rho0") as stop:
+        cavity_case("fpm", 32, tmp_path / "central", re=1000.0, t_end=4.0 * L_OVER_U_RE1000, upwinding=0.0)
+    assert stop.value.t < 3.5 * L_OVER_U_RE1000
+
+
+def test_extrapolated_wall_density_keeps_the_mass(tmp_path):
+    """With the walls at ρ0 in ∇ρ the mean density fell 2.4 % over 30 L/U at 64² (issue 12). Measured here (32²,
+    Re 400, 3 L/U, defaults otherwise): mean ρ/ρ0 − 1 = −0.14 % with the walls' extrapolated ρ, −0.24 % with ρ0;
+    the rest of the drift at 32² is the non-conservative form itself (see docs/validation.md for 64²)."""
+    drift = {}
+    for wall_density in ("extrapolated", "rest"):
+        spec = cavity_spec("fpm", 32, 400.0, 3.0 * L_OVER_U_RE400)
+        spec = spec.model_copy(update={"discretisation": spec.discretisation.model_copy(
+            update={"wall_density": wall_density})})
+        result = run(spec, tmp_path / wall_density)
+        frame = result.frame(-1)
+        drift[wall_density] = float(frame["density"][frame["kind"] == FLUID].mean() / spec.fluid.rho0 - 1.0)
+    assert abs(drift["extrapolated"]) < 0.7 * abs(drift["rest"]), drift
 
 
 @pytest.mark.slow

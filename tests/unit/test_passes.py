@@ -66,7 +66,7 @@ def test_first_and_viscous_passes_equal_gradients_then_eq20(viscous):
 
 
 def _fluid_and_wall(rng, n=60, nf=45):
-    """Random fluid above a row of wall particles, with the solver's weights (W'/r kept)."""
+    """Random fluid above a row of wall particles, with the solver's weights (W'/r and the gradient weights kept)."""
     x = np.vstack([rng.random((nf, 2)) * [1.0, 0.8] + [0.0, 0.05], np.column_stack([np.linspace(0, 1, n - nf),
                                                                                     np.zeros(n - nf)])])
     vol, h = np.full(n, 1.0 / n), np.full(n, 1.6 / np.sqrt(n))
@@ -76,11 +76,11 @@ def _fluid_and_wall(rng, n=60, nf=45):
     end, cond, status, cov = np.empty(n, np.int64), np.ones(n), np.zeros(n, np.int8), np.ones(n)
     _gradient_weights_2d(x, vol, h, np.zeros(2), start, index, 0, 2, DEFAULT_MAX_CONDITION, nf, nf, weight, active,
                          gw, dw_r, end, cond, status, cov)
-    return x, vol, h, start, end, active, dw_r
+    return x, vol, h, start, end, active, dw_r, gw
 
 
 def test_weights_keep_the_kernel_derivative_over_r_of_each_active_pair():
-    x, _, h, start, end, active, dw_r = _fluid_and_wall(np.random.default_rng(3))
+    x, _, h, start, end, active, dw_r, _ = _fluid_and_wall(np.random.default_rng(3))
     for i in range(45):
         j = active[start[i]:end[i]]
         r = np.linalg.norm(x[j] - x[i], axis=1)
@@ -94,7 +94,7 @@ def test_weights_keep_the_kernel_derivative_over_r_of_each_active_pair():
     (False, 0.0, "none", 0.0, 0.0, 0.0)])
 def test_pair_pass_equals_the_dense_references(symmetric, delta, correction, alpha, wall_alpha, strength):
     rng = np.random.default_rng(11)
-    x, vol, h, start, end, active, dw_r = _fluid_and_wall(rng)
+    x, vol, h, start, end, active, dw_r, _ = _fluid_and_wall(rng)
     n, nf, length, c, body = len(x), 45, np.zeros(2), 30.0, np.array([0.3, -9.81])
     cutoff, n1, n2, rho0, gamma = 0.1, 12, 4, 1000.0, 7.0
     rho = 1000.0 + 5.0 * rng.normal(size=n)
@@ -190,3 +190,29 @@ def test_state_ok_flags_each_failure():
         array[index] = value
         assert not _state_ok(rho, v, x, nf, 1000.0, 0.5, lo, hi)
         array[index] = old
+
+
+def test_upwind_dissipation_equals_the_dense_reference_and_vanishes_on_linear_fields():
+    rng = np.random.default_rng(7)
+    x, vol, h, start, end, active, _, gw = _fluid_and_wall(rng)
+    n, nf = len(x), 45
+    dense = np.zeros((n, n, 2))
+    for i in range(nf):
+        dense[i, active[start[i]:end[i]]] = gw[start[i]:end[i]]
+    v, rho = rng.normal(size=(n, 2)), 1000.0 + rng.normal(size=n)
+    grad = rng.normal(size=(n, 4, 2))
+    theta = 0.7
+    drho, dv = rng.normal(size=nf), rng.normal(size=(nf, 2))
+    ref_drho, ref_dv = naive.upwind_dissipation(x, v, rho, grad, dense, nf, theta)
+    ref_drho += drho
+    ref_dv += dv
+    physics.upwind_dissipation(x, np.zeros(2), v, rho, grad, start, end, active, gw, nf, theta, drho, dv)
+    np.testing.assert_allclose(drho, ref_drho, rtol=1e-12, atol=1e-12 * np.abs(ref_drho).max())
+    np.testing.assert_allclose(dv, ref_dv, rtol=1e-12, atol=1e-12 * np.abs(ref_dv).max())
+    # on linear fields with their exact gradients every reconstructed jump is zero: no dissipation
+    a = np.array([[0.3, -1.2], [2.0, 0.5], [4.0, -3.0]])  # ∇v^x, ∇v^y, ∇ρ
+    v_lin, rho_lin = x @ a[:2].T, 1000.0 + x @ a[2]
+    grad_lin = np.repeat(np.array([a[0], a[1], [0.0, 0.0], a[2]])[None], n, axis=0)
+    drho0, dv0 = np.zeros(nf), np.zeros((nf, 2))
+    physics.upwind_dissipation(x, np.zeros(2), v_lin, rho_lin, grad_lin, start, end, active, gw, nf, 1.0, drho0, dv0)
+    assert np.abs(dv0).max() < 1e-9 and np.abs(drho0).max() < 1e-9

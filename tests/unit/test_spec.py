@@ -55,6 +55,8 @@ def test_unknown_fields_and_inapplicable_settings_are_rejected():
     (("output", "fields"), ["vorticity"], "Input should be"),
     (("discretisation", "method"), "mps", "Input should be"),
     (("discretisation", "sph_pressure"), "symmetric", "applies to method 'sph' only"),
+    (("discretisation", "upwinding"), 1.0, "Eulerian frame only"),  # the channels move their particles
+    (("discretisation", "wall_density"), "extrapolated", "Eulerian frame only"),
     (("stabilisers", "particle_shifting"), {"strength": 0.0}, "greater than 0"),
 ])
 def test_bad_values_name_the_field(path, value, message):
