@@ -121,7 +121,7 @@ def _cmd_validate(args) -> int:
     def progress(index: int, total: int, label: str):
         return None if args.quiet else ProgressBar(label=f"[{index}/{total}] {label}: ")
 
-    print(f"report written to {write_report(args.out, progress=progress)}")
+    print(f"report written to {write_report(args.out, progress=progress, high_re=args.high_re)}")
     return 0
 
 
@@ -221,6 +221,9 @@ def build_parser() -> argparse.ArgumentParser:
                                    "about 170 MB.")
     p.add_argument("--out", required=True, type=Path, help="output directory")
     p.add_argument("--quiet", action="store_true", help="no progress lines")
+    p.add_argument("--high-re", action="store_true",
+                   help="also the cavity at Re 400 (64²) and 1000 (100²) against Ghia et al. (1982): about 40 "
+                        "CPU-minutes more")
     p.set_defaults(func=_cmd_validate)
 
     p = sub.add_parser("report", help="reports: speed-vs-error (every method x resolution against references)",

@@ -528,9 +528,37 @@ def _benchmark_section(out_dir: Path, methods, runs: "_Runs") -> list[str]:
     return lines
 
 
-def write_report(out_dir: Path, resolutions=(10, 20, 40, 80), methods=("fpm", "sph"), progress=None) -> Path:
+CAVITY_HIGH_RE = ((400.0, 64, 30.0), (1000.0, 100, 40.0))
+"""(Re, particles across, lid times L/U) of the report's cavity runs against Ghia (issue 12's targets)."""
+
+
+def _cavity_high_re_section(out_dir: Path, runs: "_Runs") -> list[str]:
+    """The cavity at Re 400 (64²) and 1000 (100²) with the preset's defaults, against Ghia et al. (1982)."""
+    lines = ["## Cavity at Re 400 and 1000 against Ghia et al. (1982) (`ghia1982_cavity.csv`)", "",
+             "Max centreline deviation, % of the lid speed, with the preset's defaults; at Re 400 also without "
+             "Ghia's point v(0.9063) = −0.238, which does not lie smoothly between its neighbours.", "",
+             "| Re | particles across | L/U | u | v | v without the odd point | wall s |", "|---|---|---|---|---|---|---|"]
+    for re, resolution, lid_times in CAVITY_HIGH_RE:
+        side, lid, _ = _cavity(cavity_spec("fpm", resolution, re))
+        label = f"cavity Re {re:g} FPM {resolution}"
+        try:
+            spec, result, row, errors = cavity_case("fpm", resolution, out_dir / "runs" / f"cavity_re{re:g}",
+                                                    re=re, t_end=lid_times * side / lid, progress=runs(label))
+        except RunError as err:
+            lines.append(f"| {re:g} | {resolution} | {lid_times:g} | stopped: {err} | | | |")
+            continue
+        skip = (GHIA_ODD_POINTS[re],) if re in GHIA_ODD_POINTS else ()
+        without = cavity_errors(result, spec, reference=ghia_reference, skip=skip)["v_horizontal_centreline"]
+        lines.append(f"| {re:g} | {resolution} | {lid_times:g} | {100 * errors['u_vertical_centreline']:.2f} | "
+                     f"{100 * errors['v_horizontal_centreline']:.2f} | {100 * without:.2f} | {row.wall_s:.0f} |")
+    return lines
+
+
+def write_report(out_dir: Path, resolutions=(10, 20, 40, 80), methods=("fpm", "sph"), progress=None,
+                 high_re: bool = False) -> Path:
     """Run the validation cases and write ``summary.md`` with PNG plots in the style of Figs. 3–7 and 9, and Table 1
-    (each run's files under ``runs/``).
+    (each run's files under ``runs/``); with ``high_re`` also the cavity at Re 400 and 1000 (CAVITY_HIGH_RE,
+    about 40 CPU-minutes more).
 
     ``progress(index, total, label)``, called as each run starts ("[3/21] couette Re 0.025 FPM"), returns
     that run's solver progress callback (see :func:`fpm_core.run`) or None.
@@ -543,7 +571,8 @@ def write_report(out_dir: Path, resolutions=(10, 20, 40, 80), methods=("fpm", "s
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     cavity_methods = methods + ("cspm",)
-    runs = _Runs(len(methods) * (len(CHANNEL_FIGURES) + len(resolutions) + 3) + len(cavity_methods), progress)
+    runs = _Runs(len(methods) * (len(CHANNEL_FIGURES) + len(resolutions) + 3) + len(cavity_methods)
+                 + (len(CAVITY_HIGH_RE) if high_re else 0), progress)
     rows: list[ProfileError] = []
     lines = ["# fpmflow validation report", "",
              "Errors: max over fluid particles, as % of the peak velocity (Poiseuille), plate speed (Couette) "
@@ -616,6 +645,8 @@ def write_report(out_dir: Path, resolutions=(10, 20, 40, 80), methods=("fpm", "s
         lines.append(f"| {method} | " + " | ".join(f"{100 * e:.3f} %" for e in errs) + f" | {order:.2f} |")
     lines += ["", *_benchmark_section(out_dir, methods, runs)]
     lines += ["", *_dam_break_section(out_dir, methods, runs)]
+    if high_re:
+        lines += ["", *_cavity_high_re_section(out_dir, runs)]
     lines += ["", *(f"![{p.stem}]({p.name})" for p in sorted(out_dir.glob("fig*.png")))]
     (out_dir / "summary.md").write_text("\n".join(lines) + "\n")
     (out_dir / "errors.json").write_text(json.dumps([asdict(r) for r in rows], indent=1))

@@ -3,7 +3,8 @@ Ghia & Shin (1982) (reference_data/ghia1982_cavity.csv, Re 400 and 1000).
 
 Issue 12 measured the earlier defaults (viscous_blend = 0.5 above Re 1): Re 400 at 32² and
 Re 1000 at 64² and 100² stopped within 0.7–1.6 L/U. Above Re 100 the preset now takes the
-direct Laplacian alone (viscous_blend = 1).
+direct Laplacian alone (viscous_blend = 1), the upwind dissipation (upwinding = 2), the walls'
+extrapolated ρ in ∇ρ (wall_density) and h = 1.0 dx (second pass; docs/validation.md).
 """
 
 import pytest
@@ -56,14 +57,17 @@ def test_extrapolated_wall_density_keeps_the_mass(tmp_path):
 
 @pytest.mark.slow
 def test_re400_at_64_to_30_lid_times_against_ghia(tmp_path):
-    """Issue 12's target is ≤ 2 % of U at 64²: NOT met. Measured at 30 L/U (69 819 steps): u 2.93 %, v 18.7 %
-    with Ghia's odd point v(0.9063) = −0.238 and 3.73 % without it (every extremum too strong, as with the
-    old blend 0.5: 3.1 / 4.2 %); max |ρ/ρ0 − 1| 0.032. The bounds below are the measured values, rounded up."""
+    """Issue 12's target is ≤ 2 % of U at 64²: NOT met. Measured at 30 L/U (69 819 steps): u 2.49 %, v 16.7 %
+    with Ghia's odd point v(0.9063) = −0.238 and 2.26 % without it (before upwinding, h = 1.0 dx and the walls'
+    extrapolated ρ: 2.93 / 3.73 %); mean ρ/ρ0 − 1 = +0.024 % (before: −2.4 %). The bounds are the measured
+    values, rounded up."""
     from fpm_core.references import ghia_reference
     from fpm_core.validation import GHIA_ODD_POINTS, cavity_errors
 
     spec, result, _, errors = cavity_case("fpm", 64, tmp_path, re=400.0, t_end=30.0 * L_OVER_U_RE400)
     without = cavity_errors(result, spec, reference=ghia_reference, skip=(GHIA_ODD_POINTS[400.0],))
-    assert errors["u_vertical_centreline"] < 0.032, errors
-    assert without["v_horizontal_centreline"] < 0.040, without
+    assert errors["u_vertical_centreline"] < 0.026, errors
+    assert without["v_horizontal_centreline"] < 0.024, without
     assert errors["v_horizontal_centreline"] > 0.15  # the odd point dominates the max when it is kept
+    frame = result.frame(-1)
+    assert abs(frame["density"][frame["kind"] == FLUID].mean() / spec.fluid.rho0 - 1.0) < 0.001

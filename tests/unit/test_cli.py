@@ -92,7 +92,10 @@ def test_a_closed_output_pipe_ends_quietly():
 
 
 def test_validate_prints_each_runs_label_and_its_step_progress(tmp_path, capsys, monkeypatch):
-    def fake_report(out_dir, progress):
+    high_re_seen = []
+
+    def fake_report(out_dir, progress, high_re):
+        high_re_seen.append(high_re)
         for index, label in ((1, "couette Re 0.1 FPM"), (2, "dam break SPH")):
             callback = progress(index, 2, label)  # None: no progress wanted
             if callback is not None:
@@ -105,6 +108,8 @@ def test_validate_prints_each_runs_label_and_its_step_progress(tmp_path, capsys,
     assert "[1/2] couette Re 0.1 FPM: step       50/100" in err and "[2/2] dam break SPH: step" in err
     assert main(["validate", "--out", str(tmp_path), "--quiet"]) == 0
     assert capsys.readouterr().err == ""
+    assert main(["validate", "--out", str(tmp_path), "--quiet", "--high-re"]) == 0
+    assert high_re_seen == [False, False, True]
 
 
 @pytest.mark.slow  # 9 small runs: ~10 s on an idle machine, a minute on a loaded one
@@ -156,3 +161,17 @@ def test_dask_executor_needs_a_scheduler():
     with pytest.raises(ValueError, match="needs the scheduler's address"):
         load_settings(executor="dask")
     assert load_settings().executor == "local"
+
+
+def test_the_high_re_cavity_section_has_a_row_per_case(tmp_path, monkeypatch):
+    # the plumbing of `fpmflow validate --high-re` at 12 across and 2 lid times (the accuracy: tests/stability)
+    real_cavity = validation.cavity_case
+    monkeypatch.setattr(validation, "cavity_case", lambda method, resolution, out_dir, re, t_end, **kw:
+                        real_cavity(method, 12, out_dir, re=re, t_end=t_end / 20.0, **kw))
+    started = []
+    lines = validation._cavity_high_re_section(tmp_path, lambda label: started.append(label))
+    rows = [line for line in lines if line.startswith("| 400 ") or line.startswith("| 1000 ")]
+    assert started == ["cavity Re 400 FPM 64", "cavity Re 1000 FPM 100"]
+    assert len(rows) == 2 and all("stopped" not in r and "nan" not in r for r in rows), rows
+    u, v, without = (float(c) for c in rows[0].split("|")[4:7])
+    assert 0 < without <= v and u > 0  # leaving a point out cannot raise the max
