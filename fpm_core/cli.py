@@ -222,7 +222,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", required=True, type=Path, help="output directory")
     p.add_argument("--quiet", action="store_true", help="no progress lines")
     p.add_argument("--high-re", action="store_true",
-                   help="also the cavity at Re 400 (64²) and 1000 (100²) against Ghia et al. (1982): about 40 "
+                   help="also the cavity at Re 400 (64²) and 1000 (100²) against Ghia et al. (1982): about 10 "
                         "CPU-minutes more")
     p.set_defaults(func=_cmd_validate)
 

@@ -558,7 +558,7 @@ def write_report(out_dir: Path, resolutions=(10, 20, 40, 80), methods=("fpm", "s
                  high_re: bool = False) -> Path:
     """Run the validation cases and write ``summary.md`` with PNG plots in the style of Figs. 3–7 and 9, and Table 1
     (each run's files under ``runs/``); with ``high_re`` also the cavity at Re 400 and 1000 (CAVITY_HIGH_RE,
-    about 40 CPU-minutes more).
+    about 10 CPU-minutes more).
 
     ``progress(index, total, label)``, called as each run starts ("[3/21] couette Re 0.025 FPM"), returns
     that run's solver progress callback (see :func:`fpm_core.run`) or None.
