@@ -117,12 +117,17 @@ def test_the_report_numbers_its_runs_and_measures_the_cavitys_rms(tmp_path, monk
     # Every run of write_report, at small sizes (10 across; the cavity and dam break briefly): the
     # report's plumbing, not its accuracy (that is tests/validation).
     real_channel, real_cavity, real_dam = validation.channel_case, validation.cavity_case, validation.dam_break_case
+    real_vortex, real_drop = validation.taylor_green_case, validation.elliptical_drop_case
     monkeypatch.setattr(validation, "channel_case", lambda case, re, method, resolution, out_dir, **kw:
                         real_channel(case, re, method, 10, out_dir, **kw))
     monkeypatch.setattr(validation, "cavity_case", lambda method, resolution, out_dir, **kw:
                         real_cavity(method, 10, out_dir, t_end=0.02, **kw))
     monkeypatch.setattr(validation, "dam_break_case", lambda method, out_dir, **kw:
                         real_dam(method, out_dir, t_star_end=0.2, resolution=10, **kw))
+    monkeypatch.setattr(validation, "taylor_green_case", lambda out_dir, progress=None, **kw:
+                        real_vortex(out_dir, progress, **{**kw, "resolution": 10, "t_end": 0.05}))
+    monkeypatch.setattr(validation, "elliptical_drop_case", lambda out_dir, progress=None, **kw:
+                        real_drop(out_dir, progress, **{**kw, "resolution": 10, "t_end": 0.0005}))
     started, steps = [], set()
 
     def progress(index, total, label):
@@ -130,7 +135,7 @@ def test_the_report_numbers_its_runs_and_measures_the_cavitys_rms(tmp_path, monk
         return lambda p: steps.add(index) if p.step > 0 else None
 
     summary = validation.write_report(tmp_path, resolutions=(10, 12), methods=("fpm",), progress=progress)
-    total = 4 + 2 + 1 + 2  # Figs. 3-6, two resolutions, the dam break; the cavity with FPM and CSPM
+    total = 4 + 2 + 3 + 2  # Figs. 3-6, two resolutions, Taylor–Green, the drop, the dam break; the cavity FPM, CSPM
     assert [(i, n) for i, n, _ in started] == [(i, total) for i in range(1, total + 1)]
     assert steps == set(range(1, total + 1))
     assert [label for *_, label in started][4:6] == ["cavity Re 1 FPM", "cavity Re 1 CSPM"]
