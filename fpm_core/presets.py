@@ -122,6 +122,10 @@ def couette(re: Reynolds = 0.025, method: Method = "fpm", resolution: Resolution
                     viscous_blend=viscous_blend, body_force=0.0, top_speed=speed, peak_speed=speed, output_every=0.01)
 
 
+HIGH_RE_H_OVER_DX = 0.9
+"""h/dx of the Eulerian cavity above Re 100 (Wendland C2): the eight nearest neighbours (docs/validation.md)."""
+
+
 def cavity(re: Reynolds = 1.0, method: Method = "fpm", resolution: Resolution = PAPER_RESOLUTION,
            t_end: EndTime = 0.5, frame: Literal["eulerian", "lagrangian"] = "eulerian",
            viscous_blend: Blend | None = None, upwinding: Upwinding | None = None) -> CaseSpec:
@@ -147,10 +151,12 @@ def cavity(re: Reynolds = 1.0, method: Method = "fpm", resolution: Resolution = 
 
     ``upwinding`` (Eulerian frame; ``Discretisation.upwinding``): default 2 above Re 100 (in 1D
     the dissipation of the classical third-order upwind difference, |v| dx³/12 ∂⁴), else 0; above
-    Re 100 also h = 1.0 dx (1.1 below; dt stays 0.275 dx/c). Measured (docs/validation.md): at
-    Re 1000, 32², the central terms stop at 1.3 L/U at the downstream lid corner, upwinding 2
-    runs; at Re 400, 64², 30 L/U the max deviation from Ghia falls from 2.93 % (u) / 3.73 % (v,
-    without Ghia's odd point) to 2.83 / 2.45 % (h = 1.1 dx) and 2.49 / 2.26 % (h = 1.0 dx).
+    Re 100 also the walls' extrapolated ρ in ∇ρ, the Wendland C2 kernel and h = 0.9 dx (cubic
+    spline, 1.1 dx below; dt stays 0.275 dx/c). Measured (docs/validation.md): at Re 1000, 32²,
+    the central terms stop at 1.3 L/U at the downstream lid corner, upwinding 2 runs; at Re 400,
+    64², 30 L/U the max deviation from Ghia falls from 2.93 % (u) / 3.73 % (v, without Ghia's
+    odd point) to 2.83 / 2.45 % (cubic, h = 1.1 dx), 2.49 / 2.26 % (cubic, 1.0 dx) and
+    1.46 / 1.59 % (Wendland C2, 0.9 dx).
 
     ``frame="eulerian"`` (default) keeps the particles fixed and adds the convective terms:
     with moving particles the recirculation disorders them near the lid corners, and the
@@ -188,7 +194,8 @@ def cavity(re: Reynolds = 1.0, method: Method = "fpm", resolution: Resolution = 
         fluid=Fluid(rho0=WATER.rho0, nu=WATER.nu),
         eos=LinearEOS(sound_speed=sound),
         wall_force=RepulsiveForce(strength=(10.0 * lid) ** 2, cutoff=0.5 * dx) if frame == "lagrangian" else None,
-        discretisation=Discretisation(method=method, h_over_dx=1.0 if high_re else H_OVER_DX, frame=frame,
+        discretisation=Discretisation(method=method, kernel="wendland_c2" if high_re else "cubic_spline",
+                                      h_over_dx=HIGH_RE_H_OVER_DX if high_re else H_OVER_DX, frame=frame,
                                       viscous_blend=viscous_blend, upwinding=upwinding,
                                       wall_density="extrapolated" if high_re else "rest"),
         time=TimeSpec(t_end=t_end, dt=dt),
