@@ -156,7 +156,7 @@ def cavity(re: Reynolds = 1.0, method: Method = "fpm", resolution: Resolution = 
     the central terms stop at 1.3 L/U at the downstream lid corner, upwinding 2 runs; at Re 400,
     64², 30 L/U the max deviation from Ghia falls from 2.93 % (u) / 3.73 % (v, without Ghia's
     odd point) to 2.83 / 2.45 % (cubic, h = 1.1 dx), 2.49 / 2.26 % (cubic, 1.0 dx) and
-    1.46 / 1.59 % (Wendland C2, 0.9 dx).
+    1.46 / 1.59 % (Wendland C2, 0.9 dx); Re 1000, 100², 40 L/U: 2.01 / 2.39 %.
 
     ``frame="eulerian"`` (default) keeps the particles fixed and adds the convective terms:
     with moving particles the recirculation disorders them near the lid corners, and the

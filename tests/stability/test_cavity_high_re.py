@@ -77,11 +77,11 @@ def test_re400_at_64_to_30_lid_times_against_ghia(tmp_path):
 
 @pytest.mark.slow
 def test_re1000_at_100_runs_30_lid_times_against_ghia(tmp_path):
-    """Issue 12: Re 1000 at 100² with the defaults runs to steady state, ≤ 3 % of U off Ghia. It runs (the old
-    default blend 0.5 stopped near 1 L/U); the error target is NOT met: measured at 30 L/U (109 091 steps,
-    1256 s wall on the shared machine) u 3.08 %, v 2.96 %, still rising (2.70 / 2.86 at 20 L/U, 2.57 / 2.49
-    at 25; with h = 1.1 dx 3.80 / 3.46 % at 40 L/U). Bounds: the measured values, rounded up."""
+    """Issue 12: Re 1000 at 100² with the defaults runs to steady state, ≤ 3 % of U off Ghia. Measured at
+    30 L/U (109 091 steps, 385 s wall): u 1.77 %, v 2.10 % (1.33 / 1.65 at 25 L/U; the old default blend 0.5
+    stopped near 1 L/U; with the cubic spline at h = 1.0 dx 3.08 / 2.96 %). Bounds: the measured values,
+    rounded up."""
     spec, result, _, errors = cavity_case("fpm", 100, tmp_path, re=1000.0, t_end=30.0 * L_OVER_U_RE1000)
     assert result.times[-1] >= 30.0 * L_OVER_U_RE1000
-    assert errors["u_vertical_centreline"] < 0.032, errors
-    assert errors["v_horizontal_centreline"] < 0.031, errors
+    assert errors["u_vertical_centreline"] < 0.018, errors
+    assert errors["v_horizontal_centreline"] < 0.022, errors
