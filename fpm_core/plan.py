@@ -115,7 +115,8 @@ def compile_plan(spec: CaseSpec) -> Plan:
     if any(w.slip == "free_slip" for w in spec.geometry.walls):
         passes.append(Pass("wall_velocity", "free-slip wall velocity: the fluid's tangential part",
                            "free slip", ("v at walls",), "pair"))
-    passes.append(Pass("gradients", "∇ of v and p, continuity" + ("" if nested or symmetric else ", momentum"),
+    walls_rho = ", walls' ρ from their pressure" if d.wall_density == "extrapolated" else ""
+    passes.append(Pass("gradients", "∇ of v and p, continuity" + ("" if nested or symmetric else ", momentum") + walls_rho,
                        f"{approximation}, Eq. 20a" + ("" if nested or symmetric else ", 20b"), first_writes, "pair"))
     if symmetric and nested:
         passes.append(Pass("symmetric_pressure", "∇p, symmetric SPH form", "Monaghan 1994", ("∇p",), "pair"))
@@ -136,6 +137,9 @@ def compile_plan(spec: CaseSpec) -> Plan:
     if eulerian:
         passes.append(Pass("convection", "convective terms of fixed particles", "Section 2.1",
                            ("∂ρ/∂t", "∂v/∂t"), "particle"))
+    if eulerian and d.upwinding > 0.0:
+        passes.append(Pass("upwinding", f"upwind dissipation θ = {d.upwinding:g} of v and ρ on the reconstructed jumps",
+                           "third-order upwind, docs/method.md", ("∂ρ/∂t", "∂v/∂t"), "pair"))
     after_kick = []
     if stab.particle_shifting is not None:
         after_kick.append(Pass("shifting", f"particle shifting A = {stab.particle_shifting.strength:g} of the "

@@ -51,6 +51,7 @@ from .physics import (
     strain_rate,
     surface_pressure,
     tensile_clamp,
+    upwind_dissipation,
     wall_pressure,
     wall_velocity,
 )
@@ -208,6 +209,8 @@ class FlowSolver:
         self._max_moved2 = np.inf  # its largest |·|²; inf: no list yet
         self.rebuilds = 0
         self.eulerian = spec.discretisation.frame == "eulerian"
+        self.upwinding = spec.discretisation.upwinding
+        self._extrapolated_wall_density = spec.discretisation.wall_density == "extrapolated"
         # ∇ρ feeds the convective term (Eulerian frame) and Antuono's δ-SPH correction
         self.fields1 = np.empty((n, 4 if plan.density_gradient else 3))  # v^x, v^y, p (, ρ)
         self.grad1 = np.empty((n, self.fields1.shape[1], 2))
@@ -342,6 +345,8 @@ class FlowSolver:
         self.fields1[:, 2] = self.p
         if self.plan.density_gradient:
             self.fields1[:, 3] = rho
+            if self._extrapolated_wall_density:
+                self.fields1[self.nf:, 3] = self.density(self.p[self.nf:])
         momentum_here = not (self.plan.nested or self.spec.discretisation.sph_pressure == "symmetric")
         _first_pass(self.fields1, self.start, self.active_end, self.active, self.grad_weight, rho, self.body_force,
                     self.nf, self._gradient_rows, momentum_here, self.grad1, self.drho, self.dv)
@@ -376,6 +381,10 @@ class FlowSolver:
 
     def _convection(self, x, v, rho):
         convection(v, self.grad1, self.nf, self.drho, self.dv)
+
+    def _upwinding(self, x, v, rho):
+        upwind_dissipation(x, self.box.length, v, rho, self.grad1, self.start, self.active_end, self.active,
+                           self.grad_weight, self.nf, self.upwinding, self.drho, self.dv)
 
     def shift(self, v_half) -> None:
         """Particle shifting of the interior (spec.stabilisers.particle_shifting), velocity carried by δr·∇v."""
@@ -568,6 +577,7 @@ _PASSES = {
     "self_coupling": FlowSolver._self_coupling,
     "direct_viscous": FlowSolver._direct_viscous,
     "convection": FlowSolver._convection,
+    "upwinding": FlowSolver._upwinding,
 }
 """The implementation of each pass fpm_core.plan.compile_plan may name."""
 

@@ -92,7 +92,10 @@ def test_a_closed_output_pipe_ends_quietly():
 
 
 def test_validate_prints_each_runs_label_and_its_step_progress(tmp_path, capsys, monkeypatch):
-    def fake_report(out_dir, progress):
+    high_re_seen = []
+
+    def fake_report(out_dir, progress, high_re):
+        high_re_seen.append(high_re)
         for index, label in ((1, "couette Re 0.1 FPM"), (2, "dam break SPH")):
             callback = progress(index, 2, label)  # None: no progress wanted
             if callback is not None:
@@ -105,6 +108,8 @@ def test_validate_prints_each_runs_label_and_its_step_progress(tmp_path, capsys,
     assert "[1/2] couette Re 0.1 FPM: step       50/100" in err and "[2/2] dam break SPH: step" in err
     assert main(["validate", "--out", str(tmp_path), "--quiet"]) == 0
     assert capsys.readouterr().err == ""
+    assert main(["validate", "--out", str(tmp_path), "--quiet", "--high-re"]) == 0
+    assert high_re_seen == [False, False, True]
 
 
 @pytest.mark.slow  # 9 small runs: ~10 s on an idle machine, a minute on a loaded one
@@ -112,12 +117,17 @@ def test_the_report_numbers_its_runs_and_measures_the_cavitys_rms(tmp_path, monk
     # Every run of write_report, at small sizes (10 across; the cavity and dam break briefly): the
     # report's plumbing, not its accuracy (that is tests/validation).
     real_channel, real_cavity, real_dam = validation.channel_case, validation.cavity_case, validation.dam_break_case
+    real_vortex, real_drop = validation.taylor_green_case, validation.elliptical_drop_case
     monkeypatch.setattr(validation, "channel_case", lambda case, re, method, resolution, out_dir, **kw:
                         real_channel(case, re, method, 10, out_dir, **kw))
     monkeypatch.setattr(validation, "cavity_case", lambda method, resolution, out_dir, **kw:
                         real_cavity(method, 10, out_dir, t_end=0.02, **kw))
     monkeypatch.setattr(validation, "dam_break_case", lambda method, out_dir, **kw:
                         real_dam(method, out_dir, t_star_end=0.2, resolution=10, **kw))
+    monkeypatch.setattr(validation, "taylor_green_case", lambda out_dir, progress=None, **kw:
+                        real_vortex(out_dir, progress, **{**kw, "resolution": 10, "t_end": 0.05}))
+    monkeypatch.setattr(validation, "elliptical_drop_case", lambda out_dir, progress=None, **kw:
+                        real_drop(out_dir, progress, **{**kw, "resolution": 10, "t_end": 0.0005}))
     started, steps = [], set()
 
     def progress(index, total, label):
@@ -125,7 +135,7 @@ def test_the_report_numbers_its_runs_and_measures_the_cavitys_rms(tmp_path, monk
         return lambda p: steps.add(index) if p.step > 0 else None
 
     summary = validation.write_report(tmp_path, resolutions=(10, 12), methods=("fpm",), progress=progress)
-    total = 4 + 2 + 1 + 2  # Figs. 3-6, two resolutions, the dam break; the cavity with FPM and CSPM
+    total = 4 + 2 + 3 + 2  # Figs. 3-6, two resolutions, Taylor–Green, the drop, the dam break; the cavity FPM, CSPM
     assert [(i, n) for i, n, _ in started] == [(i, total) for i in range(1, total + 1)]
     assert steps == set(range(1, total + 1))
     assert [label for *_, label in started][4:6] == ["cavity Re 1 FPM", "cavity Re 1 CSPM"]
@@ -156,3 +166,17 @@ def test_dask_executor_needs_a_scheduler():
     with pytest.raises(ValueError, match="needs the scheduler's address"):
         load_settings(executor="dask")
     assert load_settings().executor == "local"
+
+
+def test_the_high_re_cavity_section_has_a_row_per_case(tmp_path, monkeypatch):
+    # the plumbing of `fpmflow validate --high-re` at 12 across and 2 lid times (the accuracy: tests/stability)
+    real_cavity = validation.cavity_case
+    monkeypatch.setattr(validation, "cavity_case", lambda method, resolution, out_dir, re, t_end, **kw:
+                        real_cavity(method, 12, out_dir, re=re, t_end=t_end / 20.0, **kw))
+    started = []
+    lines = validation._cavity_high_re_section(tmp_path, lambda label: started.append(label))
+    rows = [line for line in lines if line.startswith("| 400 ") or line.startswith("| 1000 ")]
+    assert started == ["cavity Re 400 FPM 64", "cavity Re 1000 FPM 100"]
+    assert len(rows) == 2 and all("stopped" not in r and "nan" not in r for r in rows), rows
+    u, v, without = (float(c) for c in rows[0].split("|")[4:7])
+    assert 0 < without <= v and u > 0  # leaving a point out cannot raise the max

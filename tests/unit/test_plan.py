@@ -82,3 +82,9 @@ def test_fpmflow_explain_profile_times_every_pass(capsys):
         assert f"  {key} " in out
     shares = [float(line.split()[-2]) for line in out.splitlines()[1:] if line.strip()]
     assert abs(sum(shares) - 100.0) < 0.5  # the passes and the rest make up the whole step
+
+
+def test_the_cavity_above_re_100_adds_upwinding_and_the_walls_density():
+    plan = compile_plan(preset("cavity", re=400, resolution=16))
+    assert plan.keys[-2:] == ("convection", "upwinding")
+    assert "walls' ρ from their pressure" in plan.passes[plan.keys.index("gradients")].computes
