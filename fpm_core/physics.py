@@ -490,7 +490,7 @@ def number_density(x, length, start, index, volume0, h, kernel, surface, fluid_c
 
 
 @njit(cache=True, parallel=True)
-def pressure_self_coupling(x, length, start, end, active, grad_weight, p, grad_p, rho, volume, h, kernel, surface,
+def pressure_self_coupling(x, length, start, end, index, active, weight, grad_weight, p, grad_p, rho, surface,
                            fluid_count, dv):
     """Dv_i/Dt −= 2 (p_i − p̂_i) G_i / ρ_i, G_i = Σ_j g_ij: the self-coupling of the difference-form ∇p reversed.
 
@@ -499,23 +499,24 @@ def pressure_self_coupling(x, length, start, end, active, grad_weight, p, grad_p
     wherever its support is lopsided (G_i ≠ 0). This term turns ∂∇p_i/∂p_i from −G_i into +G_i
     (δρ̈ = −c²|G_i|² δρ: an oscillation). p̂_i = Σ_j W_ij ΔV_j (p_j + ∇p_j·x_ij) / Σ_j W_ij ΔV_j over
     fluid j ≠ i, the pressure at i from its neighbours: equal to p_i for a linear p (no change to a
-    hydrostatic or uniform field). Not applied on the free surface (p set there).
+    hydrostatic or uniform field). Not applied on the free surface (p set there). W_ij ΔV_j is the
+    weights kernel's (``weight`` over the list ``index``, 0 beyond the support), so no kernel is evaluated here.
     """
     for i in prange(fluid_count):
         if surface[i]:
             continue
-        a = _normalisation(kernel, 2, h[i])
-        inv_h = 1.0 / h[i]
-        num = den = gx = gy = 0.0
+        gx = gy = 0.0
         for k in range(start[i], end[i]):
-            j = active[k]
             gx += grad_weight[k, 0]
             gy += grad_weight[k, 1]
-            if j >= fluid_count or j == i:
+        num = den = 0.0
+        for k in range(start[i], start[i + 1]):
+            j = index[k]
+            w = weight[k]
+            if j >= fluid_count or j == i or w == 0.0:
                 continue
             dx = _minimum_image(x[i, 0] - x[j, 0], length[0])
             dy = _minimum_image(x[i, 1] - x[j, 1], length[1])
-            w = _w_and_dw(kernel, 2, math.sqrt(dx * dx + dy * dy) * inv_h, a, inv_h)[0] * volume[j]
             num += w * (p[j] + grad_p[j, 0] * dx + grad_p[j, 1] * dy)
             den += w
         if den == 0.0:

@@ -184,8 +184,8 @@ class FlowSolver:
         self._rebuild_moved2 = (0.5 * SKIN * self.h.min()) ** 2
         self.plan = compile_plan(spec)
         plan = self.plan
-        # W_ij ΔV_j is needed at the walls (pressure) and, for the Shepard filter, in the fluid
-        self._weights_from = 0 if plan.shepard_weights else nf
+        # W_ij ΔV_j is needed at the walls (pressure) and, for the Shepard filter and the self-coupling, in the fluid
+        self._weights_from = 0 if plan.shepard_weights or "self_coupling" in plan else nf
         self.blend = spec.discretisation.viscous_blend if self.mu > 0.0 else 0.0
         # gradients at the walls feed only the strain rate there (the nested viscous operator); wall
         # particles list only fluid neighbours (wall pressure, Shepard weights) unless gradients are taken there
@@ -372,8 +372,8 @@ class FlowSolver:
 
     def _self_coupling(self, x, v, rho):
         """The difference-form ∇p's self-coupling reversed (spec.stabilisers.stable_self_coupling)."""
-        pressure_self_coupling(x, self.box.length, self.start, self.active_end, self.active, self.grad_weight, self.p,
-                               self.grad1[:, 2], rho, self.volume, self.h, self.kernel, self.surface, self.nf, self.dv)
+        pressure_self_coupling(x, self.box.length, self.start, self.active_end, self.index, self.active, self.weight,
+                               self.grad_weight, self.p, self.grad1[:, 2], rho, self.surface, self.nf, self.dv)
 
     def _direct_viscous(self, x, v, rho):
         direct_viscous(rho, v, self.start, self.active_end, self.active, self.laplacian_weight, self.blend * self.mu,

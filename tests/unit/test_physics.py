@@ -238,16 +238,17 @@ def test_surface_pressure_is_the_hydrostatic_pressure_of_half_a_spacing():
 
 
 def _fpm_pairs(x, vol, h, rows):
-    """The solver's FPM pair weights for x: (start, end, active, grad_weight)."""
+    """The solver's FPM pair weights for x: (start, end, index, active, weight, grad_weight)."""
     from fpm_core.operators import _gradient_weights_2d, method_id
 
     n = len(x)
     start, index = _build(x, (SUPPORT + 0.3) * h, np.zeros(2), np.zeros(2), n)
     pairs = index.size
     active, grad_weight, end = np.empty(pairs, dtype=index.dtype), np.empty((pairs, 2)), np.empty(n, dtype=np.int64)
-    _gradient_weights_2d(x, vol, h, np.zeros(2), start, index, 0, method_id("fpm"), 1e6, n, rows, np.empty(pairs),
+    weight = np.empty(pairs)
+    _gradient_weights_2d(x, vol, h, np.zeros(2), start, index, 0, method_id("fpm"), 1e6, 0, rows, weight,
                          active, grad_weight, np.empty(0), end, np.empty(n), np.empty(n, dtype=np.int8), np.empty(n))
-    return start, end, active, grad_weight
+    return start, end, index, active, weight, grad_weight
 
 
 def test_pressure_self_coupling_matches_the_dense_reference():
@@ -260,10 +261,10 @@ def test_pressure_self_coupling_matches_the_dense_reference():
     p, rho = rng.uniform(0.0, 5.0, n), rng.uniform(990.0, 1010.0, n)
     grad_p = rng.normal(size=(n, 2))
     surface = rng.random(nf) < 0.2
-    start, end, active, grad_weight = _fpm_pairs(x, vol, h, n)
+    start, end, index, active, weight, grad_weight = _fpm_pairs(x, vol, h, n)
     dv = np.zeros((nf, 2))
-    physics.pressure_self_coupling(x, np.zeros(2), start, end, active, grad_weight, p, grad_p, rho, vol, h, 0, surface,
-                                   nf, dv)
+    physics.pressure_self_coupling(x, np.zeros(2), start, end, index, active, weight, grad_weight, p, grad_p, rho,
+                                   surface, nf, dv)
     ref = naive.pressure_self_coupling(x, p, grad_p, rho, vol, h, surface, nf)
     assert np.abs(ref).max() > 1e-3 and np.all(dv[surface] == 0.0)
     np.testing.assert_allclose(dv, ref, rtol=1e-9, atol=1e-12)
@@ -277,10 +278,10 @@ def test_pressure_self_coupling_leaves_a_linear_pressure_field_alone():
     vol, h = np.ones(n), np.full(n, 1.3)
     p = 1000.0 * 9.81 * (8.0 - x[:, 1]) + 30.0 * x[:, 0]
     grad_p = np.tile([30.0, -9810.0], (n, 1))
-    start, end, active, grad_weight = _fpm_pairs(x, vol, h, n)
+    start, end, index, active, weight, grad_weight = _fpm_pairs(x, vol, h, n)
     dv = np.zeros((n, 2))
-    physics.pressure_self_coupling(x, np.zeros(2), start, end, active, grad_weight, p, grad_p, np.full(n, 1000.0), vol,
-                                   h, 0, np.zeros(n, bool), n, dv)
+    physics.pressure_self_coupling(x, np.zeros(2), start, end, index, active, weight, grad_weight, p, grad_p,
+                                   np.full(n, 1000.0), np.zeros(n, bool), n, dv)
     assert np.abs(dv).max() < 1e-9 * 9.81
 
 
@@ -292,7 +293,7 @@ def test_fpm_self_mode_grows_at_rate_c_g_and_the_reversed_coupling_makes_it_osci
     n = len(x)
     i = int(np.argmin(np.hypot(x[:, 0] - 4.5, x[:, 1] - 4.5)))
     vol, h = np.ones(n), np.full(n, 1.3)
-    start, end, active, grad_weight = _fpm_pairs(x, vol, h, n)
+    start, end, index, active, weight, grad_weight = _fpm_pairs(x, vol, h, n)
     g = grad_weight[start[i]:end[i]].sum(axis=0)
     assert np.hypot(*g) * 1.3 > 0.3  # lopsided
     c, rho0 = 10.0, 1.0
@@ -307,8 +308,8 @@ def test_fpm_self_mode_grows_at_rate_c_g_and_the_reversed_coupling_makes_it_osci
             dv = np.zeros((n, 2))
             dv[i] = -grad_p[i] / rho[i]
             if reversed_coupling:
-                physics.pressure_self_coupling(x, np.zeros(2), start, end, active, grad_weight, p, grad_p, rho, vol, h,
-                                               0, np.zeros(n, bool), n, dv)
+                physics.pressure_self_coupling(x, np.zeros(2), start, end, index, active, weight, grad_weight, p,
+                                               grad_p, rho, np.zeros(n, bool), n, dv)
             v[i] += dt * dv[i]
             div = ((v[active[start[i]:end[i]]] - v[i]) * grad_weight[start[i]:end[i]]).sum()
             rho[i] += dt * (-rho[i] * div)
