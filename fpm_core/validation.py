@@ -510,21 +510,22 @@ def _benchmark_section(out_dir: Path, methods, runs: "_Runs") -> list[str]:
              "Taylor–Green: decay = max|v| / max|v_exact| − 1, L1 = mean |v − v_exact| / max|v_exact| "
              "(exact solution). Drop: semi-axes against the ODE of Monaghan (1994), integrated by RK4.", "",
              "| case | method | error 1 | error 2 | wall s |", "|---|---|---|---|---|"]
+    def row(case: str, method: str, run, cells) -> str:
+        """The table row of one run: its two errors and wall time, or where it stopped."""
+        try:
+            _, _, measured = run(out_dir / "runs" / f"{case}_{method}", method=method,
+                                 progress=runs(f"{case} {method.upper()}"))
+            return f"| {case} | {method} | {cells(measured)} |"
+        except RunError as err:
+            return f"| {case} | {method} | stopped: {err} | | |"
+
     for method in methods:
-        try:
-            _, _, tg = taylor_green_case(out_dir / "runs" / f"taylor_green_{method}", method=method,
-                                         progress=runs(f"taylor_green {method.upper()}"))
-            lines.append(f"| taylor_green | {method} | decay {100 * tg.decay_error:+.3f} % | "
-                         f"L1 {100 * tg.l1_error:.3f} % | {tg.wall_s:.1f} |")
-        except RunError as err:
-            lines.append(f"| taylor_green | {method} | stopped: {err} | | |")
-        try:
-            _, _, drop = elliptical_drop_case(out_dir / "runs" / f"elliptical_drop_{method}", method=method,
-                                             progress=runs(f"elliptical_drop {method.upper()}"))
-            lines.append(f"| elliptical_drop | {method} | semi-major {100 * drop['semi_major']:+.3f} % | "
-                         f"semi-minor {100 * drop['semi_minor']:+.3f} % | {drop['wall_s']:.1f} |")
-        except RunError as err:
-            lines.append(f"| elliptical_drop | {method} | stopped: {err} | | |")
+        lines.append(row("taylor_green", method, taylor_green_case,
+                         lambda tg: f"decay {100 * tg.decay_error:+.3f} % | L1 {100 * tg.l1_error:.3f} % | "
+                                    f"{tg.wall_s:.1f}"))
+        lines.append(row("elliptical_drop", method, elliptical_drop_case,
+                         lambda d: f"semi-major {100 * d['semi_major']:+.3f} % | semi-minor "
+                                   f"{100 * d['semi_minor']:+.3f} % | {d['wall_s']:.1f}"))
     return lines
 
 

@@ -75,7 +75,8 @@ def test_speed_vs_error_reports_structured_progress(tmp_path):
     assert len(rows) == 1 and math.isfinite(float(rows[0]["max_error_pct"]))
 
 
-def test_an_exception_from_progress_stops_the_study_and_keeps_finished_rows(tmp_path):
+def _stop_during_the_second_run(out_dir):
+    """A Poiseuille study of two runs whose progress callback raises once the second run has started."""
     class Stop(Exception):
         pass
 
@@ -84,7 +85,11 @@ def test_an_exception_from_progress_stops_the_study_and_keeps_finished_rows(tmp_
             raise Stop
 
     with pytest.raises(Stop):
-        speed_vs_error(tmp_path, [("poiseuille", 0.1)], ["fpm"], [10, 12], [10], progress=progress)
+        speed_vs_error(out_dir, [("poiseuille", 0.1)], ["fpm"], [10, 12], [10], progress=progress)
+
+
+def test_an_exception_from_progress_stops_the_study_and_keeps_finished_rows(tmp_path):
+    _stop_during_the_second_run(tmp_path)
     rows = list(csv.DictReader(open(tmp_path / "results.csv")))
     assert [r["resolution"] for r in rows] == ["10"]
     assert not (tmp_path / "summary.md").exists()
@@ -106,15 +111,7 @@ def test_taylor_green_is_an_optional_study_case_with_its_own_resolutions():
 def test_a_resumed_study_keeps_the_rows_it_had(tmp_path):
     """A study stopped after its first run, resumed: that run is not run again (its row is read
     back from results.csv exactly), the second is, and the report has both."""
-    class Stop(Exception):
-        pass
-
-    def progress(p: StudyProgress) -> None:
-        if p.runs_done == 1 and p.run is not None and p.run.step > 0:
-            raise Stop
-
-    with pytest.raises(Stop):
-        speed_vs_error(tmp_path, [("poiseuille", 0.1)], ["fpm"], [10, 12], [10], progress=progress)
+    _stop_during_the_second_run(tmp_path)
     kept = (tmp_path / "results.csv").read_text().splitlines()[1]
     events: list[StudyProgress] = []
     speed_vs_error(tmp_path, [("poiseuille", 0.1)], ["fpm"], [10, 12], [10], progress=events.append, resume=True)
