@@ -35,6 +35,7 @@ class Plan:
     density_gradient: bool  # ∇ρ is formed with ∇v and ∇p
     pair_kernel: bool  # W'/r of every pair is kept for the fused pair loop
     shepard_weights: bool  # W_ij ΔV_j also in the fluid rows (density re-initialisation)
+    symmetric_gauge: bool  # the symmetric ∇p takes p − p(ρ0): a free surface and a pressure p(ρ0) ≠ 0
 
     @property
     def keys(self) -> tuple[str, ...]:
@@ -76,9 +77,13 @@ def compile_plan(spec: CaseSpec) -> Plan:
     av = stab.artificial_viscosity
     walls = bool(spec.geometry.walls)
 
+    # the symmetric form is not invariant to a constant pressure: at a free surface any background (the
+    # linear EOS's p(ρ0) = c² ρ0, Eq. 26) pushes the surface particles out, so it takes p − p(ρ0) there
+    symmetric_gauge = symmetric and spec.free_surface is not None and spec.eos.kind == "linear"
+    symmetric_term = "∇p, symmetric SPH form (Monaghan 1994)" + (" of p − p(ρ0)" if symmetric_gauge else "")
     pair_terms = []
     if symmetric and not nested:
-        pair_terms.append("∇p, symmetric SPH form (Monaghan 1994), then Eq. 20b")
+        pair_terms.append(f"{symmetric_term}, then Eq. 20b")
     if delta is not None:
         fix = {"none": "", "fourtakas": ", less its hydrostatic part (Fourtakas et al. 2019)",
                "antuono": ", less its linear part (Antuono et al. 2010)"}[delta.correction]
@@ -119,7 +124,7 @@ def compile_plan(spec: CaseSpec) -> Plan:
     passes.append(Pass("gradients", "∇ of v and p, continuity" + ("" if nested or symmetric else ", momentum") + walls_rho,
                        f"{approximation}, Eq. 20a" + ("" if nested or symmetric else ", 20b"), first_writes, "pair"))
     if symmetric and nested:
-        passes.append(Pass("symmetric_pressure", "∇p, symmetric SPH form", "Monaghan 1994", ("∇p",), "pair"))
+        passes.append(Pass("symmetric_pressure", symmetric_term, "Monaghan 1994", ("∇p",), "pair"))
     if nested:
         share = "" if d.viscous_blend == 0.0 else f", share {1.0 - d.viscous_blend:g}"
         passes.append(Pass("nested_viscous", f"strain rate and its gradient, momentum{share}", "Eqs. 19, 21, 20b",
@@ -148,4 +153,4 @@ def compile_plan(spec: CaseSpec) -> Plan:
         after_kick.append(Pass("shepard", "density re-initialisation", "Shepard filter", ("ρ",), "pair",
                                every=stab.density_reinitialisation.every))
     return Plan(tuple(passes), tuple(after_kick), nested=nested, density_gradient=density_gradient, pair_kernel=pair_kernel,
-                shepard_weights=stab.density_reinitialisation is not None)
+                shepard_weights=stab.density_reinitialisation is not None, symmetric_gauge=symmetric_gauge)

@@ -192,6 +192,7 @@ class FlowSolver:
         self._gradient_rows = n if plan.nested else nf
         stab = spec.stabilisers
         self._pair_symmetric = spec.discretisation.sph_pressure == "symmetric" and not plan.nested
+        self._p_symmetric = np.zeros(n) if plan.symmetric_gauge else self.p  # the p the symmetric ∇p takes
         self._delta = stab.delta_sph.delta if stab.delta_sph is not None else 0.0
         self._correction = {"none": NO_CORRECTION, "fourtakas": FOURTAKAS, "antuono": ANTUONO}[
             stab.delta_sph.correction] if stab.delta_sph is not None else NO_CORRECTION
@@ -351,10 +352,17 @@ class FlowSolver:
         _first_pass(self.fields1, self.start, self.active_end, self.active, self.grad_weight, rho, self.body_force,
                     self.nf, self._gradient_rows, momentum_here, self.grad1, self.drho, self.dv)
 
+    def _symmetric_p(self):
+        """p for the symmetric ∇p: p − p(ρ0) where the plan says so (plan.symmetric_gauge), else p itself."""
+        if self.plan.symmetric_gauge:
+            np.subtract(self.p, self.p_ref, out=self._p_symmetric)
+        return self._p_symmetric
+
     def _symmetric_pressure(self, x, v, rho):
         """The symmetric ∇p (Monaghan 1994) replaces the difference form before the nested viscous pass."""
-        sph_symmetric_pressure_gradient(x, self.box.length, self.start, self.active_end, self.active, self.p, rho,
-                                        self.volume, self.h, self.kernel, self.nf, self.grad1[:, 2])
+        sph_symmetric_pressure_gradient(x, self.box.length, self.start, self.active_end, self.active,
+                                        self._symmetric_p(), rho, self.volume, self.h, self.kernel, self.nf,
+                                        self.grad1[:, 2])
 
     def _nested_viscous(self, x, v, rho):
         """Eq. 21, the share (1 − blend) of the viscous term."""
@@ -365,7 +373,8 @@ class FlowSolver:
     def _pair_terms(self, x, v, rho):
         """Stabilisers, wall force, and ρ̇ = 0 on the free surface (ρ stays that of its p)."""
         grad_rho = self.grad1[:, 3] if self.plan.density_gradient else self.grad1[:0, 0]
-        _pair_pass(x, v, self.box.length, self.start, self.active_end, self.active, self.dw_r, self.p, rho,
+        symmetric_p = self._symmetric_p() if self._pair_symmetric else self.p
+        _pair_pass(x, v, self.box.length, self.start, self.active_end, self.active, self.dw_r, symmetric_p, rho,
                    self.volume, self.h, self.c, self.body_force, self.nf, self._pair_symmetric, self._delta,
                    self._correction, self.rho0, self._gamma, self._held_force, grad_rho, self._alpha,
                    self._wall_alpha, *self._wall_force, self.surface, self.grad1[:, 2], self.drho, self.dv)
