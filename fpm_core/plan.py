@@ -35,7 +35,7 @@ class Plan:
     density_gradient: bool  # ∇ρ is formed with ∇v and ∇p
     pair_kernel: bool  # W'/r of every pair is kept for the fused pair loop
     shepard_weights: bool  # W_ij ΔV_j also in the fluid rows (density re-initialisation)
-    symmetric_gauge: bool  # the symmetric ∇p takes p − p(ρ0): a free surface and a pressure p(ρ0) ≠ 0
+    symmetric_gauge: bool  # the symmetric ∇p takes p − p(ρ0) (a pressure p(ρ0) ≠ 0)
 
     @property
     def keys(self) -> tuple[str, ...]:
@@ -77,9 +77,9 @@ def compile_plan(spec: CaseSpec) -> Plan:
     av = stab.artificial_viscosity
     walls = bool(spec.geometry.walls)
 
-    # the symmetric form is not invariant to a constant pressure: at a free surface any background (the
-    # linear EOS's p(ρ0) = c² ρ0, Eq. 26) pushes the surface particles out, so it takes p − p(ρ0) there
-    symmetric_gauge = symmetric and spec.free_surface is not None and spec.eos.kind == "linear"
+    # the symmetric form is not invariant to a constant pressure: where a support is cut (a free surface, a
+    # single wall row) a background (the linear EOS's p(ρ0) = c² ρ0, Eq. 26) pushes particles out or into the wall
+    symmetric_gauge = symmetric and spec.eos.kind == "linear"
     symmetric_term = "∇p, symmetric SPH form (Monaghan 1994)" + (" of p − p(ρ0)" if symmetric_gauge else "")
     pair_terms = []
     if symmetric and not nested:

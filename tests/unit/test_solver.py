@@ -181,16 +181,22 @@ def test_free_slip_walls_take_the_tangential_fluid_velocity():
 
 
 @pytest.mark.parametrize("eos", ["linear", "tait"])
-def test_symmetric_sph_at_a_free_surface_feels_no_background_pressure(eos):
-    # a square of water at rest at ρ0, no gravity, free surface all round: Dv/Dt = 0 everywhere. The
-    # symmetric form is not invariant to a constant p, and Eq. 26's p(ρ0) = c² ρ0 (490 kPa here) pushed
-    # the surface particles out at 1e4 m/s² (a disc in a tank left the domain in 21 steps); it takes p − p(ρ0)
-    spec = single_particle(
-        geometry={"fluid": [{"origin": [0.0, 0.0], "size": [0.4, 0.4], "counts": [8, 8]}]},
-        eos={"kind": eos, "sound_speed": 22.0}, body_force=[0.0, 0.0], free_surface={"threshold": 0.65},
-        discretisation={"method": "sph", "sph_pressure": "symmetric", "h_over_dx": 1.3})
+@pytest.mark.parametrize("scene", ["free_square", "channel_between_wall_rows"])
+def test_symmetric_sph_where_a_support_is_cut_feels_no_background_pressure(eos, scene):
+    # water at rest at ρ0, no gravity: Dv/Dt = 0 everywhere. The symmetric form is not invariant to a
+    # constant p, and Eq. 26's p(ρ0) = c² ρ0 (484 kPa here) pushed particles out of a free surface
+    # (8.7e3 m/s²; a disc in a tank left the domain in 21 steps) or into a single wall row (a channel at
+    # rest stopped in 19 steps): it takes p − p(ρ0)
+    fluid = {"origin": [0.0, 0.0], "size": [0.4, 0.4], "counts": [8, 8]}
+    update = {"free_square": {"geometry": {"fluid": [fluid]}, "free_surface": {"threshold": 0.65}},
+              "channel_between_wall_rows": {"geometry": {
+                  "fluid": [fluid], "periodic": [[0.0, 0.4], None],
+                  "walls": [{"start": [0.0, 0.0], "end": [0.4, 0.0], "count": 8},
+                            {"start": [0.0, 0.4], "end": [0.4, 0.4], "count": 8}]}}}[scene]
+    spec = single_particle(eos={"kind": eos, "sound_speed": 22.0}, body_force=[0.0, 0.0],
+                           discretisation={"method": "sph", "sph_pressure": "symmetric", "h_over_dx": 1.3}, **update)
     solver = solver_module.FlowSolver(spec, build_scene(spec), 1e-4)
     assert solver.plan.symmetric_gauge == (eos == "linear")
     _, dv = solver.derivatives(solver.x, solver.v, solver.rho)
-    assert solver.surface.sum() == 28  # the outer ring
+    assert solver.surface.sum() == (28 if scene == "free_square" else 0)  # the outer ring
     assert np.abs(dv).max() < 1e-9 * 22.0**2 / 0.05  # round-off of c²/dx
