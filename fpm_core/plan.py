@@ -90,7 +90,8 @@ def compile_plan(spec: CaseSpec) -> Plan:
     if av is not None and av.wall_alpha > 0.0:
         pair_terms.append(f"artificial viscosity α = {av.wall_alpha:g} between fluid and wall particles")
     pair_kernel = bool(pair_terms) and pair_terms != ["repulsive wall force (Section 5.1)"]
-    if spec.free_surface is not None:
+    imposed = spec.free_surface is not None and spec.free_surface.condition == "imposed"
+    if imposed:
         pair_terms.append("Dρ/Dt = 0 on the free surface (ρ stays that of its pressure)")
 
     gradient_writes = ("∇v", "∇p") + (("∇ρ",) if density_gradient else ())
@@ -107,8 +108,10 @@ def compile_plan(spec: CaseSpec) -> Plan:
         passes.append(Pass("tensile_clamp", "no tension: p ≥ p(ρ0)", "tensile clamp", ("p",), "particle"))
     if spec.free_surface is not None:
         scan = " and the umbrella scan (Marrone et al. 2010)" if spec.free_surface.scan else ""
+        condition = "p = p(ρ0) half a spacing out" if imposed else "p from ρ (the symmetric ∇p holds p = 0 outside)"
         passes.append(Pass("free_surface", f"free surface by coverage < {spec.free_surface.threshold:g}{scan}; "
-                           "p = p(ρ0) half a spacing out", "dynamic condition", ("surface", "p"), "pair"))
+                           f"{condition}", "dynamic condition" if imposed else "Colagrossi et al. 2009",
+                           ("surface", "p") if imposed else ("surface",), "pair"))
     if walls:
         passes.append(Pass("wall_pressure", "wall-particle pressure from the fluid, hydrostatics included",
                            "Adami et al. 2012", ("p at walls",), "pair"))

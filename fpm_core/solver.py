@@ -177,6 +177,7 @@ class FlowSolver:
         self.status = np.zeros(n, dtype=np.int8)
         self.coverage = np.ones(n)
         self.surface = np.zeros(nf, dtype=bool)
+        self.held = self.surface  # the surface particles whose p and ρ the dynamic condition sets (imposed)
         self._rho_surface = np.full(nf, self.rho0)  # ρ of the surface pressure (physics.surface_pressure)
         self._self_kernel = np.array([kernel_value(0.0, h, 2, spec.discretisation.kernel)[0] for h in scene.h[:nf]]) \
             if spec.stabilisers.density_reinitialisation is not None else None
@@ -321,12 +322,18 @@ class FlowSolver:
         tensile_clamp(self.p, self.p_ref, self.nf)
 
     def _free_surface(self, x, v, rho):
-        """The dynamic condition p = p(ρ0) at the free surface."""
+        """The free-surface particles and, imposed, the dynamic condition p = p(ρ0) at the surface."""
         nf, fs = self.nf, self.spec.free_surface
         self.surface = self.coverage[:nf] < fs.threshold
         if fs.scan:
             free_surface_scan(x, self.box.length, self.start, self.index, self.volume, self.h, self.kernel,
                               self.coverage[:nf] < SURE_SURFACE, nf, self.surface)
+        if fs.condition == "implicit":  # the symmetric ∇p holds p = 0 outside (spec.FreeSurface.condition)
+            self.held = self.surface & (rho[:nf] < self.rho0)  # no tension: held at ρ0, not let expand
+            self.p[:nf][self.held] = self.p_ref
+            self._rho_surface[self.held] = self.rho0
+            return
+        self.held = self.surface
         surface_pressure(x, self.box.length, self.start, self.index, self.volume, self.h, self.kernel, self.surface,
                          self.body_force, self.rho0, self.p_ref, nf, self.p)
         self._rho_surface[self.surface] = self.density(self.p[:nf][self.surface])
@@ -363,12 +370,12 @@ class FlowSolver:
                       (1.0 - self.blend) * self.mu, self.body_force, self.nf, self.grad_eps, self.dv)
 
     def _pair_terms(self, x, v, rho):
-        """Stabilisers, wall force, and ρ̇ = 0 on the free surface (ρ stays that of its p)."""
+        """Stabilisers, wall force, and ρ̇ = 0 on the held free surface (ρ stays that of its p)."""
         grad_rho = self.grad1[:, 3] if self.plan.density_gradient else self.grad1[:0, 0]
         _pair_pass(x, v, self.box.length, self.start, self.active_end, self.active, self.dw_r, self.p, rho,
                    self.volume, self.h, self.c, self.body_force, self.nf, self._pair_symmetric, self._delta,
                    self._correction, self.rho0, self._gamma, self._held_force, grad_rho, self._alpha,
-                   self._wall_alpha, *self._wall_force, self.surface, self.grad1[:, 2], self.drho, self.dv)
+                   self._wall_alpha, *self._wall_force, self.held, self.grad1[:, 2], self.drho, self.dv)
 
     def _self_coupling(self, x, v, rho):
         """The difference-form ∇p's self-coupling reversed (spec.stabilisers.stable_self_coupling)."""
@@ -426,7 +433,7 @@ class FlowSolver:
         if self._half is None:  # Eq. 22: half-step start
             self._half = (rho[:nf].copy(), v[:nf].copy())
             kick = 0.5 * dt
-        _kick(*self._half, drho, dv, kick, self.surface, self._rho_surface)  # surface: the ρ of its pressure
+        _kick(*self._half, drho, dv, kick, self.held, self._rho_surface)  # held surface: the ρ of its pressure
         self._stale = True
         v_half = self._half[1]
         if not self.eulerian:
@@ -461,7 +468,7 @@ class FlowSolver:
         if self.spec.stabilisers.tensile_clamp:
             tensile_clamp(p, self.p_ref, self.nf)
         if self.spec.free_surface is not None:
-            p[: self.nf][self.surface] = self.p[: self.nf][self.surface]
+            p[: self.nf][self.held] = self.p[: self.nf][self.held]
         return p
 
     def diagnostics(self) -> dict[str, float]:

@@ -366,6 +366,12 @@ class FreeSurface(_Model):
     """
 
     threshold: float = Field(0.75, gt=0.0, lt=1.0)
+    condition: Literal["imposed", "implicit"] = "imposed"
+    """``"imposed"``: the surface particles' p (and ρ) are set as above, Dρ/Dt = 0 there. ``"implicit"``
+    (symmetric SPH pressure only): the particles are flagged (diagnostics, shifting) but keep the p of
+    their density: Monaghan's symmetric ∇p holds p = 0 outside the fluid by itself (Colagrossi, Antuono &
+    Le Touzé 2009), and imposing it as well leaves the surface particles no pressure to resist closing
+    up on the row below (the SPH still water sank 4.4 % of H by t* = 100, docs/validation.md)."""
     scan: bool = False
     """Marrone et al. (2010) second step: keep a candidate (coverage ≥ 0.2) only if the umbrella
     region h ahead of it along its outward normal holds no neighbour (2D). Without it, particles
@@ -549,6 +555,10 @@ class CaseSpec(_Model):
                 raise ValueError(f"discretisation.{name} applies to the Eulerian frame only (convective terms)")
         if self.discretisation.sph_pressure != "difference" and self.discretisation.method != "sph":
             raise ValueError("discretisation.sph_pressure applies to method 'sph' only")
+        if self.free_surface is not None and self.free_surface.condition == "implicit" and \
+                self.discretisation.sph_pressure != "symmetric":
+            raise ValueError("free_surface.condition 'implicit' relies on the symmetric SPH pressure term "
+                             "(discretisation.sph_pressure = 'symmetric'); the difference form needs 'imposed'")
         if "free_surface" in self.output.fields and self.free_surface is None:
             raise ValueError("output field 'free_surface' needs free_surface to be set")
         delta = self.stabilisers.delta_sph

@@ -178,3 +178,63 @@ def test_free_slip_walls_take_the_tangential_fluid_velocity():
             expected += ((mean - prescribed[row]) @ tangent[row]) * tangent[row]
         np.testing.assert_allclose(v[w], expected, rtol=1e-12)
     assert not np.allclose(v[nf:][free], prescribed[free])
+
+
+def _water_layer(condition: str) -> solver_module.FlowSolver:
+    """A hand-built 12×6 layer of water at rest on a floor of three wall rows (open ends), SPH with the symmetric
+    pressure term, Tait, gravity, free surface at coverage < 0.65 with the given condition; before its
+    first step."""
+    dx = 0.1
+    spec = CaseSpec.model_validate({
+        "geometry": {"fluid": [{"origin": [0.0, 0.0], "size": [1.2, 0.6], "counts": [12, 6], "hydrostatic": True}],
+                     "walls": [{"start": [-0.3, -(r + 0.5) * dx], "end": [1.5, -(r + 0.5) * dx], "count": 18}
+                               for r in range(3)]},
+        "fluid": {"rho0": 1000.0},
+        "eos": {"kind": "tait", "sound_speed": 25.0},
+        "body_force": [0.0, -9.81],
+        "free_surface": {"threshold": 0.65, "condition": condition},
+        "stabilisers": {"tensile_clamp": True},
+        "discretisation": {"method": "sph", "sph_pressure": "symmetric", "h_over_dx": 1.3},
+        "time": {"t_end": 0.01, "dt": 1e-3},
+        "output": {"every": 1, "fields": [], "vtu": False}})
+    return solver_module.FlowSolver(spec, build_scene(spec), 1e-3)
+
+
+def test_an_implicit_free_surface_flags_its_particles_but_keeps_their_pressure_and_continuity():
+    """condition 'implicit' (spec.FreeSurface): the top row is flagged as with 'imposed', but a top particle
+    keeps the p of its density (Tait) and its Dρ/Dt; 'imposed' sets p = ρ0 g dx/2 and Dρ/Dt = 0 there."""
+    results = {}
+    for condition in ("imposed", "implicit"):
+        solver = _water_layer(condition)
+        top = np.flatnonzero(solver.x[: solver.nf, 1] > 0.5)
+        rho, v = solver.rho.copy(), solver.v.copy()
+        rho[top[5]] = 1010.0  # compressed above its hydrostatic density
+        v[top[6], 1] = -0.1  # approaching the row below: a convergent velocity there
+        drho, _ = solver.derivatives(solver.x, v, rho)
+        assert solver.surface[top].all()  # (and the open ends of the layer)
+        results[condition] = solver.p[top[5]], drho[top[6]], solver.pressure(rho[top[5:6]])[0]
+    p_imposed, drho_imposed, _ = results["imposed"]
+    p_implicit, drho_implicit, p_eos = results["implicit"]
+    assert p_imposed == pytest.approx(1000.0 * 9.81 * 0.05, rel=0.01)  # the layer above it, half of √ΔV = √(m/ρ)
+    assert p_implicit == pytest.approx(p_eos, rel=1e-12) and p_eos > 2.0 * p_imposed
+    assert drho_imposed == 0.0 and drho_implicit != 0.0
+
+
+def test_an_implicit_free_surface_does_not_let_a_surface_particle_expand_below_rho0():
+    """The one exception to 'implicit': a surface particle below ρ0 (a splash thinning out) is held at ρ0 and
+    p = p(ρ0); without it the SPH dam break stopped at t* = 3.4 with a splash particle at ρ = 0.499 ρ0."""
+    solver = _water_layer("implicit")
+    top = np.flatnonzero(solver.x[: solver.nf, 1] > 0.5)
+    solver.rho[top[3]] = 990.0
+    solver.v[top[3], 1] = 0.5  # moving away from the row below: it would thin out further
+    solver.step()
+    rho, _ = solver.predicted()
+    assert rho[top[3]] == 1000.0 and solver.p[top[3]] == solver.p_ref
+    assert rho[top[4]] > 1000.0  # its neighbours in the row keep their own (hydrostatic) density
+
+
+def test_the_implicit_free_surface_needs_the_symmetric_pressure_term():
+    tree = _water_layer("implicit").spec.model_dump()
+    tree["discretisation"].update(method="fpm", sph_pressure="difference")
+    with pytest.raises(ValueError, match="condition 'implicit'"):
+        CaseSpec.model_validate(tree)
