@@ -97,7 +97,9 @@ SQUARE_HISTORY_RMS = {"fpm": (0.346, 0.017), "sph": (0.370, 0.017)}
 
 
 # fastest fluid particle over t* 5–8 (after the far-wall impact, a nearly calm layer), over √(gH0): issue 11's
-# target ≤ 2. FPM met since its pressure self-coupling is reversed (2.68 before); SPH, unchanged, misses narrowly.
+# target ≤ 2. FPM met since its pressure self-coupling is reversed (2.68 before); SPH, unchanged, misses narrowly,
+# but not by a launch: its fastest is a particle thrown up by the far-wall jet at t* = 2.97 (2.26) landing in free
+# fall at t* = 7.33 (docs/validation.md). With free_surface.condition "implicit" SPH gives 3.25 (a droplet's landing).
 AFTER_IMPACT_FASTEST = {"fpm": 1.88, "sph": 2.14}
 
 

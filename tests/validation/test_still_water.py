@@ -12,6 +12,8 @@ Measured (``python -m pytest -m slow tests/validation/test_still_water.py -s``, 
 |---|---|---|---|---|---|
 | FPM 40×20, t* = 100 | −0.28 % | 1.0018 | 0.9969 | 2.9e-5 | 0.29 % |
 | SPH 40×20, t* = 100 | −4.37 % (target missed) | 1.0032 | 0.9983 | 6.3e-3 (missed) | 0.97 % |
+| SPH 40×20, t* = 100, ``free_surface.condition = "implicit"`` | −0.98 % (missed) | 1.0034 | 0.9985 | 1.65e-3 (missed) | 0.20 % |
+| SPH 20×10, t* = 20, implicit (default suite) | −0.11 % | 0.9951 | | 3.1e-4 | 0.03 % |
 | FPM 20×10, t* = 20 (default suite) | −0.09 % | 1.0032 | | 5.2e-5 | 0.11 % |
 
 FPM now also reverses its pressure self-coupling (``stabilisers.stable_self_coupling``); the 40×20 run to
@@ -181,14 +183,16 @@ def test_still_water_over_a_sloping_bed_holds(tmp_path):
     assert abs(drift) <= 0.005
 
 
-def _first_accelerations(method):
-    """Dv_y/Dt / g at t = 0 of the still_water preset, averaged per lattice row (middle of the tank), top row first."""
+def _first_accelerations(method, **discretisation):
+    """Dv_y/Dt / g at t = 0 of the still_water preset (``discretisation`` changed), averaged per lattice row
+    (middle of the tank), top row first."""
     import fpm_core
     from fpm_core.scene import build_scene
     from fpm_core.solver import FlowSolver
     from fpm_core.timestep import resolve_time_step
 
     spec = fpm_core.preset("still_water", method=method)
+    spec = spec.model_copy(update={"discretisation": spec.discretisation.model_copy(update=discretisation)})
     scene = build_scene(spec)
     solver = FlowSolver(spec, scene, resolve_time_step(spec, float(scene.h.max())))
     _, dv = solver.derivatives(solver.x, solver.v, solver.rho)
@@ -209,3 +213,16 @@ def test_why_sph_still_water_sinks_its_start_is_not_at_rest_under_the_symmetric_
     assert abs(fpm).max() < 1e-3
     assert sph[0] == pytest.approx(-0.0445, abs=0.003) and sph[1] == pytest.approx(0.0653, abs=0.003)
     assert abs(sph[5:-3] - 0.0105).max() < 0.002
+
+
+@pytest.mark.parametrize("discretisation, rows", [
+    ({"kernel": "wendland_c2"}, (-0.0610, 0.0085, -0.0261)),
+    ({"h_over_dx": 1.1}, (-0.0120, 0.0051, -0.0033)),
+    ({"h_over_dx": 1.5}, (-0.0872, 0.1002, 0.0067))])
+def test_the_sph_start_imbalance_is_set_by_the_kernel_and_its_support(discretisation, rows):
+    # the top two rows' terms grow with the support cut by the surface (2h reaches two rows up at h = 1.3 dx),
+    # the bulk's is the lattice sum of the kernel gradient (its sign even flips with Wendland C2): the
+    # measured values of docs/validation.md (still water, session 3); the preset (cubic, 1.3 dx) in the test above
+    sph = _first_accelerations("sph", **discretisation)
+    assert sph[0] == pytest.approx(rows[0], abs=0.002) and sph[1] == pytest.approx(rows[1], abs=0.002)
+    assert abs(sph[5:-3] - rows[2]).max() < 0.001
