@@ -93,6 +93,8 @@ def compile_plan(spec: CaseSpec) -> Plan:
     imposed = spec.free_surface is not None and spec.free_surface.condition == "imposed"
     if imposed:
         pair_terms.append("Dρ/Dt = 0 on the free surface (ρ stays that of its pressure)")
+    elif spec.free_surface is not None:
+        pair_terms.append("Dρ/Dt = 0 on the free surface below ρ0 (held at ρ0)")
 
     gradient_writes = ("∇v", "∇p") + (("∇ρ",) if density_gradient else ())
     first_writes = gradient_writes + ("Dρ/Dt",) + (("Dv/Dt",) if not (nested or symmetric) else ())
@@ -108,10 +110,11 @@ def compile_plan(spec: CaseSpec) -> Plan:
         passes.append(Pass("tensile_clamp", "no tension: p ≥ p(ρ0)", "tensile clamp", ("p",), "particle"))
     if spec.free_surface is not None:
         scan = " and the umbrella scan (Marrone et al. 2010)" if spec.free_surface.scan else ""
-        condition = "p = p(ρ0) half a spacing out" if imposed else "p from ρ (the symmetric ∇p holds p = 0 outside)"
+        condition = "p = p(ρ0) half a spacing out" if imposed else \
+            "p from ρ, p(ρ0) below ρ0 (the symmetric ∇p holds p = 0 outside)"
         passes.append(Pass("free_surface", f"free surface by coverage < {spec.free_surface.threshold:g}{scan}; "
                            f"{condition}", "dynamic condition" if imposed else "Colagrossi et al. 2009",
-                           ("surface", "p") if imposed else ("surface",), "pair"))
+                           ("surface", "p"), "pair"))
     if walls:
         passes.append(Pass("wall_pressure", "wall-particle pressure from the fluid, hydrostatics included",
                            "Adami et al. 2012", ("p at walls",), "pair"))

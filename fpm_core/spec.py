@@ -369,7 +369,8 @@ class FreeSurface(_Model):
     condition: Literal["imposed", "implicit"] = "imposed"
     """``"imposed"``: the surface particles' p (and ρ) are set as above, Dρ/Dt = 0 there. ``"implicit"``
     (symmetric SPH pressure only): the particles are flagged (diagnostics, shifting) but keep the p of
-    their density: Monaghan's symmetric ∇p holds p = 0 outside the fluid by itself (Colagrossi, Antuono &
+    their density, except that one below ρ0 is held at ρ0 and p(ρ0) (no tension at a surface; a splash
+    would otherwise thin out): Monaghan's symmetric ∇p holds p = 0 outside the fluid by itself (Colagrossi, Antuono &
     Le Touzé 2009), and imposing it as well leaves the surface particles no pressure to resist closing
     up on the row below (the SPH still water sank 4.4 % of H by t* = 100, docs/validation.md)."""
     scan: bool = False

@@ -88,3 +88,13 @@ def test_the_cavity_above_re_100_adds_upwinding_and_the_walls_density():
     plan = compile_plan(preset("cavity", re=400, resolution=16))
     assert plan.keys[-2:] == ("convection", "upwinding")
     assert "walls' ρ from their pressure" in plan.passes[plan.keys.index("gradients")].computes
+
+
+def test_the_implicit_free_surface_is_described_as_such():
+    spec = _dam_break(**{"discretisation.method": "sph", "discretisation.sph_pressure": "symmetric",
+                         "stabilisers.stable_self_coupling": False, "free_surface.condition": "implicit"})
+    plan = compile_plan(spec)
+    surface = plan.passes[plan.keys.index("free_surface")]
+    assert "p from ρ" in surface.computes and surface.source == "Colagrossi et al. 2009"
+    terms = plan.passes[plan.keys.index("pair_terms")].terms
+    assert terms[-1] == "Dρ/Dt = 0 on the free surface below ρ0 (held at ρ0)"

@@ -38,25 +38,28 @@ def _report(method, m):
           f"packing {100 * m.packing:.2f} %")
 
 
+def _assert_targets_met(m, floor):
+    """The issue's still-water targets: level within 0.5 % of H, floor pressure within ``floor`` of ρ0 g H,
+    max speed ≤ 1e-3 √(gH), interior number density within 2 % of its start."""
+    assert abs(m.level_drift) <= 0.005
+    assert abs(m.floor_pressure - 1.0) <= floor
+    assert m.max_speed <= 1e-3
+    assert m.packing <= 0.02
+
+
 def test_still_water_fpm_coarse_holds_to_t_star_20(tmp_path):
     # the representative default-suite run: 20×10 particles to t* = 20
     _, m = still_water_case("fpm", tmp_path, t_star_end=20.0, resolution=10)
     _report("fpm", m)
-    assert abs(m.level_drift) <= 0.005
-    assert abs(m.floor_pressure - 1.0) <= 0.01
-    assert m.max_speed <= 1e-3
-    assert m.packing <= 0.02
+    _assert_targets_met(m, floor=0.01)
 
 
 @pytest.mark.slow
 def test_still_water_fpm_40x20_to_t_star_100(tmp_path):
     _, m = still_water_case("fpm", tmp_path, t_star_end=100.0)
     _report("fpm", m)
-    assert abs(m.level_drift) <= 0.005
-    assert abs(m.floor_pressure - 1.0) <= 0.005
+    _assert_targets_met(m, floor=0.005)
     assert abs(m.weight_pressure - 1.0) <= 0.005
-    assert m.max_speed <= 1e-3
-    assert m.packing <= 0.02
 
 
 @pytest.mark.slow
@@ -79,10 +82,7 @@ def test_still_water_sph_coarse_with_the_implicit_surface_holds_to_t_star_20(tmp
     _, m = still_water_case("sph", tmp_path, t_star_end=20.0, resolution=10,
                             free_surface=FreeSurface(threshold=0.65, condition="implicit"))
     _report("sph implicit", m)
-    assert abs(m.level_drift) <= 0.005
-    assert abs(m.floor_pressure - 1.0) <= 0.01
-    assert m.max_speed <= 1e-3
-    assert m.packing <= 0.02
+    _assert_targets_met(m, floor=0.01)
 
 
 @pytest.mark.slow
