@@ -177,7 +177,7 @@ class FlowSolver:
         self.status = np.zeros(n, dtype=np.int8)
         self.coverage = np.ones(n)
         self.surface = np.zeros(nf, dtype=bool)
-        self.held = self.surface  # the surface particles whose p and ρ the dynamic condition sets (imposed)
+        self.held = self.surface  # surface particles whose p and ρ are set: all (imposed), those below ρ0 (implicit)
         self._rho_surface = np.full(nf, self.rho0)  # ρ of the surface pressure (physics.surface_pressure)
         self._self_kernel = np.array([kernel_value(0.0, h, 2, spec.discretisation.kernel)[0] for h in scene.h[:nf]]) \
             if spec.stabilisers.density_reinitialisation is not None else None
