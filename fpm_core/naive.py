@@ -196,3 +196,39 @@ def upwind_dissipation(x, v, rho, grad, gradient_weights, fluid_count, theta):
         weight = np.abs(gradient_weights[i, j] @ v[i])
         out[i] = theta * weight @ jump
     return out[:, 2], out[:, :2]
+
+
+def connected_air_surface(x, spacing, h, fluid_count, surface):
+    """The candidates of ``surface`` with air within (AIR_REACH + AIR_MARGIN)·dx, air by brute-force node
+    distances and a flood fill by repeated 4-neighbour dilation (physics.connected_air_surface's grid)."""
+    from .physics import AIR_MARGIN, AIR_NODES_PER_SPACING, AIR_REACH
+
+    cell, reach = spacing / AIR_NODES_PER_SPACING, AIR_REACH * spacing
+    lo = x.min(axis=0) - (reach + 2.0 * cell)
+    shape = np.ceil((x.max(axis=0) + reach + 2.0 * cell - lo) / cell).astype(int) + 1
+    nodes = lo + cell * np.stack(np.meshgrid(np.arange(shape[0]), np.arange(shape[1]), indexing="ij"), axis=-1)
+    dry = np.ones(tuple(shape), dtype=bool)
+    for xi in x:
+        dry &= np.sum((nodes - xi) ** 2, axis=-1) >= reach**2
+    m = int(np.ceil(SUPPORT * h / cell))
+    air = np.zeros_like(dry)
+    air[0, :] = air[-1, :] = air[:, 0] = air[:, -1] = True
+    if min(shape) >= 2 * m + 1:
+        windows = np.lib.stride_tricks.sliding_window_view(dry, (2 * m + 1, 2 * m + 1)).all(axis=(2, 3))
+        air[m: shape[0] - m, m: shape[1] - m] |= windows
+    air &= dry
+    while True:
+        grown = air.copy()
+        grown[1:, :] |= air[:-1, :]
+        grown[:-1, :] |= air[1:, :]
+        grown[:, 1:] |= air[:, :-1]
+        grown[:, :-1] |= air[:, 1:]
+        grown &= dry
+        if np.array_equal(grown, air):
+            break
+        air = grown
+    air_nodes = nodes[air]
+    out = np.asarray(surface, dtype=bool).copy()
+    for i in np.flatnonzero(out[:fluid_count]):
+        out[i] = np.any(np.sum((air_nodes - x[i]) ** 2, axis=1) <= ((AIR_REACH + AIR_MARGIN) * spacing) ** 2)
+    return out

@@ -466,6 +466,107 @@ def free_surface_scan(x, length, start, index, volume, h, kernel, certain, fluid
                 break
 
 
+AIR_NODES_PER_SPACING = 3
+"""Air grid nodes per particle spacing dx (node distance dx/3)."""
+AIR_REACH = 1.0
+"""A grid node is air when no particle (wall included) lies within AIR_REACH·dx of it."""
+AIR_MARGIN = 0.5
+"""A candidate stays on the surface when outside air lies within (AIR_REACH + AIR_MARGIN)·dx of it."""
+
+
+def connected_air_surface(x, spacing, h, fluid_count, surface):
+    """Clear the free-surface flag of candidates not next to air connected to the outside.
+
+    x (N, 2) m: every particle, walls included; spacing: the particle spacing dx, m; h: the
+    largest smoothing length, m; surface (fluid_count,) bool, the candidates, cleared in place.
+    Air: the points farther than AIR_REACH·dx from every particle, on a grid of dx/3 over the
+    particles' bounding box, reached by a 4-connected flood fill from the box's border or from a
+    void wider than the kernel support (a square 4h across). A void enclosed in the bulk and
+    narrower than that is not air, so a candidate beside it is not a surface. Not for periodic axes.
+    """
+    cell = spacing / AIR_NODES_PER_SPACING
+    reach = AIR_REACH * spacing
+    lo = x.min(axis=0) - (reach + 2.0 * cell)
+    shape = np.ceil((x.max(axis=0) + reach + 2.0 * cell - lo) / cell).astype(np.int64) + 1
+    wet = _wet_nodes(x, lo, cell, reach, shape[0], shape[1])
+    air = _connected_air(wet, int(math.ceil(SUPPORT * h / cell)))
+    _clear_far_from_air(x, lo, cell, air, reach + AIR_MARGIN * spacing, fluid_count, surface)
+
+
+@njit(cache=True)
+def _wet_nodes(x, lo, cell, reach, nx, ny):
+    """Grid nodes lo + (a, b)·cell closer than ``reach`` to some particle."""
+    wet = np.zeros((nx, ny), dtype=np.bool_)
+    r2 = reach * reach
+    for i in range(x.shape[0]):
+        ua, ub = (x[i, 0] - lo[0]) / cell, (x[i, 1] - lo[1]) / cell
+        span = reach / cell
+        for a in range(max(0, int(math.ceil(ua - span))), min(nx, int(math.floor(ua + span)) + 1)):
+            for b in range(max(0, int(math.ceil(ub - span))), min(ny, int(math.floor(ub + span)) + 1)):
+                dx, dy = (a - ua) * cell, (b - ub) * cell
+                if dx * dx + dy * dy < r2:
+                    wet[a, b] = True
+    return wet
+
+
+@njit(cache=True)
+def _connected_air(wet, void_half_width):
+    """Dry nodes 4-connected to the grid's border or to a dry square of (2·void_half_width + 1)² nodes."""
+    nx, ny = wet.shape
+    m = void_half_width
+    count = np.zeros((nx + 1, ny + 1), dtype=np.int64)  # summed-area table of wet nodes
+    for a in range(nx):
+        for b in range(ny):
+            count[a + 1, b + 1] = count[a, b + 1] + count[a + 1, b] - count[a, b] + wet[a, b]
+    air = np.zeros((nx, ny), dtype=np.bool_)
+    stack = np.empty(nx * ny, dtype=np.int64)
+    top = 0
+    for a in range(nx):
+        for b in range(ny):
+            if wet[a, b]:
+                continue
+            border = a == 0 or b == 0 or a == nx - 1 or b == ny - 1
+            a0, a1, b0, b1 = max(0, a - m), min(nx, a + m + 1), max(0, b - m), min(ny, b + m + 1)
+            void = a1 - a0 == 2 * m + 1 and b1 - b0 == 2 * m + 1 and \
+                count[a1, b1] - count[a0, b1] - count[a1, b0] + count[a0, b0] == 0
+            if border or void:
+                air[a, b] = True
+                stack[top] = a * ny + b
+                top += 1
+    while top > 0:
+        top -= 1
+        a, b = stack[top] // ny, stack[top] % ny
+        for da, db in ((1, 0), (-1, 0), (0, 1), (0, -1)):
+            p, q = a + da, b + db
+            if 0 <= p < nx and 0 <= q < ny and not wet[p, q] and not air[p, q]:
+                air[p, q] = True
+                stack[top] = p * ny + q
+                top += 1
+    return air
+
+
+@njit(cache=True, parallel=True)
+def _clear_far_from_air(x, lo, cell, air, distance, fluid_count, surface):
+    """surface[i] = False where no air node lies within ``distance`` of particle i."""
+    nx, ny = air.shape
+    d2 = distance * distance
+    span = distance / cell
+    for i in prange(fluid_count):
+        if not surface[i]:
+            continue
+        ua, ub = (x[i, 0] - lo[0]) / cell, (x[i, 1] - lo[1]) / cell
+        near = False
+        for a in range(max(0, int(math.ceil(ua - span))), min(nx, int(math.floor(ua + span)) + 1)):
+            for b in range(max(0, int(math.ceil(ub - span))), min(ny, int(math.floor(ub + span)) + 1)):
+                dx, dy = (a - ua) * cell, (b - ub) * cell
+                if air[a, b] and dx * dx + dy * dy <= d2:
+                    near = True
+                    break
+            if near:
+                break
+        surface[i] = near
+
+
 @njit(cache=True, parallel=True)
 def number_density(x, length, start, index, volume0, h, kernel, surface, fluid_count, out):
     """Σ_j W_ij ΔV_j⁰ over all particles, self included, with the start volumes ΔV⁰ (≈ 1 on a lattice).

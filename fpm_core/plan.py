@@ -107,6 +107,7 @@ def compile_plan(spec: CaseSpec) -> Plan:
         passes.append(Pass("tensile_clamp", "no tension: p ≥ p(ρ0)", "tensile clamp", ("p",), "particle"))
     if spec.free_surface is not None:
         scan = " and the umbrella scan (Marrone et al. 2010)" if spec.free_surface.scan else ""
+        scan += " next to air connected to the outside" if spec.free_surface.connected_air else ""
         passes.append(Pass("free_surface", f"free surface by coverage < {spec.free_surface.threshold:g}{scan}; "
                            "p = p(ρ0) half a spacing out", "dynamic condition", ("surface", "p"), "pair"))
     if walls:

@@ -370,6 +370,11 @@ class FreeSurface(_Model):
     """Marrone et al. (2010) second step: keep a candidate (coverage ≥ 0.2) only if the umbrella
     region h ahead of it along its outward normal holds no neighbour (2D). Without it, particles
     in small interior voids of a disordered flow are flagged and get p = p(ρ0)."""
+    connected_air: bool = False
+    """Keep a candidate only if air connected to the outside lies within 1.5 dx of it
+    (physics.connected_air_surface: a flood fill over a grid of the points farther than dx from
+    every particle). Clears the candidates of clumped patches inside a calm bulk, whose moment
+    matrix is anisotropic although their support is full. Not with periodic axes."""
 
 
 class DeltaSPH(_Model):
@@ -549,6 +554,9 @@ class CaseSpec(_Model):
                 raise ValueError(f"discretisation.{name} applies to the Eulerian frame only (convective terms)")
         if self.discretisation.sph_pressure != "difference" and self.discretisation.method != "sph":
             raise ValueError("discretisation.sph_pressure applies to method 'sph' only")
+        if self.free_surface is not None and self.free_surface.connected_air and any(self.geometry.periodic):
+            raise ValueError("free_surface.connected_air floods the air from the particles' bounding box, "
+                             "which a periodic axis has no outside of")
         if "free_surface" in self.output.fields and self.free_surface is None:
             raise ValueError("output field 'free_surface' needs free_surface to be set")
         delta = self.stabilisers.delta_sph

@@ -1,6 +1,7 @@
-"""Free-surface detection (coverage < threshold, Marrone et al. 2010, and their umbrella scan) on scenes
-built by hand, where the true surface is known: a calm layer on a wall floor, a disc, a lattice with a
-void and a perturbed layer. A particle has a full kernel support when every point within 2h of it is
+"""Free-surface detection (coverage < threshold, Marrone et al. 2010, their umbrella scan, and the test
+for air connected to the outside, ``connected_air``) on scenes built by hand, where the true surface is
+known: a calm layer on a wall floor, a disc, a lattice with a void, a perturbed layer, a bubble, a
+lidded tank and a drop. A particle has a full kernel support when every point within 2h of it is
 inside the fluid (or the wall); such a particle must not be flagged (it would get p = 0: a hole in
 the bulk), and the outermost particles must be. h = 1.3 dx and the threshold 0.65 are the
 free-surface presets' (presets._free_surface_case).
@@ -9,7 +10,7 @@ free-surface presets' (presets._free_surface_case).
 import numpy as np
 import pytest
 
-from fpm_core import physics
+from fpm_core import naive, physics
 from fpm_core.kernels import SUPPORT
 from fpm_core.neighbours import _build
 from fpm_core.operators import _gradient_weights_2d, method_id
@@ -19,8 +20,9 @@ THRESHOLD = 0.65  # presets._free_surface_case
 H = H_OVER_DX_FREE_SURFACE  # dx = 1
 
 
-def _detect(x, fluid, scan=False):
-    """The solver's flags for the first ``fluid`` rows of x (unit volumes): coverage, then the scan if asked."""
+def _detect(x, fluid, scan=False, air=False):
+    """The solver's flags for the first ``fluid`` rows of x (unit volumes): coverage, then the scan and
+    the connected-air test if asked (in the solver's order)."""
     n = len(x)
     h, vol = np.full(n, H), np.ones(n)
     start, index = _build(x, (SUPPORT + 0.3) * h, np.zeros(2), np.zeros(2), fluid)
@@ -32,6 +34,8 @@ def _detect(x, fluid, scan=False):
     surface = coverage[:fluid] < THRESHOLD
     if scan:
         physics.free_surface_scan(x, np.zeros(2), start, index, vol, h, 0, coverage[:fluid] < 0.2, fluid, surface)
+    if air:
+        physics.connected_air_surface(x, 1.0, H, fluid, surface)
     return surface
 
 
@@ -49,40 +53,42 @@ def _layer(nx=30, ny=10, jitter=0.0, seed=0):
     return np.vstack([fluid, floor, sides]), len(fluid), row
 
 
-@pytest.mark.parametrize("scan", [False, True])
-def test_a_calm_layer_flags_its_top_row_only(scan):
+@pytest.mark.parametrize("scan, air", [(False, False), (True, False), (False, True)])
+def test_a_calm_layer_flags_its_top_row_only(scan, air):
     x, nf, row = _layer()
-    surface = _detect(x, nf, scan)
+    surface = _detect(x, nf, scan, air)
     np.testing.assert_array_equal(surface, row == row.max())  # the walls complete the bed's and sides' supports
 
 
-@pytest.mark.parametrize("scan", [False, True])
-def test_a_disc_flags_its_rim_and_nothing_with_a_full_support(scan):
+@pytest.mark.parametrize("scan, air", [(False, False), (True, False), (False, True)])
+def test_a_disc_flags_its_rim_and_nothing_with_a_full_support(scan, air):
     radius = 10.0
     i, j = np.meshgrid(np.arange(-10, 10) + 0.5, np.arange(-10, 10) + 0.5, indexing="ij")
     x = np.column_stack([i.ravel(), j.ravel()])
     x = x[np.hypot(*x.T) < radius]
     r = np.hypot(*x.T)
-    surface = _detect(x, len(x), scan)
+    surface = _detect(x, len(x), scan, air)
     assert np.all(surface[r > radius - 0.5])  # the outermost particles (every direction they face is dry)
     assert not surface[r < radius - SUPPORT * H].any()  # full support
     assert not surface[r < radius - 1.0].any()  # nothing deeper than the stair-stepped rim
 
 
-def test_a_one_particle_void_is_not_a_surface():
+@pytest.mark.parametrize("air", [False, True])
+def test_a_one_particle_void_is_not_a_surface(air):
     n = 14
     i, j = np.meshgrid(np.arange(n) + 0.5, np.arange(n) + 0.5, indexing="ij")
     x = np.column_stack([i.ravel(), j.ravel()])
     x = x[np.hypot(x[:, 0] - 6.5, x[:, 1] - 6.5) > 0.1]
     ring = np.isclose(x, 0.5).any(axis=1) | np.isclose(x, n - 0.5).any(axis=1)
-    np.testing.assert_array_equal(_detect(x, len(x)), ring)
+    np.testing.assert_array_equal(_detect(x, len(x), air=air), ring)
 
 
+@pytest.mark.parametrize("air", [False, True])
 @pytest.mark.parametrize("seed", [0, 1, 2])
-def test_a_perturbed_layer_coverage_holds_to_a_quarter_spacing(seed):
+def test_a_perturbed_layer_coverage_holds_to_a_quarter_spacing(seed, air):
     # ±0.25 dx: the interior's smallest coverage is ≈ 0.72 (measured), above the threshold
     x, nf, row = _layer(jitter=0.25, seed=seed)
-    surface = _detect(x, nf)
+    surface = _detect(x, nf, air=air)
     assert not surface[row < row.max() - 1].any()
     assert surface[row == row.max()].mean() >= 0.9
 
@@ -101,3 +107,76 @@ def test_a_strongly_perturbed_layer_coverage_alone_makes_holes_the_scan_clears_t
         assert not scanned[row < row.max() - 1].any()
         assert scanned[row == row.max()].mean() >= 0.85
     assert holes > 0
+
+
+def test_a_strongly_perturbed_layer_connected_air_clears_the_holes_and_keeps_the_top_row():
+    # the ±0.4 dx layers of the test above (coverage alone: holes): no flag survives more than a row
+    # below the top (the bulk is not connected to the air), and every top-row flag is kept
+    # (measured: 93 / 97 / 93 % of the top row flagged, as by coverage alone)
+    for seed in (0, 1, 2):
+        x, nf, row = _layer(jitter=0.4, seed=seed)
+        coverage = _detect(x, nf)
+        air = _detect(x, nf, air=True)
+        assert not air[row < row.max() - 1].any()
+        np.testing.assert_array_equal(air[row == row.max()], coverage[row == row.max()])
+
+
+def _lattice_with_hole(radius, n=30):
+    i, j = np.meshgrid(np.arange(n) + 0.5, np.arange(n) + 0.5, indexing="ij")
+    x = np.column_stack([i.ravel(), j.ravel()])
+    r = np.hypot(x[:, 0] - n / 2, x[:, 1] - n / 2)
+    keep = r > radius
+    return x[keep], r[keep]
+
+
+def test_an_enclosed_void_narrower_than_the_support_is_not_a_surface():
+    # a hole of radius 1.5 dx (9 particles missing): coverage flags its rim (p = 0 inside the bulk);
+    # the hole is enclosed and narrower than the kernel support, so it is not air
+    x, r = _lattice_with_hole(1.5)
+    inside = (r < 10.0)
+    assert _detect(x, len(x))[inside].any()
+    assert not _detect(x, len(x), air=True)[inside].any()
+
+
+def test_a_bubble_wider_than_the_support_has_a_surface():
+    # a hole of radius 6 dx (wider than 2h = 2.6 dx on each side): its rim is a free surface
+    x, r = _lattice_with_hole(6.0)
+    surface = _detect(x, len(x), air=True)
+    rim = r < 6.5
+    assert surface[rim].all()
+    np.testing.assert_array_equal(surface[r < 10.0], _detect(x, len(x))[r < 10.0])
+
+
+def test_a_lidded_tank_flags_the_top_row_the_air_is_a_void_wider_than_the_support():
+    # the calm layer under a lid of wall particles 10 dx above the water: no way out to the
+    # bounding box, but the air gap is a void wider than the kernel support
+    x, nf, row = _layer()
+    lid = [(a + 0.5, 20.0 + r) for r in range(3) for a in range(-3, 33)]
+    x = np.vstack([x, lid])
+    np.testing.assert_array_equal(_detect(x, nf, air=True), row == row.max())
+
+
+def test_a_drop_thrown_off_a_layer_stays_a_surface():
+    x, nf, row = _layer()
+    drop = np.array([[15.0, 14.0], [15.8, 14.3]])
+    x = np.vstack([x[:nf], drop, x[nf:]])
+    surface = _detect(x, nf + 2, air=True)
+    assert surface[nf:].all()
+    np.testing.assert_array_equal(surface[:nf], _detect(x, nf + 2)[:nf])
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_connected_air_agrees_with_the_plain_numpy_reference(seed):
+    # every particle a candidate, on a disordered layer with a drop and a small hole
+    rng = np.random.default_rng(seed)
+    x, nf, row = _layer(nx=16, ny=8, jitter=0.45, seed=seed)
+    fluid = x[:nf]
+    keep = np.hypot(fluid[:, 0] - 8.0, fluid[:, 1] - 4.0) > 1.2
+    fluid = np.vstack([fluid[keep], [[8.0, 11.0]] + rng.uniform(-0.3, 0.3, (1, 2))])
+    x = np.vstack([fluid, x[nf:]])
+    nf = len(fluid)
+    surface = np.ones(nf, dtype=bool)
+    physics.connected_air_surface(x, 1.0, H, nf, surface)
+    expected = naive.connected_air_surface(x, 1.0, H, nf, np.ones(nf, dtype=bool))
+    np.testing.assert_array_equal(surface, expected)
+    assert 0 < surface.sum() < nf

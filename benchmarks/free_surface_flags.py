@@ -1,0 +1,76 @@
+"""Free-surface flags inside the bulk of the dam break (issue 11), per detection option.
+
+    NUMBA_NUM_THREADS=1 python benchmarks/free_surface_flags.py [--method fpm] [--scan] [--connected-air]
+        [--threshold 0.65] [--t-end 8] [--times 1.45 6 7 8]
+
+Runs the ``dam_break`` preset (50×50, its physics) with the free-surface detection changed as asked,
+stepping the solver as ``solver.run`` does (the state checks and the wall-crossing check every step).
+At each t* of ``--times`` prints the flagged particles and those of them whose support is full,
+Σ_j W_ij ΔV_j⁰ > 0.95 (physics.number_density, self and walls included: a flagged particle there is a
+p = p(ρ0) hole in the bulk), and the fastest fluid particle over t* 5–8 (issue 11: ≤ 2 √(gH0)).
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+
+import numpy as np
+
+from fpm_core import preset
+from fpm_core.physics import number_density
+from fpm_core.scene import build_scene
+from fpm_core.solver import FlowSolver, RunError
+from fpm_core.timestep import resolve_time_step
+
+FULL_SUPPORT = 0.95
+DEPTH, G = 25.0, 9.81  # the preset's H0 and g
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--method", default="fpm")
+    ap.add_argument("--scan", action="store_true")
+    ap.add_argument("--connected-air", action="store_true")
+    ap.add_argument("--threshold", type=float)
+    ap.add_argument("--t-end", type=float, default=8.0)
+    ap.add_argument("--times", type=float, nargs="*", default=[1.45, 6.0, 7.0, 8.0])
+    args = ap.parse_args()
+    base = preset("dam_break", method=args.method)
+    change = {"scan": args.scan, "connected_air": args.connected_air}
+    if args.threshold is not None:
+        change["threshold"] = args.threshold
+    spec = base.model_copy(update={"free_surface": base.free_surface.model_copy(update=change)})
+    scene = build_scene(spec)
+    dt = resolve_time_step(spec, float(scene.h.max()))
+    scale = math.sqrt(DEPTH / G)
+    solver = FlowSolver(spec, scene, dt)
+    solver.derivatives(solver.x, solver.v, solver.rho)
+    marks = sorted(args.times)
+    late_fastest, outcome = 0.0, "ok"
+    print(f"{args.method}, scan {args.scan}, connected_air {args.connected_air}, threshold "
+          f"{spec.free_surface.threshold:g}")
+    print("t*     flagged  full-support flagged")
+    try:
+        while solver.t < args.t_end * scale - 0.5 * dt:
+            solver.step()
+            solver.check()
+            solver.check_walls()
+            t_star = solver.t / scale
+            if 5.0 <= t_star <= 8.0:
+                late_fastest = max(late_fastest, solver.diagnostics()["max_speed"] / math.sqrt(G * DEPTH))
+            if marks and t_star >= marks[0] - 1e-9:
+                marks.pop(0)
+                nf = solver.nf
+                n = np.empty(nf)
+                number_density(solver.x, solver.box.length, solver.start, solver.index, scene.volume, solver.h,
+                               solver.kernel, np.zeros(nf, dtype=bool), nf, n)
+                flagged = solver.surface
+                print(f"{t_star:5.2f}  {flagged.sum():7d}  {(flagged & (n > FULL_SUPPORT)).sum():7d}", flush=True)
+    except RunError as err:
+        outcome = f"stopped at t* = {solver.t / scale:.3f}: {err}"
+    print(f"fastest over t* 5-8: {late_fastest:.2f} sqrt(g H0); {outcome}")
+
+
+if __name__ == "__main__":
+    main()
