@@ -7,7 +7,8 @@ Runs the ``dam_break`` preset (50×50, its physics) with the free-surface detect
 stepping the solver as ``solver.run`` does (the state checks and the wall-crossing check every step).
 At each t* of ``--times`` prints the flagged particles and those of them whose support is full,
 Σ_j W_ij ΔV_j⁰ > 0.95 (physics.number_density, self and walls included: a flagged particle there is a
-p = p(ρ0) hole in the bulk), and the fastest fluid particle over t* 5–8 (issue 11: ≤ 2 √(gH0)).
+p = p(ρ0) hole in the bulk), those with no gap in their support (every point within 2h lies within dx of a
+particle: a second, geometric measure of a full support), and the fastest fluid particle over t* 5–8 (issue 11: ≤ 2 √(gH0)).
 """
 
 from __future__ import annotations
@@ -18,13 +19,28 @@ import math
 import numpy as np
 
 from fpm_core import preset
-from fpm_core.physics import number_density
+from fpm_core.physics import _wet_nodes, number_density
 from fpm_core.scene import build_scene
 from fpm_core.solver import FlowSolver, RunError
 from fpm_core.timestep import resolve_time_step
 
-FULL_SUPPORT = 0.95
+FULL = 0.95  # the measure of issue 11 (kept fixed whatever the detection uses)
 DEPTH, G = 25.0, 9.81  # the preset's H0 and g
+
+
+def gapless(x, spacing, radius, fluid_count) -> np.ndarray:
+    """Fluid particles whose disc of ``radius`` holds no point farther than ``spacing`` from every particle."""
+    cell = spacing / 4.0
+    lo = x.min(axis=0) - radius - 2.0 * cell
+    shape = np.ceil((x.max(axis=0) + radius + 2.0 * cell - lo) / cell).astype(np.int64) + 1
+    dry = ~_wet_nodes(x, lo, cell, spacing, shape[0], shape[1])
+    a, b = np.nonzero(dry)
+    nodes = lo + cell * np.column_stack([a, b])
+    out = np.ones(fluid_count, dtype=bool)
+    for i in range(fluid_count):
+        near = np.abs(nodes - x[i]).max(axis=1) < radius
+        out[i] = not np.any(np.sum((nodes[near] - x[i]) ** 2, axis=1) < radius**2)
+    return out
 
 
 def main() -> None:
@@ -50,7 +66,7 @@ def main() -> None:
     late_fastest, outcome = 0.0, "ok"
     print(f"{args.method}, scan {args.scan}, connected_air {args.connected_air}, threshold "
           f"{spec.free_surface.threshold:g}")
-    print("t*     flagged  full-support flagged")
+    print("t*     flagged  with Σ W ΔV⁰ > 0.95  with no gap within 2h")
     try:
         while solver.t < args.t_end * scale - 0.5 * dt:
             solver.step()
@@ -59,14 +75,16 @@ def main() -> None:
             t_star = solver.t / scale
             if 5.0 <= t_star <= 8.0:
                 late_fastest = max(late_fastest, solver.diagnostics()["max_speed"] / math.sqrt(G * DEPTH))
-            if marks and t_star >= marks[0] - 1e-9:
+            if marks and t_star >= marks[0] - 0.5 * dt / scale:
                 marks.pop(0)
                 nf = solver.nf
                 n = np.empty(nf)
                 number_density(solver.x, solver.box.length, solver.start, solver.index, scene.volume, solver.h,
                                solver.kernel, np.zeros(nf, dtype=bool), nf, n)
                 flagged = solver.surface
-                print(f"{t_star:5.2f}  {flagged.sum():7d}  {(flagged & (n > FULL_SUPPORT)).sum():7d}", flush=True)
+                full = gapless(solver.x, scene.spacing, 2.0 * float(solver.h.max()), nf)
+                print(f"{t_star:5.2f}  {flagged.sum():7d}  {(flagged & (n > FULL)).sum():18d}  {(flagged & full).sum():21d}",
+                      flush=True)
     except RunError as err:
         outcome = f"stopped at t* = {solver.t / scale:.3f}: {err}"
     print(f"fastest over t* 5-8: {late_fastest:.2f} sqrt(g H0); {outcome}")

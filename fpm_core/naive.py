@@ -198,9 +198,10 @@ def upwind_dissipation(x, v, rho, grad, gradient_weights, fluid_count, theta):
     return out[:, 2], out[:, :2]
 
 
-def connected_air_surface(x, spacing, h, fluid_count, surface):
-    """The candidates of ``surface`` with air within (AIR_REACH + AIR_MARGIN)·dx, air by brute-force node
-    distances and a flood fill by repeated 4-neighbour dilation (physics.connected_air_surface's grid)."""
+def connected_air_surface(x, spacing, h, fluid_count, full, surface):
+    """The candidates of ``surface`` with a short support (not ``full``) or air within (AIR_REACH + AIR_MARGIN)·dx,
+    air by brute-force node distances and a flood fill by repeated 4-neighbour dilation (physics'
+    connected_air_surface grid)."""
     from .physics import AIR_MARGIN, AIR_NODES_PER_SPACING, AIR_REACH
 
     cell, reach = spacing / AIR_NODES_PER_SPACING, AIR_REACH * spacing
@@ -229,6 +230,6 @@ def connected_air_surface(x, spacing, h, fluid_count, surface):
         air = grown
     air_nodes = nodes[air]
     out = np.asarray(surface, dtype=bool).copy()
-    for i in np.flatnonzero(out[:fluid_count]):
+    for i in np.flatnonzero(out[:fluid_count] & full):
         out[i] = np.any(np.sum((air_nodes - x[i]) ** 2, axis=1) <= ((AIR_REACH + AIR_MARGIN) * spacing) ** 2)
     return out

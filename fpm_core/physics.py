@@ -472,17 +472,22 @@ AIR_REACH = 1.0
 """A grid node is air when no particle (wall included) lies within AIR_REACH·dx of it."""
 AIR_MARGIN = 0.5
 """A candidate stays on the surface when outside air lies within (AIR_REACH + AIR_MARGIN)·dx of it."""
+FULL_SUPPORT = 0.95
+"""Σ_j W_ij ΔV_j⁰ (self and walls included) from which a support counts as full (≈ 1 on a lattice)."""
 
 
-def connected_air_surface(x, spacing, h, fluid_count, surface):
-    """Clear the free-surface flag of candidates not next to air connected to the outside.
+def connected_air_surface(x, spacing, h, fluid_count, full, surface):
+    """Clear the free-surface flag of candidates with a full support that are not next to outside air.
 
     x (N, 2) m: every particle, walls included; spacing: the particle spacing dx, m; h: the
-    largest smoothing length, m; surface (fluid_count,) bool, the candidates, cleared in place.
-    Air: the points farther than AIR_REACH·dx from every particle, on a grid of dx/3 over the
-    particles' bounding box, reached by a 4-connected flood fill from the box's border or from a
-    void wider than the kernel support (a square 4h across). A void enclosed in the bulk and
-    narrower than that is not air, so a candidate beside it is not a surface. Not for periodic axes.
+    largest smoothing length, m; full (fluid_count,) bool: the support is full (the caller's
+    measure, Σ_j W_ij ΔV_j⁰ ≥ FULL_SUPPORT); surface (fluid_count,) bool, the candidates, cleared
+    in place. Air: the points farther than AIR_REACH·dx from every particle, on a grid of dx/3
+    over the particles' bounding box, reached by a 4-connected flood fill from the box's border
+    or from a void wider than the kernel support (a square 4h across). A candidate with a full
+    support and no such air within (AIR_REACH + AIR_MARGIN)·dx is inside the bulk (a clumped
+    patch whose moment matrix is anisotropic); one beside an enclosed void keeps its flag only
+    if the void leaves its support short (a stretched layer opening up). Not for periodic axes.
     """
     cell = spacing / AIR_NODES_PER_SPACING
     reach = AIR_REACH * spacing
@@ -490,7 +495,7 @@ def connected_air_surface(x, spacing, h, fluid_count, surface):
     shape = np.ceil((x.max(axis=0) + reach + 2.0 * cell - lo) / cell).astype(np.int64) + 1
     wet = _wet_nodes(x, lo, cell, reach, shape[0], shape[1])
     air = _connected_air(wet, int(math.ceil(SUPPORT * h / cell)))
-    _clear_far_from_air(x, lo, cell, air, reach + AIR_MARGIN * spacing, fluid_count, surface)
+    _clear_far_from_air(x, lo, cell, air, reach + AIR_MARGIN * spacing, fluid_count, full, surface)
 
 
 @njit(cache=True)
@@ -498,9 +503,9 @@ def _wet_nodes(x, lo, cell, reach, nx, ny):
     """Grid nodes lo + (a, b)·cell closer than ``reach`` to some particle."""
     wet = np.zeros((nx, ny), dtype=np.bool_)
     r2 = reach * reach
+    span = reach / cell
     for i in range(x.shape[0]):
         ua, ub = (x[i, 0] - lo[0]) / cell, (x[i, 1] - lo[1]) / cell
-        span = reach / cell
         for a in range(max(0, int(math.ceil(ua - span))), min(nx, int(math.floor(ua + span)) + 1)):
             for b in range(max(0, int(math.ceil(ub - span))), min(ny, int(math.floor(ub + span)) + 1)):
                 dx, dy = (a - ua) * cell, (b - ub) * cell
@@ -546,13 +551,13 @@ def _connected_air(wet, void_half_width):
 
 
 @njit(cache=True, parallel=True)
-def _clear_far_from_air(x, lo, cell, air, distance, fluid_count, surface):
-    """surface[i] = False where no air node lies within ``distance`` of particle i."""
+def _clear_far_from_air(x, lo, cell, air, distance, fluid_count, full, surface):
+    """surface[i] = False where particle i's support is full and no air node lies within ``distance`` of it."""
     nx, ny = air.shape
     d2 = distance * distance
     span = distance / cell
     for i in prange(fluid_count):
-        if not surface[i]:
+        if not surface[i] or not full[i]:
             continue
         ua, ub = (x[i, 0] - lo[0]) / cell, (x[i, 1] - lo[1]) / cell
         near = False

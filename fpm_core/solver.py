@@ -36,6 +36,7 @@ from .passes import (
     _viscous_pass,
 )
 from .physics import (
+    FULL_SUPPORT,
     connected_air_surface,
     convection,
     direct_viscous,
@@ -329,7 +330,11 @@ class FlowSolver:
             free_surface_scan(x, self.box.length, self.start, self.index, self.volume, self.h, self.kernel,
                               self.coverage[:nf] < SURE_SURFACE, nf, self.surface)
         if fs.connected_air:
-            connected_air_surface(x, self.scene.spacing, float(self.h.max()), nf, self.surface)
+            support = np.empty(nf)
+            number_density(x, self.box.length, self.start, self.index, self.scene.volume, self.h, self.kernel,
+                           np.zeros(nf, dtype=bool), nf, support)
+            connected_air_surface(x, self.scene.spacing, float(self.h.max()), nf, support >= FULL_SUPPORT,
+                                  self.surface)
         surface_pressure(x, self.box.length, self.start, self.index, self.volume, self.h, self.kernel, self.surface,
                          self.body_force, self.rho0, self.p_ref, nf, self.p)
         self._rho_surface[self.surface] = self.density(self.p[:nf][self.surface])

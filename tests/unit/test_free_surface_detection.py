@@ -35,8 +35,18 @@ def _detect(x, fluid, scan=False, air=False):
     if scan:
         physics.free_surface_scan(x, np.zeros(2), start, index, vol, h, 0, coverage[:fluid] < 0.2, fluid, surface)
     if air:
-        physics.connected_air_surface(x, 1.0, H, fluid, surface)
+        physics.connected_air_surface(x, 1.0, H, fluid, _support(x, fluid, start, index) >= physics.FULL_SUPPORT,
+                                      surface)
     return surface
+
+
+def _support(x, fluid, start, index):
+    """Σ_j W_ij ΔV_j⁰ (unit volumes, self and walls included) of the first ``fluid`` rows of x."""
+    out = np.empty(fluid)
+    n = len(x)
+    physics.number_density(x, np.zeros(2), start, index, np.ones(n), np.full(n, H), 0, np.zeros(fluid, dtype=bool),
+                           fluid, out)
+    return out
 
 
 def _layer(nx=30, ny=10, jitter=0.0, seed=0):
@@ -109,16 +119,25 @@ def test_a_strongly_perturbed_layer_coverage_alone_makes_holes_the_scan_clears_t
     assert holes > 0
 
 
-def test_a_strongly_perturbed_layer_connected_air_clears_the_holes_and_keeps_the_top_row():
-    # the ±0.4 dx layers of the test above (coverage alone: holes): no flag survives more than a row
-    # below the top (the bulk is not connected to the air), and every top-row flag is kept
-    # (measured: 93 / 97 / 93 % of the top row flagged, as by coverage alone)
+def test_a_strongly_perturbed_layer_connected_air_clears_the_full_supports_and_keeps_the_top_row():
+    # the ±0.4 dx layers of the test above: coverage alone flags 1 / 2 / 6 particles more than a row
+    # below the top; connected_air clears every one with a full support (Σ W ΔV⁰ ≥ 0.95) and leaves
+    # the 1 / 0 / 2 whose support is short (Σ 0.94, 0.95, 0.87: jitter voids, measured), and keeps
+    # every top-row flag (93 / 97 / 93 % of the top row, as coverage alone)
+    left = cleared = 0
     for seed in (0, 1, 2):
         x, nf, row = _layer(jitter=0.4, seed=seed)
+        n = len(x)
+        start, index = _build(x, (SUPPORT + 0.3) * np.full(n, H), np.zeros(2), np.zeros(2), nf)
+        full = _support(x, nf, start, index) >= physics.FULL_SUPPORT
         coverage = _detect(x, nf)
         air = _detect(x, nf, air=True)
-        assert not air[row < row.max() - 1].any()
+        deep = row < row.max() - 1
+        assert not (air & deep & full).any()
+        cleared += int((coverage & deep & full).sum())
+        left += int((air & deep).sum())
         np.testing.assert_array_equal(air[row == row.max()], coverage[row == row.max()])
+    assert left == 3 and cleared == 6
 
 
 def _lattice_with_hole(radius, n=30):
@@ -127,15 +146,6 @@ def _lattice_with_hole(radius, n=30):
     r = np.hypot(x[:, 0] - n / 2, x[:, 1] - n / 2)
     keep = r > radius
     return x[keep], r[keep]
-
-
-def test_an_enclosed_void_narrower_than_the_support_is_not_a_surface():
-    # a hole of radius 1.5 dx (9 particles missing): coverage flags its rim (p = 0 inside the bulk);
-    # the hole is enclosed and narrower than the kernel support, so it is not air
-    x, r = _lattice_with_hole(1.5)
-    inside = (r < 10.0)
-    assert _detect(x, len(x))[inside].any()
-    assert not _detect(x, len(x), air=True)[inside].any()
 
 
 def test_a_bubble_wider_than_the_support_has_a_surface():
@@ -175,8 +185,9 @@ def test_connected_air_agrees_with_the_plain_numpy_reference(seed):
     fluid = np.vstack([fluid[keep], [[8.0, 11.0]] + rng.uniform(-0.3, 0.3, (1, 2))])
     x = np.vstack([fluid, x[nf:]])
     nf = len(fluid)
+    full = rng.random(nf) < 0.8
     surface = np.ones(nf, dtype=bool)
-    physics.connected_air_surface(x, 1.0, H, nf, surface)
-    expected = naive.connected_air_surface(x, 1.0, H, nf, np.ones(nf, dtype=bool))
+    physics.connected_air_surface(x, 1.0, H, nf, full, surface)
+    expected = naive.connected_air_surface(x, 1.0, H, nf, full, np.ones(nf, dtype=bool))
     np.testing.assert_array_equal(surface, expected)
-    assert 0 < surface.sum() < nf
+    assert 0 < surface[full].sum() < full.sum()

@@ -122,3 +122,12 @@ def test_the_reversed_self_coupling_is_refused_with_the_symmetric_sph_term():
     tree["stabilisers"]["stable_self_coupling"] = True
     with pytest.raises(ValueError, match="symmetric SPH pressure term has none"):
         CaseSpec.model_validate(tree)
+
+
+def test_connected_air_is_refused_on_a_periodic_axis():
+    tree = preset("dam_break").model_dump(mode="json")
+    tree["free_surface"]["connected_air"] = True
+    CaseSpec.model_validate(tree)
+    tree["geometry"]["periodic"] = [[-2.0, 102.0], None]
+    with pytest.raises(ValueError, match="periodic axis has no outside"):
+        CaseSpec.model_validate(tree)
