@@ -205,13 +205,14 @@ def connected_air_surface(x, spacing, h, fluid_count, full, surface):
     from .physics import AIR_MARGIN, AIR_NODES_PER_SPACING, AIR_REACH
 
     cell, reach = spacing / AIR_NODES_PER_SPACING, AIR_REACH * spacing
-    lo = x.min(axis=0) - (reach + 2.0 * cell)
-    shape = np.ceil((x.max(axis=0) + reach + 2.0 * cell - lo) / cell).astype(int) + 1
+    m = int(np.ceil(SUPPORT * h / cell))
+    pad = reach + (2 * m + 2) * cell
+    lo = x[:fluid_count].min(axis=0) - pad
+    shape = np.ceil((x[:fluid_count].max(axis=0) + pad - lo) / cell).astype(int) + 1
     nodes = lo + cell * np.stack(np.meshgrid(np.arange(shape[0]), np.arange(shape[1]), indexing="ij"), axis=-1)
     dry = np.ones(tuple(shape), dtype=bool)
     for xi in x:
         dry &= np.sum((nodes - xi) ** 2, axis=-1) >= reach**2
-    m = int(np.ceil(SUPPORT * h / cell))
     air = np.zeros_like(dry)
     air[0, :] = air[-1, :] = air[:, 0] = air[:, -1] = True
     if min(shape) >= 2 * m + 1:

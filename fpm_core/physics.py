@@ -466,8 +466,8 @@ def free_surface_scan(x, length, start, index, volume, h, kernel, certain, fluid
                 break
 
 
-AIR_NODES_PER_SPACING = 3
-"""Air grid nodes per particle spacing dx (node distance dx/3)."""
+AIR_NODES_PER_SPACING = 2
+"""Air grid nodes per particle spacing dx (node distance dx/2)."""
 AIR_REACH = 1.0
 """A grid node is air when no particle (wall included) lies within AIR_REACH·dx of it."""
 AIR_MARGIN = 0.5
@@ -482,19 +482,23 @@ def connected_air_surface(x, spacing, h, fluid_count, full, surface):
     x (N, 2) m: every particle, walls included; spacing: the particle spacing dx, m; h: the
     largest smoothing length, m; full (fluid_count,) bool: the support is full (the caller's
     measure, Σ_j W_ij ΔV_j⁰ ≥ FULL_SUPPORT); surface (fluid_count,) bool, the candidates, cleared
-    in place. Air: the points farther than AIR_REACH·dx from every particle, on a grid of dx/3
-    over the particles' bounding box, reached by a 4-connected flood fill from the box's border
-    or from a void wider than the kernel support (a square 4h across). A candidate with a full
-    support and no such air within (AIR_REACH + AIR_MARGIN)·dx is inside the bulk (a clumped
-    patch whose moment matrix is anisotropic); one beside an enclosed void keeps its flag only
-    if the void leaves its support short (a stretched layer opening up). Not for periodic axes.
+    in place. Air: the points farther than AIR_REACH·dx from every particle, on a grid of dx/2
+    over the fluid's bounding box widened by dx + 4h, reached by a 4-connected flood fill from
+    the grid's border or from a void wider than the kernel support (a square 4h across). A
+    candidate with a full support and no such air within (AIR_REACH + AIR_MARGIN)·dx is inside
+    the bulk (a clumped patch whose moment matrix is anisotropic); one beside an enclosed void
+    keeps its flag only if the void leaves its support short (a stretched layer opening up).
+    Not for periodic axes.
     """
     cell = spacing / AIR_NODES_PER_SPACING
     reach = AIR_REACH * spacing
-    lo = x.min(axis=0) - (reach + 2.0 * cell)
-    shape = np.ceil((x.max(axis=0) + reach + 2.0 * cell - lo) / cell).astype(np.int64) + 1
+    void_half_width = int(math.ceil(SUPPORT * h / cell))
+    pad = reach + 2.0 * void_half_width * cell + 2.0 * cell  # room for a void square beside the fluid
+    fluid = x[:fluid_count]
+    lo = fluid.min(axis=0) - pad
+    shape = np.ceil((fluid.max(axis=0) + pad - lo) / cell).astype(np.int64) + 1
     wet = _wet_nodes(x, lo, cell, reach, shape[0], shape[1])
-    air = _connected_air(wet, int(math.ceil(SUPPORT * h / cell)))
+    air = _connected_air(wet, void_half_width)
     _clear_far_from_air(x, lo, cell, air, reach + AIR_MARGIN * spacing, fluid_count, full, surface)
 
 
