@@ -17,6 +17,7 @@ import argparse
 import math
 
 import numpy as np
+from numba import njit
 
 from fpm_core import preset
 from fpm_core.physics import _wet_nodes, number_density
@@ -33,13 +34,20 @@ def gapless(x, spacing, radius, fluid_count) -> np.ndarray:
     cell = spacing / 4.0
     lo = x.min(axis=0) - radius - 2.0 * cell
     shape = np.ceil((x.max(axis=0) + radius + 2.0 * cell - lo) / cell).astype(np.int64) + 1
-    dry = ~_wet_nodes(x, lo, cell, spacing, shape[0], shape[1])
-    a, b = np.nonzero(dry)
-    nodes = lo + cell * np.column_stack([a, b])
-    out = np.ones(fluid_count, dtype=bool)
+    return _no_dry_node_within(x, lo, cell, ~_wet_nodes(x, lo, cell, spacing, shape[0], shape[1]), radius,
+                               fluid_count)
+
+
+@njit
+def _no_dry_node_within(x, lo, cell, dry, radius, fluid_count):
+    out = np.ones(fluid_count, dtype=np.bool_)
+    span = int(math.ceil(radius / cell))
     for i in range(fluid_count):
-        near = np.abs(nodes - x[i]).max(axis=1) < radius
-        out[i] = not np.any(np.sum((nodes[near] - x[i]) ** 2, axis=1) < radius**2)
+        ua, ub = (x[i, 0] - lo[0]) / cell, (x[i, 1] - lo[1]) / cell
+        for a in range(max(0, int(ua) - span), min(dry.shape[0], int(ua) + span + 2)):
+            for b in range(max(0, int(ub) - span), min(dry.shape[1], int(ub) + span + 2)):
+                if dry[a, b] and ((a - ua) ** 2 + (b - ub) ** 2) * cell * cell < radius * radius:
+                    out[i] = False
     return out
 
 

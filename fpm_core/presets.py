@@ -229,7 +229,7 @@ def _free_surface_case(name, *, method, fluid, walls, dx, depth, h_over_dx, cour
     """The physics every free-surface preset shares (water under gravity in a tank of wall particles).
 
     Tait EOS (γ = 7, c0 = sound_speed_factor·√(g depth)), the free-surface condition p = 0 at the
-    surface (coverage < 0.65, cleared inside the bulk: ``connected_air``), LJ wall force (D = 5 g depth, r0 = dx), δ-SPH (δ = 0.1) with the
+    surface (coverage < 0.65), LJ wall force (D = 5 g depth, r0 = dx), δ-SPH (δ = 0.1) with the
     hydrostatic part removed (Fourtakas et al. 2019), Monaghan's artificial viscosity (α = 0.2)
     between fluid particles only, and the tensile clamp p ≥ 0; dt = courant·h/c0. SPH uses
     Monaghan's (1994) symmetric pressure term; FPM and CSPM reverse the self-coupling of their
@@ -246,7 +246,7 @@ def _free_surface_case(name, *, method, fluid, walls, dx, depth, h_over_dx, cour
         eos=TaitEOS(sound_speed=c0, gamma=7.0),
         body_force=(0.0, -GRAVITY),
         wall_force=RepulsiveForce(strength=5.0 * GRAVITY * depth, cutoff=dx),
-        free_surface=FreeSurface(threshold=0.65, connected_air=True),
+        free_surface=FreeSurface(threshold=0.65),
         stabilisers=Stabilisers(delta_sph=DeltaSPH(delta=0.1, correction="fourtakas"),
                                 artificial_viscosity=ArtificialViscosity(alpha=0.2), tensile_clamp=True,
                                 stable_self_coupling=method != "sph"),
