@@ -371,10 +371,11 @@ class FreeSurface(_Model):
     region h ahead of it along its outward normal holds no neighbour (2D). Without it, particles
     in small interior voids of a disordered flow are flagged and get p = p(ρ0)."""
     connected_air: bool = False
-    """Keep a candidate only if air connected to the outside lies within 1.5 dx of it
-    (physics.connected_air_surface: a flood fill over a grid of the points farther than dx from
-    every particle). Clears the candidates of clumped patches inside a calm bulk, whose moment
-    matrix is anisotropic although their support is full. Not with periodic axes."""
+    """Clear a candidate whose support is full (Σ_j W_ij ΔV_j⁰ ≥ 0.95) unless air connected to the
+    outside lies within 1.5 dx of it (physics.connected_air_surface: a flood fill over a grid of
+    the points farther than dx from every particle). Clears the candidates of clumped patches
+    inside a calm bulk, whose moment matrix is anisotropic although their support is full. Not
+    with periodic axes."""
 
 
 class DeltaSPH(_Model):
