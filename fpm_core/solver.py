@@ -36,6 +36,8 @@ from .passes import (
     _viscous_pass,
 )
 from .physics import (
+    FULL_SUPPORT,
+    connected_air_surface,
     convection,
     direct_viscous,
     free_surface_scan,
@@ -329,6 +331,12 @@ class FlowSolver:
         if fs.scan:
             free_surface_scan(x, self.box.length, self.start, self.index, self.volume, self.h, self.kernel,
                               self.coverage[:nf] < SURE_SURFACE, nf, self.surface)
+        if fs.connected_air:
+            support = np.empty(nf)
+            number_density(x, self.box.length, self.start, self.index, self.scene.volume, self.h, self.kernel,
+                           np.zeros(nf, dtype=bool), nf, support)
+            connected_air_surface(x, self.scene.spacing, float(self.h.max()), nf, support >= FULL_SUPPORT,
+                                  self.surface)
         if fs.condition == "implicit":  # the symmetric ∇p holds p = 0 outside (spec.FreeSurface.condition)
             self.held = self.surface & (rho[:nf] < self.rho0)  # no tension: held at ρ0, not let expand
             self.p[:nf][self.held] = self.p_ref
