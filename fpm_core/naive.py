@@ -196,3 +196,26 @@ def upwind_dissipation(x, v, rho, grad, gradient_weights, fluid_count, theta):
         weight = np.abs(gradient_weights[i, j] @ v[i])
         out[i] = theta * weight @ jump
     return out[:, 2], out[:, :2]
+
+
+def transport_velocity(x, v, rho, shift, volume, h, background_pressure, fluid_count, method="fpm",
+                       kernel="cubic_spline", periodic=None):
+    """Dense Adami et al. (2013) terms: (acc, Δ∂ρ/∂t, Δ∂v/∂t) of the fluid particles.
+
+    acc_i = (p_b/ρ_i) ∂∇f_i/∂f_i (= −(p_b/ρ_i) Σ_j g_ij), the dense gradient of f = 1 at i only;
+    Δ∂ρ/∂t = −ρ ∇·s, Δ∂v^a/∂t = Σ_b ∂_b(ρ v^a s^b)/ρ, with s = ṽ − v (``shift``, fluid rows; 0 at the walls).
+    """
+    n = x.shape[0]
+    s = np.zeros((n, 2))
+    s[:fluid_count] = shift
+    acc = np.zeros((fluid_count, 2))
+    for i in range(fluid_count):
+        unit = np.zeros(n)
+        unit[i] = 1.0
+        acc[i] = background_pressure / rho[i] * approximate(x, volume, unit, h, method, kernel, periodic)[1][i]
+    stress = rho[:, None, None] * v[:, :, None] * s[:, None, :]  # A[j, a, b]
+    grad_s = approximate(x, volume, s, h, method, kernel, periodic)[1]  # [j, b, direction]
+    grad_a = approximate(x, volume, stress.reshape(n, 4), h, method, kernel, periodic)[1].reshape(n, 2, 2, 2)
+    drho = -rho[:fluid_count] * np.einsum("jbb->j", grad_s[:fluid_count])
+    dv = np.einsum("jabb->ja", grad_a[:fluid_count]) / rho[:fluid_count, None]
+    return acc, drho, dv

@@ -286,22 +286,23 @@ def wall_pressure(x, length, start, index, weight, fluid_count, p, rho, body_for
 
 
 @njit(cache=True, parallel=True)
-def wall_velocity(start, index, weight, fluid_count, prescribed, tangent, free_slip, v):
-    """Free-slip walls: v_w = v_prescribed + ((ṽ_w − v_prescribed)·t) t, ṽ_w = Σ_f v_f W_wf ΔV_f / Σ_f W_wf ΔV_f.
+def wall_velocity(start, index, weight, fluid_count, prescribed, tangent, free_slip, extrapolated, v):
+    """Wall velocities from the fluid's, ṽ_w = Σ_f v_f W_wf ΔV_f / Σ_f W_wf ΔV_f (extrapolated as in wall_pressure).
 
-    The tangential velocity of the fluid near the wall (extrapolated as in wall_pressure) with
-    the prescribed normal one: no shear at the wall. Rows without fluid nearby, and no-slip rows,
-    keep the prescribed velocity. Written into v[fluid_count:].
+    Free slip: v_w = v_prescribed + ((ṽ_w − v_prescribed)·t) t, the fluid's tangential velocity with
+    the prescribed normal one (no shear at the wall). Extrapolated no slip (Adami, Hu & Adams 2012,
+    Eqs. 22-23): v_w = 2 v_prescribed − ṽ_w, the fluid's profile continued through the wall line, for
+    rows outside it. Rows without fluid nearby, and plain no-slip rows, keep the prescribed velocity.
+    Written into v[fluid_count:].
     """
     n, dim = v.shape
     for w in prange(fluid_count, n):
         row = w - fluid_count
         for a in range(dim):
             v[w, a] = prescribed[row, a]
-        if not free_slip[row]:
+        if not (free_slip[row] or extrapolated[row]):
             continue
-        den = 0.0
-        along = 0.0
+        den = along = mean_x = mean_y = 0.0
         for k in range(start[w], start[w + 1]):
             j = index[k]
             if j >= fluid_count:
@@ -309,8 +310,15 @@ def wall_velocity(start, index, weight, fluid_count, prescribed, tangent, free_s
             wk = weight[k]
             for a in range(dim):
                 along += (v[j, a] - prescribed[row, a]) * tangent[row, a] * wk
+            mean_x += v[j, 0] * wk
+            mean_y += v[j, 1] * wk
             den += wk
-        if den > 0.0:
+        if den == 0.0:
+            continue
+        if extrapolated[row]:
+            v[w, 0] = 2.0 * prescribed[row, 0] - mean_x / den
+            v[w, 1] = 2.0 * prescribed[row, 1] - mean_y / den
+        else:
             for a in range(dim):
                 v[w, a] += along / den * tangent[row, a]
 
@@ -524,3 +532,53 @@ def pressure_self_coupling(x, length, start, end, index, active, weight, grad_we
         f = 2.0 * (p[i] - num / den) / rho[i]
         dv[i, 0] -= f * gx
         dv[i, 1] -= f * gy
+
+
+@njit(cache=True, inline="always")
+def _background_acceleration(rho_i, background_pressure, g_sum):
+    """Adami, Hu & Adams (2013) Eq. 13: −(p_b/ρ_i) ∇1 in the sum form Σ_j g_ij (zero on a uniform lattice)."""
+    return -background_pressure / rho_i * g_sum
+
+
+@njit(cache=True, inline="always")
+def _artificial_stress(rho, v, shift, j, a, b, fluid_count):
+    """Adami et al. (2013) Eq. 8's A^ab = ρ v^a (ṽ − v)^b at particle j (0 at the walls: they move with v)."""
+    if j >= fluid_count:
+        return 0.0
+    return rho[j] * v[j, a] * shift[j, b]
+
+
+@njit(cache=True, parallel=True)
+def transport_velocity(start, end, active, grad_weight, rho, v, shift, background_pressure, fluid_count, acc, drho,
+                       dv):
+    """The transport-velocity formulation of Adami, Hu & Adams (2013) with the gradient weights g_ij (Eq. 10/15/14).
+
+    Particles are carried by ṽ = v + shift; ``shift`` = ṽ − v of the last drift (fluid rows).
+    acc_i: the background-pressure acceleration of Eq. 13, −(p_b/ρ_i) Σ_j g_ij (that step's ṽ − v is
+    ½ dt acc, the leapfrog's half kick). Dv_i/Dt += (1/ρ_i) ∇·A_i, A = ρ v ⊗ (ṽ − v) (Eq. 8's artificial
+    stress: the momentum a particle carried at ṽ instead of v takes along); Dρ_i/Dt −= ρ_i ∇·(ṽ − v)_i
+    (the mass carried at ṽ, as Adami's summation density does). Divergences by Σ_j g_ij·(f_j − f_i).
+    """
+    for i in prange(fluid_count):
+        gx = gy = div_shift = div_ax = div_ay = 0.0
+        for k in range(start[i], end[i]):
+            j = active[k]
+            wx, wy = grad_weight[k, 0], grad_weight[k, 1]
+            gx += wx
+            gy += wy
+            sx = shift[j, 0] if j < fluid_count else 0.0
+            sy = shift[j, 1] if j < fluid_count else 0.0
+            div_shift += (sx - shift[i, 0]) * wx + (sy - shift[i, 1]) * wy
+            div_ax += ((_artificial_stress(rho, v, shift, j, 0, 0, fluid_count)
+                        - _artificial_stress(rho, v, shift, i, 0, 0, fluid_count)) * wx
+                       + (_artificial_stress(rho, v, shift, j, 0, 1, fluid_count)
+                          - _artificial_stress(rho, v, shift, i, 0, 1, fluid_count)) * wy)
+            div_ay += ((_artificial_stress(rho, v, shift, j, 1, 0, fluid_count)
+                        - _artificial_stress(rho, v, shift, i, 1, 0, fluid_count)) * wx
+                       + (_artificial_stress(rho, v, shift, j, 1, 1, fluid_count)
+                          - _artificial_stress(rho, v, shift, i, 1, 1, fluid_count)) * wy)
+        acc[i, 0] = _background_acceleration(rho[i], background_pressure, gx)
+        acc[i, 1] = _background_acceleration(rho[i], background_pressure, gy)
+        drho[i] -= rho[i] * div_shift
+        dv[i, 0] += div_ax / rho[i]
+        dv[i, 1] += div_ay / rho[i]

@@ -112,9 +112,15 @@ def compile_plan(spec: CaseSpec) -> Plan:
     if walls:
         passes.append(Pass("wall_pressure", "wall-particle pressure from the fluid, hydrostatics included",
                            "Adami et al. 2012", ("p at walls",), "pair"))
-    if any(w.slip == "free_slip" for w in spec.geometry.walls):
-        passes.append(Pass("wall_velocity", "free-slip wall velocity: the fluid's tangential part",
-                           "free slip", ("v at walls",), "pair"))
+    slips = {w.slip for w in spec.geometry.walls}
+    if "free_slip" in slips:
+        passes.append(Pass("wall_velocity", "free-slip wall velocity: the fluid's tangential part"
+                           + (", and the extrapolated no-slip velocity" if "no_slip_extrapolated" in slips else ""),
+                           "free slip" + (", Adami et al. 2012" if "no_slip_extrapolated" in slips else ""),
+                           ("v at walls",), "pair"))
+    elif "no_slip_extrapolated" in slips:
+        passes.append(Pass("wall_velocity", "no-slip wall velocity 2 v_wall − the fluid's, extrapolated",
+                           "Adami et al. 2012, Eqs. 22-23", ("v at walls",), "pair"))
     walls_rho = ", walls' ρ from their pressure" if d.wall_density == "extrapolated" else ""
     passes.append(Pass("gradients", "∇ of v and p, continuity" + ("" if nested or symmetric else ", momentum") + walls_rho,
                        f"{approximation}, Eq. 20a" + ("" if nested or symmetric else ", 20b"), first_writes, "pair"))
@@ -134,6 +140,10 @@ def compile_plan(spec: CaseSpec) -> Plan:
         share = "" if d.viscous_blend == 1.0 else f", share {d.viscous_blend:g}"
         passes.append(Pass("direct_viscous", f"viscous term by the direct Laplacian{share}", "(μ/ρ) ∇²v",
                            ("Dv/Dt",), "pair"))
+    if d.transport_velocity is not None:
+        passes.append(Pass("transport_velocity", "background-pressure push of the transport velocity; artificial "
+                           "stress ∇·(ρv⊗(ṽ − v))/ρ and −ρ∇·(ṽ − v)", "Adami et al. 2013, Eqs. 8, 13",
+                           ("ã", "Dρ/Dt", "Dv/Dt"), "pair"))
     if eulerian:
         passes.append(Pass("convection", "convective terms of fixed particles", "Section 2.1",
                            ("∂ρ/∂t", "∂v/∂t"), "particle"))

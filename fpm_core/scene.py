@@ -33,6 +33,7 @@ class Scene:
     pressure: np.ndarray  # (fluid_count,) Pa, initial pressure above p(ρ0) (the parts' ``pressure``)
     wall_tangent: np.ndarray  # (N − fluid_count, 2) unit vector along each wall particle's wall
     free_slip: np.ndarray  # (N − fluid_count,) bool: the wall's slip is "free_slip"
+    extrapolated_no_slip: np.ndarray  # (N − fluid_count,) bool: the wall's slip is "no_slip_extrapolated"
 
     @property
     def count(self) -> int:
@@ -278,13 +279,14 @@ def build_scene(spec: CaseSpec) -> Scene:
         pressures.append(evaluate(part.pressure, x))
     n_fluid = sum(len(x) for x in xs)
     kinds = [np.full(n_fluid, FLUID, dtype=np.int8)]
-    tangents, slips = [np.empty((0, 2))], [np.empty(0, dtype=bool)]
+    tangents, slips, mirrored = [np.empty((0, 2))], [np.empty(0, dtype=bool)], [np.empty(0, dtype=bool)]
     dx = nominal_spacing(spec)
     for k, wall in enumerate(spec.geometry.walls):
         x, vol, wall_dx = wall_particles(wall)
         _check_wall_spacing(k, wall_dx, dx, spec.discretisation.h_over_dx)
         tangents.append(wall_tangents(wall, x))
         slips.append(np.full(len(x), wall.slip == "free_slip"))
+        mirrored.append(np.full(len(x), wall.slip == "no_slip_extrapolated"))
         xs.append(x)
         vols.append(vol)
         v = wall_velocities(wall, x)
@@ -313,4 +315,5 @@ def build_scene(spec: CaseSpec) -> Scene:
         pressure=np.concatenate(pressures),
         wall_tangent=np.concatenate(tangents),
         free_slip=np.concatenate(slips),
+        extrapolated_no_slip=np.concatenate(mirrored),
     )

@@ -51,6 +51,7 @@ from .physics import (
     strain_rate,
     surface_pressure,
     tensile_clamp,
+    transport_velocity,
     upwind_dissipation,
     wall_pressure,
     wall_velocity,
@@ -76,7 +77,7 @@ refused: the sloping bed the check was written for has 4.6 and blew up at step 2
 stability test's ±25 % start, 0.013, recovers."""
 PARALLEL_MIN_PARTICLES = 20_000
 """Below this, one thread: launching a parallel region costs more than it saves (measured)."""
-_SCRATCH = frozenset({"fields1", "grad1", "eps", "grad_eps", "_shift"})
+_SCRATCH = frozenset({"fields1", "grad1", "eps", "grad_eps", "_shift", "_transport_acc"})
 """Arrays each step fills before it reads them: not part of a checkpoint."""
 _PAIR_ARRAYS = frozenset({"weight", "active", "active_end", "grad_weight", "dw_r", "laplacian_weight"})
 """The per-pair weights: with moving particles every derivatives call recomputes them (not in a checkpoint)."""
@@ -215,6 +216,10 @@ class FlowSolver:
         self.fields1 = np.empty((n, 4 if plan.density_gradient else 3))  # v^x, v^y, p (, ρ)
         self.grad1 = np.empty((n, self.fields1.shape[1], 2))
         self._shift = np.empty((nf if spec.stabilisers.particle_shifting is not None else 0, 2))
+        tv = spec.discretisation.transport_velocity
+        self.transport_shift = np.zeros((nf if tv is not None else 0, 2))  # ṽ − v of the last drift
+        self._transport_acc = np.zeros_like(self.transport_shift)
+        self.background_pressure = (tv.background_pressure or self.rho0 * self.c**2) if tv is not None else 0.0
         self.eps = np.empty((n if plan.nested else 0, 3))
         self.grad_eps = np.empty((nf if plan.nested else 0, 3, 2))
         lines = np.concatenate([wall_lines(w) for w in spec.geometry.walls] or [np.empty((0, 2, 2))])
@@ -336,9 +341,9 @@ class FlowSolver:
                       self.p_ref)
 
     def _wall_velocity(self, x, v, rho):
-        """The wall rows of v take the fluid's tangential velocity (free-slip walls)."""
+        """The wall rows of v: the fluid's tangential velocity (free slip) or 2 v_wall − the fluid's (extrapolated)."""
         wall_velocity(self.start, self.index, self.weight, self.nf, self._wall_prescribed, self.scene.wall_tangent,
-                      self.scene.free_slip, v)
+                      self.scene.free_slip, self.scene.extrapolated_no_slip, v)
 
     def _gradients(self, x, v, rho):
         self.fields1[:, :2] = v
@@ -386,6 +391,11 @@ class FlowSolver:
         upwind_dissipation(x, self.box.length, v, rho, self.grad1, self.start, self.active_end, self.active,
                            self.grad_weight, self.nf, self.upwinding, self.drho, self.dv)
 
+    def _transport_velocity(self, x, v, rho):
+        """Adami et al. (2013): the background-pressure acceleration and the artificial-stress terms."""
+        transport_velocity(self.start, self.active_end, self.active, self.grad_weight, rho, v, self.transport_shift,
+                           self.background_pressure, self.nf, self._transport_acc, self.drho, self.dv)
+
     def shift(self, v_half) -> None:
         """Particle shifting of the interior (spec.stabilisers.particle_shifting), velocity carried by δr·∇v."""
         nf = self.nf
@@ -429,7 +439,11 @@ class FlowSolver:
         _kick(*self._half, drho, dv, kick, self.surface, self._rho_surface)  # surface: the ρ of its pressure
         self._stale = True
         v_half = self._half[1]
-        if not self.eulerian:
+        if self.transport_shift.size:  # Adami et al. (2013): drift with ṽ = v + ½ dt ã
+            np.multiply(0.5 * dt, self._transport_acc, out=self.transport_shift)
+            self._max_moved2 = _drift(self.x, self._moved, v_half + self.transport_shift, dt, self.box.lo,
+                                      self.box.length)
+        elif not self.eulerian:
             self._max_moved2 = _drift(self.x, self._moved, v_half, dt, self.box.lo, self.box.length)
             if self.spec.stabilisers.particle_shifting is not None:
                 self.shift(v_half)
@@ -576,6 +590,7 @@ _PASSES = {
     "pair_terms": FlowSolver._pair_terms,
     "self_coupling": FlowSolver._self_coupling,
     "direct_viscous": FlowSolver._direct_viscous,
+    "transport_velocity": FlowSolver._transport_velocity,
     "convection": FlowSolver._convection,
     "upwinding": FlowSolver._upwinding,
 }

@@ -161,10 +161,12 @@ class FluidPolygon(_InitialFields):
         return self
 
 
-Slip = Annotated[Literal["no_slip", "free_slip"], Field(description=(
+Slip = Annotated[Literal["no_slip", "free_slip", "no_slip_extrapolated"], Field(description=(
     "no_slip: the wall particles carry their velocity into every gradient (the fluid sticks); free_slip: their "
     "velocity along the wall is that of the fluid next to them (extrapolated as the wall pressure is), across it "
-    "the wall's own, so the wall exerts no shear (physics.wall_velocity)"))]
+    "the wall's own, so the wall exerts no shear; no_slip_extrapolated: 2 v_wall minus that fluid velocity "
+    "(Adami et al. 2012, Eqs. 22-23), for rows outside the wall line: the fluid's profile continued through the "
+    "wall so that it is v_wall on the line (physics.wall_velocity)"))]
 
 
 def _check_tangential(velocity, directions, what: str) -> None:
@@ -458,6 +460,19 @@ class NormalisedTime(_Model):
 Measure = Annotated[SurgeFront | WaterHeight | NormalisedTime, Field(discriminator="kind")]
 
 
+class TransportVelocity(_Model):
+    """Adami, Hu & Adams (2013): particles move with ṽ = v + ½ dt (−∇p_b/ρ) instead of v (Lagrangian frame).
+
+    A constant background pressure p_b pushes each particle towards where its neighbours are sparse
+    (∇1 in the sum form of the method's own gradient, zero on a uniform lattice), which keeps moving
+    particles evenly spaced; the momentum equation gains the artificial stress ∇·(ρ v⊗(ṽ − v))/ρ (Eq. 8)
+    and the continuity equation −ρ∇·(ṽ − v). p_b does not enter the pressure.
+    """
+
+    background_pressure: PositiveFloat | None = None
+    """p_b in Pa; None: ρ0 c² (Adami et al.'s and PySPH's choice, p_b = p0)."""
+
+
 class Discretisation(_Model):
     method: Literal["fpm", "cspm", "sph"] = "fpm"
     kernel: Literal["cubic_spline", "wendland_c2"] = "cubic_spline"
@@ -482,6 +497,8 @@ class Discretisation(_Model):
     """Eulerian frame only: the walls' ρ in ∇ρ of the convective term −v·∇ρ: ρ0 ("rest"), or the ρ
     of their extrapolated pressure ("extrapolated"). With ρ0 the gradient next to a wall is off by
     (ρ − ρ0)/dx and the mass is not kept (cavity Re 400, 64²: mean ρ −2.4 % over 30 L/U)."""
+    transport_velocity: TransportVelocity | None = None
+    """Lagrangian frame only: move the particles with Adami et al.'s (2013) transport velocity."""
 
 
 class TimeSpec(_Model):
@@ -547,6 +564,16 @@ class CaseSpec(_Model):
         for name, used in eulerian_only.items():
             if used and self.discretisation.frame != "eulerian":
                 raise ValueError(f"discretisation.{name} applies to the Eulerian frame only (convective terms)")
+        if self.discretisation.transport_velocity is not None:
+            if self.discretisation.frame != "lagrangian":
+                raise ValueError("discretisation.transport_velocity moves particles: it needs frame = lagrangian "
+                                 "(fixed particles have no transport velocity)")
+            if self.free_surface is not None:
+                raise ValueError("discretisation.transport_velocity has no free-surface treatment (the background "
+                                 "pressure would spread the surface): leave it out with free_surface")
+            if self.stabilisers.particle_shifting is not None:
+                raise ValueError("discretisation.transport_velocity and stabilisers.particle_shifting both move "
+                                 "particles off the flow: choose one")
         if self.discretisation.sph_pressure != "difference" and self.discretisation.method != "sph":
             raise ValueError("discretisation.sph_pressure applies to method 'sph' only")
         if "free_surface" in self.output.fields and self.free_surface is None:

@@ -318,3 +318,41 @@ def test_fpm_self_mode_grows_at_rate_c_g_and_the_reversed_coupling_makes_it_osci
             assert growth == pytest.approx(math.cosh(10.0), rel=0.1)
         else:
             assert growth < 1.01
+
+
+def test_transport_velocity_matches_the_dense_reference():
+    """Adami et al. (2013) Eqs. 8 and 13 with the FPM weights against naive.transport_velocity (dense solves)."""
+    rng = np.random.default_rng(12)
+    x = _lattice(7, 1.0) + rng.uniform(-0.2, 0.2, (49, 2))
+    n, nf = len(x), 40  # the last 9 stand for wall particles (no shift, no artificial stress)
+    vol, h = rng.uniform(0.8, 1.2, n), np.full(n, 1.3)
+    rho, v = rng.uniform(990.0, 1010.0, n), rng.normal(size=(n, 2))
+    shift = 1e-3 * rng.normal(size=(nf, 2))
+    start, end, index, active, weight, grad_weight = _fpm_pairs(x, vol, h, n)
+    acc, drho, dv = np.empty((nf, 2)), np.zeros(nf), np.zeros((nf, 2))
+    physics.transport_velocity(start, end, active, grad_weight, rho, v, shift, 2.0e3, nf, acc, drho, dv)
+    ref_acc, ref_drho, ref_dv = naive.transport_velocity(x, v, rho, shift, vol, h, 2.0e3, nf)
+    assert np.abs(ref_acc).max() > 1.0 and np.abs(ref_drho).max() > 1e-3 and np.abs(ref_dv).max() > 1e-6
+    np.testing.assert_allclose(acc, ref_acc, rtol=1e-9, atol=1e-9)
+    np.testing.assert_allclose(drho, ref_drho, rtol=1e-9, atol=1e-9)
+    np.testing.assert_allclose(dv, ref_dv, rtol=1e-9, atol=1e-12)
+
+
+def test_transport_velocity_background_push_is_zero_on_a_lattice_and_restores_a_displaced_particle():
+    # Eq. 13 by the FPM weights' sum: on a uniform lattice Σ_j g_ij = 0; a particle moved towards a
+    # neighbour is pushed back, towards where its neighbours are sparse
+    x = _lattice(9, 1.0)
+    n = len(x)
+    centre = n // 2
+    vol, h = np.ones(n), np.full(n, 1.1)
+    for offset, sign in ((0.0, 0.0), (0.2, -1.0)):
+        y = x.copy()
+        y[centre, 0] += offset
+        start, end, index, active, weight, grad_weight = _fpm_pairs(y, vol, h, n)
+        acc = np.empty((n, 2))
+        physics.transport_velocity(start, end, active, grad_weight, np.ones(n), np.zeros((n, 2)),
+                                   np.zeros((n, 2)), 1.0, n, acc, np.zeros(n), np.zeros((n, 2)))
+        if sign == 0.0:
+            assert np.abs(acc[centre]).max() < 1e-12
+        else:
+            assert acc[centre, 0] < -0.05 and abs(acc[centre, 1]) < 1e-12

@@ -151,7 +151,9 @@ def test_a_particle_through_a_wall_stops_the_run(tmp_path):
     assert err.value.particles == [0]
 
 
-def test_free_slip_walls_take_the_tangential_fluid_velocity():
+def test_free_slip_walls_take_the_tangential_fluid_velocity_and_extrapolated_no_slip_walls_its_mirror():
+    """Free slip: the fluid's tangential velocity; no_slip_extrapolated: 2 v_wall − the fluid's (Adami et al.
+    2012, Eqs. 22-23), both from the fluid's W ΔV-weighted mean velocity around the wall particle."""
     rng = np.random.default_rng(8)
     nf, nw = 30, 12
     x = np.vstack([rng.random((nf, 2)) * [1.0, 0.3] + [0.0, 0.05], np.column_stack([np.linspace(0, 1, nw),
@@ -159,7 +161,8 @@ def test_free_slip_walls_take_the_tangential_fluid_velocity():
     v = np.vstack([rng.normal(size=(nf, 2)), np.zeros((nw, 2))])
     prescribed = np.tile([0.5, 0.2], (nw, 1))
     tangent = np.tile([np.sqrt(0.5), np.sqrt(0.5)], (nw, 1))  # any unit vector: the formula, not the geometry
-    free = np.arange(nw) % 2 == 0
+    free = np.arange(nw) % 3 == 0
+    mirrored = np.arange(nw) % 3 == 1
     from fpm_core.kernels import SUPPORT, kernel_value
     from fpm_core.neighbours import _build
     from fpm_core.physics import wall_velocity
@@ -167,7 +170,7 @@ def test_free_slip_walls_take_the_tangential_fluid_velocity():
     start, index = _build(x, np.full(len(x), SUPPORT * h), np.zeros(2), np.zeros(2), nf)
     weight = np.array([float(kernel_value(np.array([np.linalg.norm(x[j] - x[i])]), h, 2)[0]) if j < nf else 0.0
                        for i in range(len(x)) for j in index[start[i]:start[i + 1]]]) * 0.01
-    wall_velocity(start, index, weight, nf, prescribed, tangent, free, v)
+    wall_velocity(start, index, weight, nf, prescribed, tangent, free, mirrored, v)
     for row in range(nw):
         w = nf + row
         js = index[start[w]:start[w + 1]]
@@ -176,5 +179,10 @@ def test_free_slip_walls_take_the_tangential_fluid_velocity():
         if free[row] and ws.sum() > 0:
             mean = (ws[:, None] * v[js]).sum(axis=0) / ws.sum()
             expected += ((mean - prescribed[row]) @ tangent[row]) * tangent[row]
+        if mirrored[row] and ws.sum() > 0:
+            expected = 2.0 * prescribed[row] - (ws[:, None] * v[js]).sum(axis=0) / ws.sum()
         np.testing.assert_allclose(v[w], expected, rtol=1e-12)
     assert not np.allclose(v[nf:][free], prescribed[free])
+    assert not np.allclose(v[nf:][mirrored], prescribed[mirrored])
+    plain = ~(free | mirrored)
+    np.testing.assert_array_equal(v[nf:][plain], prescribed[plain])
