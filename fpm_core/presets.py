@@ -36,6 +36,7 @@ from .spec import (
     SurgeFront,
     TaitEOS,
     TimeSpec,
+    TransportVelocity,
     WallSegment,
     WaterHeight,
 )
@@ -126,6 +127,27 @@ HIGH_RE_H_OVER_DX = 0.9
 """h/dx of the Eulerian cavity above Re 100 (Wendland C2): the eight nearest neighbours (docs/validation.md)."""
 
 
+def _cavity_lattice_walls(side: float, dx: float, h_over_dx: float, lid: float) -> list[WallSegment]:
+    """Rows of wall particles on the fluid's lattice at dx/2, 3dx/2, … outside each wall line, as many as
+    the kernel support needs (3 at h = 1.1 dx), with the 3 × 3 corner blocks; the rows above the lid
+    line, corners included, move with the lid (as PySPH's cavity). Every row carries its wall's own
+    velocity: with no_slip_extrapolated the moving particles clump at the walls (docs/validation.md). The
+    bottom row's middle piece comes first and a lid piece last (validation reads the side and lid speed there)."""
+    rows = max(3, math.ceil(SUPPORT * h_over_dx))
+    n, ext = round(side / dx), rows * dx
+    bottom, sides, top = [], [], []
+    for r in range(rows):
+        off = (r + 0.5) * dx
+        bottom.append(WallSegment(start=(0.0, -off), end=(side, -off), count=n))
+        for start, end in ((-ext, 0.0), (side, side + ext)):
+            bottom.append(WallSegment(start=(start, -off), end=(end, -off), count=rows))
+            top.append(WallSegment(start=(start, side + off), end=(end, side + off), count=rows, velocity=(lid, 0.0)))
+        for x in (-off, side + off):
+            sides.append(WallSegment(start=(x, 0.0), end=(x, side), count=n))
+        top.append(WallSegment(start=(0.0, side + off), end=(side, side + off), count=n, velocity=(lid, 0.0)))
+    return bottom + sides + top
+
+
 def cavity(re: Reynolds = 1.0, method: Method = "fpm", resolution: Resolution = PAPER_RESOLUTION,
            t_end: EndTime = 0.5, frame: Literal["eulerian", "lagrangian"] = "eulerian",
            viscous_blend: Blend | None = None, upwinding: Upwinding | None = None) -> CaseSpec:
@@ -162,12 +184,18 @@ def cavity(re: Reynolds = 1.0, method: Method = "fpm", resolution: Resolution = 
     with moving particles the recirculation disorders them near the lid corners, and the
     nested viscous operator, blind to grid-scale modes, lets the noise grow until the run
     fails near t = 0.12 s (measured; see docs/validation.md). ``frame="lagrangian"`` is the
-    paper's moving-particle version, with the wall force.
+    paper's moving-particle version, with the wall force. Above Re 1 it moves the particles with
+    Adami et al.'s (2013) transport velocity (p_b = ρ0 c²), on three rows of lattice walls with the
+    lid over the corners (``_cavity_lattice_walls``), δ-SPH δ = 0.1, the wall force from r0 = dx and
+    the direct Laplacian: at Re 100, 32², it runs 12 L/U (the paper's frame stops at 0.1 L/U), but
+    the mean density drifts (−18 % at 12 L/U) and the centreline deviation stays at 6–14 % (issue 12's
+    ≤ 3 % not met; docs/validation.md, "Lagrangian cavity").
     """
     if resolution < 4:
         raise ValueError("resolution must be >= 4 (particles across the cavity)")
+    transported = re > 1.0 and frame == "lagrangian"
     if viscous_blend is None:
-        viscous_blend = 0.0 if re <= 1.0 else 0.5 if re <= 100.0 else 1.0
+        viscous_blend = 0.0 if re <= 1.0 else 0.5 if re <= 100.0 and not transported else 1.0
     high_re = re > 100.0 and frame == "eulerian"
     if upwinding is None:
         upwinding = 2.0 if high_re else 0.0
@@ -179,25 +207,29 @@ def cavity(re: Reynolds = 1.0, method: Method = "fpm", resolution: Resolution = 
     dt = min(_scaled_dt(5e-5, resolution), AUTO["acoustic"] * H_OVER_DX * dx / c)
     corners = [WallSegment(start=(x - 0.5 * dx, y), end=(x + 0.5 * dx, y), count=1, volume=dx * dx)
                for x in (0.0, side) for y in (0.0, side)]
+    walls = _cavity_lattice_walls(side, dx, H_OVER_DX, lid) if transported else [
+        WallSegment(start=(0.0, 0.0), end=(side, 0.0), count=resolution),
+        WallSegment(start=(0.0, 0.0), end=(0.0, side), count=resolution),
+        WallSegment(start=(side, 0.0), end=(side, side), count=resolution),
+        *corners,
+        WallSegment(start=(0.0, side), end=(side, side), count=resolution, velocity=(lid, 0.0)),
+    ]
     return CaseSpec(
         name=f"cavity_re{re:g}",
         geometry=Geometry(
             fluid=[FluidBlock(origin=(0.0, 0.0), size=(side, side), counts=(resolution, resolution))],
-            walls=[
-                WallSegment(start=(0.0, 0.0), end=(side, 0.0), count=resolution),
-                WallSegment(start=(0.0, 0.0), end=(0.0, side), count=resolution),
-                WallSegment(start=(side, 0.0), end=(side, side), count=resolution),
-                *corners,
-                WallSegment(start=(0.0, side), end=(side, side), count=resolution, velocity=(lid, 0.0)),
-            ],
+            walls=walls,
         ),
         fluid=Fluid(rho0=WATER.rho0, nu=WATER.nu),
         eos=LinearEOS(sound_speed=sound),
-        wall_force=RepulsiveForce(strength=(10.0 * lid) ** 2, cutoff=0.5 * dx) if frame == "lagrangian" else None,
+        wall_force=RepulsiveForce(strength=(10.0 * lid) ** 2, cutoff=(1.0 if transported else 0.5) * dx)
+        if frame == "lagrangian" else None,
+        stabilisers=Stabilisers(delta_sph=DeltaSPH(delta=0.1, correction="none")) if transported else Stabilisers(),
         discretisation=Discretisation(method=method, kernel="wendland_c2" if high_re else "cubic_spline",
                                       h_over_dx=HIGH_RE_H_OVER_DX if high_re else H_OVER_DX, frame=frame,
                                       viscous_blend=viscous_blend, upwinding=upwinding,
-                                      wall_density="extrapolated" if high_re else "rest"),
+                                      wall_density="extrapolated" if high_re else "rest",
+                                      transport_velocity=TransportVelocity() if transported else None),
         time=TimeSpec(t_end=t_end, dt=dt),
         output=OutputSpec(every=max(1, round(0.05 / dt)), fields=["density", "pressure", "kind"]),
     )

@@ -77,8 +77,9 @@ refused: the sloping bed the check was written for has 4.6 and blew up at step 2
 stability test's ±25 % start, 0.013, recovers."""
 PARALLEL_MIN_PARTICLES = 20_000
 """Below this, one thread: launching a parallel region costs more than it saves (measured)."""
-_SCRATCH = frozenset({"fields1", "grad1", "eps", "grad_eps", "_shift", "_transport_acc"})
-"""Arrays each step fills before it reads them: not part of a checkpoint."""
+_SCRATCH = frozenset({"fields1", "grad1", "eps", "grad_eps", "_shift", "_transport_acc", "pass_seconds"})
+"""Arrays each step fills before it reads them, and the pass timer (bench.py): not part of a checkpoint
+(a checkpoint written before the timer existed still resumes)."""
 _PAIR_ARRAYS = frozenset({"weight", "active", "active_end", "grad_weight", "dw_r", "laplacian_weight"})
 """The per-pair weights: with moving particles every derivatives call recomputes them (not in a checkpoint)."""
 

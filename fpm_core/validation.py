@@ -166,10 +166,11 @@ def channel_case(case: str, re: float, method: str, resolution: int, out_dir: Pa
 
 
 def cavity_spec(method: str, resolution: int, re: float = 1.0, t_end: float | None = None,
-                viscous_blend: float | None = None, upwinding: float | None = None) -> CaseSpec:
+                viscous_blend: float | None = None, upwinding: float | None = None,
+                frame: str = "eulerian") -> CaseSpec:
     """The cavity spec :func:`cavity_case` runs (no VTU frames, with the volume field)."""
     params = {"re": re, "method": method, "resolution": resolution, "viscous_blend": viscous_blend,
-              "upwinding": upwinding}
+              "upwinding": upwinding, "frame": frame}
     if t_end is not None:
         params["t_end"] = t_end
     spec = preset("cavity", **params)
@@ -182,11 +183,12 @@ FD_REFERENCE_RE = (1.0, 100.0)
 
 
 def cavity_case(method: str, resolution: int, out_dir: Path, re: float = 1.0, t_end: float | None = None,
-                progress=None, viscous_blend: float | None = None, upwinding: float | None = None):
+                progress=None, viscous_blend: float | None = None, upwinding: float | None = None,
+                frame: str = "eulerian"):
     """Run the cavity preset and measure its final frame against the FD reference (Re 1, 100) or
     Ghia et al. (Re 400, 1000): ``row`` has the max and the RMS deviation over the points of both
     centreline profiles, ``errors`` the max of each profile."""
-    spec = cavity_spec(method, resolution, re, t_end, viscous_blend, upwinding)
+    spec = cavity_spec(method, resolution, re, t_end, viscous_blend, upwinding, frame)
     result, wall = run_measured(spec, out_dir, progress)
     deviations = cavity_deviations(result, spec,
                                    reference=cavity_reference if re in FD_REFERENCE_RE else ghia_reference)

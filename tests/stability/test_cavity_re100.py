@@ -40,3 +40,27 @@ def test_re100_at_64_against_the_converged_reference_and_ghia(tmp_path):
     ghia = cavity_errors(result, spec, reference=ghia_reference)
     assert max(ghia.values()) < 0.015, ghia  # Ghia's own error is up to 0.009
     assert result.diagnostics["max_density_deviation"].max() < 0.08
+
+
+L_OVER_U = 0.01  # s: lid 0.1 m/s over the 1 mm cavity at Re 100
+
+
+def test_lagrangian_cavity_runs_with_the_transport_velocity_and_stops_without(tmp_path):
+    """Issue 12, the Lagrangian cavity at Re 100, 32² (docs/validation.md, "Lagrangian cavity"): with the
+    preset's moving-particle defaults above Re 1 (Adami et al. 2013 transport velocity, p_b = ρ0 c², on three
+    rows of lattice walls, δ-SPH 0.1, wall force from r0 = dx) measured at 2 L/U: max |ρ/ρ0 − 1| = 0.032,
+    packing 1.014 (it runs on to 12 L/U). The same scene without the transport velocity stops at 0.6 L/U;
+    the earlier preset (the paper's frame on single wall rows) at 0.1 L/U."""
+    from fpm_core import run
+
+    spec, result, _, _ = cavity_case("fpm", 32, tmp_path / "transported", re=100.0, t_end=2.0 * L_OVER_U,
+                                     frame="lagrangian")
+    assert spec.discretisation.transport_velocity is not None
+    assert result.times[-1] >= 2.0 * L_OVER_U - 1e-12
+    assert result.diagnostics["max_density_deviation"].max() < 0.05
+    assert result.diagnostics["packing"].max() < 1.02
+    plain = spec.model_copy(update={"discretisation": spec.discretisation.model_copy(
+        update={"transport_velocity": None})})
+    with pytest.raises(RunError) as stop:
+        run(plain, tmp_path / "plain")
+    assert stop.value.t < 1.0 * L_OVER_U

@@ -51,6 +51,13 @@ def eulerian_cavity() -> CaseSpec:
     return with_output(spec, every=7, checkpoint=CheckpointSpec(every_steps=6, every_seconds=None))
 
 
+def lagrangian_cavity() -> CaseSpec:
+    """The transport velocity (its ṽ − v is state), lattice walls, δ-SPH, the wall force (64 steps)."""
+    spec = fpm_core.preset("cavity", re=100.0, resolution=10, frame="lagrangian")
+    spec = with_t_end(spec, 64 * spec.time.dt)
+    return with_output(spec, every=7, checkpoint=CheckpointSpec(every_steps=6, every_seconds=None))
+
+
 def assert_same_frames(out: Path, reference: Path) -> None:
     got, ref = fpm_core.Result.open(out), fpm_core.Result.open(reference)
     assert got.n_frames == ref.n_frames
@@ -88,7 +95,8 @@ def run_helper(spec_file: Path, out: Path, *, resume: bool, kill: tuple[str, int
     return subprocess.run(command, capture_output=True, timeout=300).returncode
 
 
-@pytest.mark.parametrize("make_spec, seed", [(dam_break_every_stabiliser, 13), (eulerian_cavity, 31)])
+@pytest.mark.parametrize("make_spec, seed", [(dam_break_every_stabiliser, 13), (eulerian_cavity, 31),
+                                             (lagrangian_cavity, 47)])
 def test_run_killed_at_random_points_resumes_to_the_uninterrupted_frames(tmp_path, make_spec, seed):
     """SIGKILL mid-step, mid-frame, mid-checkpoint (temporary file written, not renamed) and
     just after a checkpoint, one after the other in a chain of resumed processes (kill points
@@ -109,6 +117,12 @@ def test_run_killed_at_random_points_resumes_to_the_uninterrupted_frames(tmp_pat
     assert_same_frames(out, reference)
     if spec.output.vtu:
         assert_same_vtu_frames(out, reference)
+
+
+def test_the_pass_timer_is_not_checkpoint_state(tmp_path):
+    # a checkpoint written before FlowSolver.pass_seconds existed must still resume (the 40 L/U Re 1000 run's)
+    fpm_core.run(eulerian_cavity(), tmp_path)
+    assert "pass_seconds" not in read_checkpoint(tmp_path).solver_state
 
 
 def test_resume_continues_a_finished_run_to_a_later_t_end(tmp_path):

@@ -188,3 +188,31 @@ def test_shapes_and_bad_input(rng):
         approximate(x, vol, x[:, 0], 1.1 * dx, method="mls")
     with pytest.raises(ValueError, match="NaN"):
         approximate(x, vol, np.full(36, np.nan), 1.1 * dx)
+
+
+def _jittered_square(n, rng, jitter=0.3):
+    """n × n particles of the unit square, each moved up to ±jitter·dx: moving particles' disorder."""
+    dx = 1.0 / n
+    g = (np.arange(n) + 0.5) * dx
+    x = np.array([(a, b) for a in g for b in g]) + rng.uniform(-jitter, jitter, (n * n, 2)) * dx
+    return x, dx
+
+
+def test_probe_interpolates_disordered_particles_to_the_cavity_centrelines():
+    """operators.probe, as validation.cavity_profiles uses it on moving particles: exact for a linear field on
+    disordered particles (FPM's first-order consistency), and second order for a smooth one (error 32 → 64
+    across falls by more than 3×; the bound 3 allows for the random disorder)."""
+    from fpm_core.operators import probe
+
+    rng = np.random.default_rng(21)
+    c = np.linspace(0.02, 0.98, 25)
+    points = np.vstack([np.column_stack([np.full_like(c, 0.5), c]), np.column_stack([c, np.full_like(c, 0.5)])])
+    errors = []
+    for n in (32, 64):
+        x, dx = _jittered_square(n, rng)
+        vol = np.full(len(x), dx * dx)
+        linear, _ = probe(x, vol, 0.3 + 2.0 * x[:, 0] - 1.5 * x[:, 1], 1.1 * dx, points)
+        np.testing.assert_allclose(linear, 0.3 + 2.0 * points[:, 0] - 1.5 * points[:, 1], atol=1e-10)
+        smooth, _ = probe(x, vol, np.sin(np.pi * x[:, 0]) * np.cos(np.pi * x[:, 1]), 1.1 * dx, points)
+        errors.append(np.abs(smooth - np.sin(np.pi * points[:, 0]) * np.cos(np.pi * points[:, 1])).max())
+    assert errors[0] < 0.02 and errors[0] / errors[1] > 3.0, errors

@@ -69,6 +69,18 @@ def test_bad_values_name_the_field(path, value, message):
         CaseSpec.model_validate(tree)
 
 
+@pytest.mark.parametrize("name,message", [
+    ("cavity", "needs frame = lagrangian"),  # the Eulerian cavity: fixed particles
+    ("dam_break", "no free-surface treatment"),
+    ("taylor_green", "choose one"),  # particle shifting already moves the particles off the flow
+])
+def test_transport_velocity_is_refused_where_it_does_not_apply(name, message):
+    tree = preset(name).model_dump(mode="json")
+    tree["discretisation"]["transport_velocity"] = {"background_pressure": 1.0}
+    with pytest.raises(ValidationError, match=message):
+        CaseSpec.model_validate(tree)
+
+
 def test_preset_rejects_unknown_names_and_parameters():
     with pytest.raises(ValueError, match="unknown preset"):
         preset("dam")

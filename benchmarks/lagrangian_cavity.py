@@ -1,0 +1,99 @@
+"""The Lagrangian cavity (issue 12): the preset's moving-particle defaults and the variants of docs/validation.md.
+
+    NUMBA_NUM_THREADS=1 python benchmarks/lagrangian_cavity.py --resolution 32 --lid-times 12 [--variant NAME] \
+        [--out /tmp/lagrangian_cavity]
+
+Runs ``cavity(re=100, frame="lagrangian")`` with one change (``--variant``) and prints, every
+``--every`` lid times L/U, the max centreline deviation from the converged FD solution
+(cavity_fd_reference.csv, % of the lid speed), the max and the mean |ρ/ρ0 − 1| and the packing
+(mean number density over its start), or where the run stopped.
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from fpm_core import RunError, run
+from fpm_core.output import Result
+from fpm_core.presets import preset
+from fpm_core.spec import RepulsiveForce, TransportVelocity
+from fpm_core.timestep import sound_speed
+from fpm_core.validation import cavity_errors
+
+RE = 100.0
+LID_TIME = 0.01  # s: the 1 mm cavity's side over the lid speed 0.1 m/s at Re 100
+
+
+def _update(spec, part, **changes):
+    return spec.model_copy(update={part: getattr(spec, part).model_copy(update=changes)})
+
+
+def _walls(spec, change):
+    return spec.model_copy(update={"geometry": spec.geometry.model_copy(
+        update={"walls": [change(w) for w in spec.geometry.walls]})})
+
+
+def variant(name: str, resolution: int, t_end: float):
+    """The preset's Lagrangian cavity at Re 100 with one change (see VARIANTS)."""
+    spec = preset("cavity", re=RE, resolution=resolution, t_end=t_end, frame="lagrangian")
+    dx, side = 1e-3 / resolution, 1e-3
+    if name == "paper_frame":  # the earlier preset: single wall rows, resting corners, blend 0.5, no stabilisers
+        single = preset("cavity", re=RE, resolution=resolution, t_end=t_end)
+        spec = _update(single, "discretisation", frame="lagrangian")
+        spec = spec.model_copy(update={"wall_force": RepulsiveForce(strength=(10.0 * 0.1) ** 2, cutoff=0.5 * dx)})
+    elif name == "no_transport_velocity":
+        spec = _update(spec, "discretisation", transport_velocity=None)
+    elif name == "background_pressure_x2":
+        spec = _update(spec, "discretisation", transport_velocity=TransportVelocity(
+            background_pressure=2.0 * spec.fluid.rho0 * sound_speed(spec) ** 2))
+    elif name == "no_delta_sph":
+        spec = _update(spec, "stabilisers", delta_sph=None)
+    elif name == "wall_force_half_dx":
+        spec = _update(spec, "wall_force", cutoff=0.5 * dx)
+    elif name == "extrapolated_wall_velocity":
+        spec = _walls(spec, lambda w: w.model_copy(update={"slip": "no_slip_extrapolated"}))
+    elif name == "resting_lid_corners":
+        spec = _walls(spec, lambda w: w.model_copy(update={"velocity": (0.0, 0.0)})
+                      if w.start[1] > side and (w.end[0] <= 0.0 or w.start[0] >= side) else w)
+    elif name != "defaults":
+        raise ValueError(f"unknown variant {name!r}: one of {', '.join(VARIANTS)}")
+    return type(spec).model_validate(spec.model_dump())
+
+
+VARIANTS = ("defaults", "paper_frame", "no_transport_velocity", "background_pressure_x2", "no_delta_sph",
+            "wall_force_half_dx", "extrapolated_wall_velocity", "resting_lid_corners")
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--resolution", type=int, default=32)
+    p.add_argument("--lid-times", type=float, default=12.0, help="t_end in L/U")
+    p.add_argument("--every", type=float, default=1.0, help="L/U between frames")
+    p.add_argument("--variant", choices=VARIANTS, default="defaults")
+    p.add_argument("--out", type=Path, default=Path("/tmp/lagrangian_cavity"))
+    args = p.parse_args()
+    spec = variant(args.variant, args.resolution, args.lid_times * LID_TIME)
+    spec = _update(spec, "output", vtu=False, every=max(1, round(args.every * LID_TIME / spec.time.dt)),
+                   fields=["density", "pressure", "kind", "volume"])
+    out = args.out / f"{args.variant}_{args.resolution}"
+    try:
+        run(spec, out)
+        status = "ran"
+    except RunError as err:
+        status = f"stopped: {err}"
+    result = Result.open(out)
+    print(f"{args.variant}, {args.resolution}²: {status}")
+    print("| L/U | u % | v % | max |ρ/ρ0 − 1| | mean ρ/ρ0 − 1 | packing |")
+    print("|---|---|---|---|---|---|")
+    for k in range(1, len(result.times)):
+        e = cavity_errors(result, spec, k)
+        frame = result.frame(k)
+        mean = frame["density"][frame["kind"] == 0].mean() / spec.fluid.rho0 - 1.0
+        print(f"| {result.times[k] / LID_TIME:.2f} | {100 * e['u_vertical_centreline']:.2f} | "
+              f"{100 * e['v_horizontal_centreline']:.2f} | {result.diagnostics['max_density_deviation'][k]:.3f} | "
+              f"{100 * mean:+.2f} % | {result.diagnostics['packing'][k]:.3f} |")
+
+
+if __name__ == "__main__":
+    main()
