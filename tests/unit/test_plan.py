@@ -28,6 +28,23 @@ def test_each_preset_compiles_to_its_listed_passes(name):
     assert all(p.key in _PASSES for p in plan.passes)  # every right-hand-side pass has an implementation
 
 
+def test_the_lagrangian_cavity_above_re_1_moves_its_particles_with_the_transport_velocity():
+    plan = compile_plan(preset("cavity", re=100.0, frame="lagrangian"))
+    assert plan.keys == ("weights", "laplacian_weights", "pressure", "wall_pressure", "gradients", "pair_terms",
+                         "direct_viscous", "transport_velocity")
+    assert "Adami et al. 2013" in plan.passes[-1].source
+    paper = compile_plan(preset("cavity", frame="lagrangian"))  # Re 1: the paper's frame, no transport velocity
+    assert paper.keys == ("weights", "pressure", "wall_pressure", "gradients", "nested_viscous", "pair_terms")
+
+
+def test_extrapolated_no_slip_walls_get_the_wall_velocity_pass():
+    spec = preset("cavity", re=100.0, frame="lagrangian")
+    walls = [w.model_copy(update={"slip": "no_slip_extrapolated"}) for w in spec.geometry.walls]
+    spec = spec.model_copy(update={"geometry": spec.geometry.model_copy(update={"walls": walls})})
+    plan = compile_plan(type(spec).model_validate(spec.model_dump()))
+    assert plan.passes[plan.keys.index("wall_velocity")].source == "Adami et al. 2012, Eqs. 22-23"
+
+
 def test_the_eulerian_cavity_computes_its_weights_once():
     plan = compile_plan(preset("cavity"))
     assert [p.key for p in plan.passes if p.once] == ["weights"]

@@ -39,3 +39,16 @@ def test_fpm_cavity_with_the_direct_laplacian_meets_the_target(tmp_path):
     _, _, _, errors = cavity_case("fpm", 40, tmp_path, viscous_blend=1.0)
     assert errors["u_vertical_centreline"] <= TARGET / 3, errors
     assert errors["v_horizontal_centreline"] <= TARGET / 3, errors
+
+
+@pytest.mark.slow
+def test_lagrangian_cavity_re100_at_64_runs_10_lid_times(tmp_path):
+    """Issue 12's Lagrangian cavity, Re 100, 64², preset defaults (transport velocity, lattice walls; docs/validation.md,
+    "Lagrangian cavity"), against cavity_fd_reference.csv (Re 100). The target (steady, ≤ 3 % of U) is NOT met:
+    measured at 10 L/U (23 273 steps, 13 min on a shared machine) u 3.69 %, v 5.97 %, max |ρ/ρ0 − 1| 0.144, the
+    mean density −13.7 % and still falling (−1.4 % per L/U). The bounds are those values, rounded up: a change that
+    makes it worse fails here; one that makes it steady should replace them with the target."""
+    spec, result, _, errors = cavity_case("fpm", 64, tmp_path, re=100.0, t_end=0.1, frame="lagrangian")
+    assert result.times[-1] >= 0.1 - 1e-12
+    assert errors["u_vertical_centreline"] < 0.04 and errors["v_horizontal_centreline"] < 0.065, errors
+    assert result.diagnostics["max_density_deviation"].max() < 0.16
