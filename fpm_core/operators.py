@@ -241,7 +241,7 @@ def _fpm_gradient_rows_2d(a, hi, max_cond, cmat):
 
 @njit(cache=True, parallel=True)
 def _gradient_weights_2d(x, vol, h, length, start, index, kernel, method, max_cond, weight_from, operator_rows,
-                         weight, active, grad_weight, dw_r, end, cond, status, coverage):
+                         weight, active, grad_weight, dw_r, pair_weight, end, cond, status, coverage):
     """Per-pair gradient weights of the chosen method in 2D, for solvers that need only gradients.
 
     With the difference form every method's gradient is ∇f_i = Σ_j g_ij (f_j − f_i), where
@@ -259,13 +259,15 @@ def _gradient_weights_2d(x, vol, h, length, start, index, kernel, method, max_co
     in grad_weight, in list order, so sums over them add the same terms in the same order as
     sums over the whole list (about 12 instead of 20 pairs per particle on a lattice).
     If dw_r has P entries it gets W'(r_ij)/r_ij (0 at r = 0) at the same places as grad_weight,
-    for the pair terms that need the kernel gradient (x_i − x_j) W'/r (passes._pair_pass).
+    for the pair terms that need the kernel gradient (x_i − x_j) W'/r (passes._pair_pass), and if
+    pair_weight has P entries it gets W_ij ΔV_j there (the self-coupling term of the pair pass).
     """
     n = x.shape[0]
     lx, ly = length[0], length[1]
     inv_lx = 1.0 / lx if lx > 0.0 else 0.0
     inv_ly = 1.0 / ly if ly > 0.0 else 0.0
     keep_dw_r = dw_r.shape[0] > 0
+    keep_pair_weight = pair_weight.shape[0] > 0
     nchunks = (n + _CHUNK - 1) // _CHUNK
     for ch in prange(nchunks):
         a, s, inv, work = np.empty((3, 3)), np.empty((3, 3)), np.empty((3, 3)), np.empty((3, 3))
@@ -313,6 +315,8 @@ def _gradient_weights_2d(x, vol, h, length, start, index, kernel, method, max_co
                 active[k_out] = j
                 if keep_dw_r:
                     dw_r[k_out] = f
+                if keep_pair_weight:
+                    pair_weight[k_out] = p0
                 k_out += 1
                 a00 += p0
                 a01 += p0 * dx

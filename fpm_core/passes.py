@@ -16,6 +16,7 @@ from .physics import (
     _minimum_image,
     _momentum_at,
     _repulsive_pair,
+    _self_coupling_factor,
     _sph_pressure_pair,
 )
 
@@ -50,7 +51,7 @@ NO_CORRECTION, FOURTAKAS, ANTUONO = 0, 1, 2
 @njit(cache=True, parallel=True)
 def _pair_pass(x, v, length, start, end, active, dw_r, p, rho, volume, h, c, body_force, fluid_count, symmetric, delta,
                correction, rho0, gamma, held_force, grad_rho, alpha, wall_alpha, strength, cutoff, n1, n2, surface,
-               grad_p, drho, dv):
+               self_coupling, grad_weight, pair_weight, grad_p, drho, dv):
     """The pair terms a spec declares, in one sweep over each fluid particle's active pairs (2D).
 
     symmetric: Monaghan's ∇p (physics.sph_symmetric_pressure_gradient) into grad_p, then Eq. 20b
@@ -59,18 +60,22 @@ def _pair_pass(x, v, length, start, end, active, dw_r, p, rho, volume, h, c, bod
     part (ANTUONO, from grad_rho); strength > 0: the
     wall force (Section 5.1); alpha, wall_alpha > 0: artificial viscosity between fluid particles,
     and between fluid and wall particles, both added to dv (the pair formulas are physics._*_pair; dense
-    references in naive.py); last, ρ̇ = 0 where surface. W'/r of every pair comes from the weights
-    (dw_r), so a pair's distance and kernel are evaluated once per step.
+    references in naive.py); self_coupling: the difference-form ∇p's self-coupling reversed
+    (physics._self_coupling_factor, from G_i = Σ_j g_ij of grad_weight and p̂_i over the fluid pairs'
+    W_ij ΔV_j, pair_weight, and ∇p_j read from grad_p; not on the surface); last, ρ̇ = 0 where surface.
+    W'/r and W_ij ΔV_j of every pair come from the weights (dw_r, pair_weight), so a pair's distance
+    and kernel are evaluated once per step.
     """
     no_eps = np.empty((0, 1, 1))
     viscous = alpha > 0.0 or wall_alpha > 0.0
-    fluid_pairs = symmetric or delta > 0.0 or viscous  # else only fluid-wall pairs add anything (the wall force)
+    fluid_pairs = symmetric or delta > 0.0 or viscous or self_coupling  # else only the wall force, at walls
     for i in prange(fluid_count):
         h_i, rho_i = h[i], rho[i]
         p_rho2 = p[i] / (rho_i * rho_i)
         slope = _hydrostatic_slope(rho_i, rho0, c, gamma) if correction == FOURTAKAS else 0.0
         fx_h, fy_h = slope * held_force[0], slope * held_force[1]
         gpx = gpy = fx = fy = diffusion = 0.0
+        g_self_x = g_self_y = p_hat_sum = w_sum = 0.0  # G_i and the sums of p̂_i (self_coupling)
         for k in range(start[i], end[i]):
             j = active[k]
             fluid_j = j < fluid_count
@@ -98,6 +103,13 @@ def _pair_pass(x, v, length, start, end, active, dw_r, p, rho, volume, h, c, bod
                 alpha_ij = alpha if fluid_j else wall_alpha
                 term = _artificial_viscosity_pair(vx, r2, rho_i, rho[j], volume[j], h_i, c, alpha_ij, dw_r[k])
                 f -= term if vx < 0.0 else 0.0  # r = 0: W'/r = 0
+            if self_coupling:
+                g_self_x += grad_weight[k, 0]
+                g_self_y += grad_weight[k, 1]
+                w = pair_weight[k]
+                if fluid_j and w != 0.0:
+                    p_hat_sum += w * (p[j] + grad_p[j, 0] * dx + grad_p[j, 1] * dy)
+                    w_sum += w
             fx += f * dx
             fy += f * dy
         if symmetric:
@@ -105,6 +117,10 @@ def _pair_pass(x, v, length, start, end, active, dw_r, p, rho, volume, h, c, bod
             _momentum_at(i, rho, grad_p, no_eps, 0.0, body_force, False, dv)
         dv[i, 0] += fx
         dv[i, 1] += fy
+        if self_coupling and not surface[i] and w_sum != 0.0:
+            f_self = _self_coupling_factor(p[i], rho_i, p_hat_sum, w_sum)
+            dv[i, 0] -= f_self * g_self_x
+            dv[i, 1] -= f_self * g_self_y
         if delta > 0.0:
             drho[i] += delta * h_i * c * diffusion
         if surface[i]:

@@ -489,38 +489,16 @@ def number_density(x, length, start, index, volume0, h, kernel, surface, fluid_c
         out[i] = acc if interior else np.nan
 
 
-@njit(cache=True, parallel=True)
-def pressure_self_coupling(x, length, start, end, index, active, weight, grad_weight, p, grad_p, rho, surface,
-                           fluid_count, dv):
-    """Dv_i/Dt −= 2 (p_i − p̂_i) G_i / ρ_i, G_i = Σ_j g_ij: the self-coupling of the difference-form ∇p reversed.
+@njit(cache=True, inline="always")
+def _self_coupling_factor(p_i, rho_i, p_hat_sum, w_sum):
+    """2 (p_i − p̂_i)/ρ_i, p̂_i = p_hat_sum/w_sum: Dv_i/Dt −= it × G_i, G_i = Σ_j g_ij, the difference-form ∇p's
+    self-coupling reversed (spec.stabilisers.stable_self_coupling; summed in passes._pair_pass).
 
     With ∇f_i = Σ_j g_ij (f_j − f_i) in both Eq. 20a and 20b, a particle's own pressure pushes it
     along G_i/ρ_i and that motion compresses it by ρ G_i·δv: δρ̈ = c² |G_i|² δρ grows at rate c|G_i|
     wherever its support is lopsided (G_i ≠ 0). This term turns ∂∇p_i/∂p_i from −G_i into +G_i
     (δρ̈ = −c²|G_i|² δρ: an oscillation). p̂_i = Σ_j W_ij ΔV_j (p_j + ∇p_j·x_ij) / Σ_j W_ij ΔV_j over
     fluid j ≠ i, the pressure at i from its neighbours: equal to p_i for a linear p (no change to a
-    hydrostatic or uniform field). Not applied on the free surface (p set there). W_ij ΔV_j is the
-    weights kernel's (``weight`` over the list ``index``, 0 beyond the support), so no kernel is evaluated here.
+    hydrostatic or uniform field). Not applied on the free surface (p set there).
     """
-    for i in prange(fluid_count):
-        if surface[i]:
-            continue
-        gx = gy = 0.0
-        for k in range(start[i], end[i]):
-            gx += grad_weight[k, 0]
-            gy += grad_weight[k, 1]
-        num = den = 0.0
-        for k in range(start[i], start[i + 1]):
-            j = index[k]
-            w = weight[k]
-            if j >= fluid_count or j == i or w == 0.0:
-                continue
-            dx = _minimum_image(x[i, 0] - x[j, 0], length[0])
-            dy = _minimum_image(x[i, 1] - x[j, 1], length[1])
-            num += w * (p[j] + grad_p[j, 0] * dx + grad_p[j, 1] * dy)
-            den += w
-        if den == 0.0:
-            continue
-        f = 2.0 * (p[i] - num / den) / rho[i]
-        dv[i, 0] -= f * gx
-        dv[i, 1] -= f * gy
+    return 2.0 * (p_i - p_hat_sum / w_sum) / rho_i

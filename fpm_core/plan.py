@@ -34,6 +34,7 @@ class Plan:
     nested: bool  # the nested viscous term (Eq. 21): gradients also at the wall particles
     density_gradient: bool  # ∇ρ is formed with ∇v and ∇p
     pair_kernel: bool  # W'/r of every pair is kept for the fused pair loop
+    pair_weights: bool  # W_ij ΔV_j of every pair is kept for the fused pair loop (the self-coupling term)
     shepard_weights: bool  # W_ij ΔV_j also in the fluid rows (density re-initialisation)
 
     @property
@@ -90,6 +91,9 @@ def compile_plan(spec: CaseSpec) -> Plan:
     if av is not None and av.wall_alpha > 0.0:
         pair_terms.append(f"artificial viscosity α = {av.wall_alpha:g} between fluid and wall particles")
     pair_kernel = bool(pair_terms) and pair_terms != ["repulsive wall force (Section 5.1)"]
+    if stab.stable_self_coupling:
+        pair_terms.append("the difference-form ∇p's self-coupling reversed: −2 (p_i − p̂_i) G_i/ρ_i "
+                          "(stable_self_coupling, docs/method.md)")
     if spec.free_surface is not None:
         pair_terms.append("Dρ/Dt = 0 on the free surface (ρ stays that of its pressure)")
 
@@ -127,9 +131,6 @@ def compile_plan(spec: CaseSpec) -> Plan:
     if pair_terms:
         passes.append(Pass("pair_terms", "the fused pair terms", "see each term", ("Dρ/Dt", "Dv/Dt"), "pair",
                            terms=tuple(pair_terms)))
-    if stab.stable_self_coupling:
-        passes.append(Pass("self_coupling", "the difference-form ∇p's self-coupling reversed: −2 (p_i − p̂_i) G_i/ρ_i",
-                           "stable_self_coupling, docs/method.md", ("Dv/Dt",), "pair"))
     if direct:
         share = "" if d.viscous_blend == 1.0 else f", share {d.viscous_blend:g}"
         passes.append(Pass("direct_viscous", f"viscous term by the direct Laplacian{share}", "(μ/ρ) ∇²v",
@@ -148,4 +149,4 @@ def compile_plan(spec: CaseSpec) -> Plan:
         after_kick.append(Pass("shepard", "density re-initialisation", "Shepard filter", ("ρ",), "pair",
                                every=stab.density_reinitialisation.every))
     return Plan(tuple(passes), tuple(after_kick), nested=nested, density_gradient=density_gradient, pair_kernel=pair_kernel,
-                shepard_weights=stab.density_reinitialisation is not None)
+                pair_weights=stab.stable_self_coupling, shepard_weights=stab.density_reinitialisation is not None)

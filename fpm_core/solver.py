@@ -43,7 +43,6 @@ from .physics import (
     number_density,
     particle_shift,
     pressure_linear,
-    pressure_self_coupling,
     pressure_tait,
     repulsive_force,
     shepard_density,
@@ -78,7 +77,7 @@ PARALLEL_MIN_PARTICLES = 20_000
 """Below this, one thread: launching a parallel region costs more than it saves (measured)."""
 _SCRATCH = frozenset({"fields1", "grad1", "eps", "grad_eps", "_shift"})
 """Arrays each step fills before it reads them: not part of a checkpoint."""
-_PAIR_ARRAYS = frozenset({"weight", "active", "active_end", "grad_weight", "dw_r", "laplacian_weight"})
+_PAIR_ARRAYS = frozenset({"weight", "active", "active_end", "grad_weight", "dw_r", "pair_weight", "laplacian_weight"})
 """The per-pair weights: with moving particles every derivatives call recomputes them (not in a checkpoint)."""
 
 
@@ -184,8 +183,8 @@ class FlowSolver:
         self._rebuild_moved2 = (0.5 * SKIN * self.h.min()) ** 2
         self.plan = compile_plan(spec)
         plan = self.plan
-        # W_ij ΔV_j is needed at the walls (pressure) and, for the Shepard filter and the self-coupling, in the fluid
-        self._weights_from = 0 if plan.shepard_weights or "self_coupling" in plan else nf
+        # W_ij ΔV_j over the whole list is needed at the walls (pressure) and, for the Shepard filter, in the fluid
+        self._weights_from = 0 if plan.shepard_weights else nf
         self.blend = spec.discretisation.viscous_blend if self.mu > 0.0 else 0.0
         # gradients at the walls feed only the strain rate there (the nested viscous operator); wall
         # particles list only fluid neighbours (wall pressure, Shepard weights) unless gradients are taken there
@@ -241,6 +240,7 @@ class FlowSolver:
         self.active_end = np.empty(self.scene.count, dtype=np.int64)
         self.grad_weight = np.empty((self.index.size, 2))
         self.dw_r = np.empty(self.index.size if self.plan.pair_kernel else 0)
+        self.pair_weight = np.empty(self.index.size if self.plan.pair_weights else 0)  # W_ij ΔV_j of the active pairs
         self.laplacian_weight = np.empty(self.index.size if "laplacian_weights" in self.plan else 0)
 
     # -- checkpoints -------------------------------------------------------------------------
@@ -307,7 +307,7 @@ class FlowSolver:
         self._neighbours(x)
         _gradient_weights_2d(x, self.volume, self.h, self.box.length, self.start, self.index, self.kernel,
                              self.method, DEFAULT_MAX_CONDITION, self._weights_from, self._gradient_rows,
-                             self.weight, self.active, self.grad_weight, self.dw_r,
+                             self.weight, self.active, self.grad_weight, self.dw_r, self.pair_weight,
                              self.active_end, self.condition, self.status, self.coverage)
 
     def _laplacian(self, x, v, rho):
@@ -363,17 +363,13 @@ class FlowSolver:
                       (1.0 - self.blend) * self.mu, self.body_force, self.nf, self.grad_eps, self.dv)
 
     def _pair_terms(self, x, v, rho):
-        """Stabilisers, wall force, and ρ̇ = 0 on the free surface (ρ stays that of its p)."""
+        """Stabilisers, wall force, the reversed self-coupling, and ρ̇ = 0 on the free surface (ρ stays that of its p)."""
         grad_rho = self.grad1[:, 3] if self.plan.density_gradient else self.grad1[:0, 0]
         _pair_pass(x, v, self.box.length, self.start, self.active_end, self.active, self.dw_r, self.p, rho,
                    self.volume, self.h, self.c, self.body_force, self.nf, self._pair_symmetric, self._delta,
                    self._correction, self.rho0, self._gamma, self._held_force, grad_rho, self._alpha,
-                   self._wall_alpha, *self._wall_force, self.surface, self.grad1[:, 2], self.drho, self.dv)
-
-    def _self_coupling(self, x, v, rho):
-        """The difference-form ∇p's self-coupling reversed (spec.stabilisers.stable_self_coupling)."""
-        pressure_self_coupling(x, self.box.length, self.start, self.active_end, self.index, self.active, self.weight,
-                               self.grad_weight, self.p, self.grad1[:, 2], rho, self.surface, self.nf, self.dv)
+                   self._wall_alpha, *self._wall_force, self.surface, self.plan.pair_weights, self.grad_weight,
+                   self.pair_weight, self.grad1[:, 2], self.drho, self.dv)
 
     def _direct_viscous(self, x, v, rho):
         direct_viscous(rho, v, self.start, self.active_end, self.active, self.laplacian_weight, self.blend * self.mu,
@@ -574,7 +570,6 @@ _PASSES = {
     "symmetric_pressure": FlowSolver._symmetric_pressure,
     "nested_viscous": FlowSolver._nested_viscous,
     "pair_terms": FlowSolver._pair_terms,
-    "self_coupling": FlowSolver._self_coupling,
     "direct_viscous": FlowSolver._direct_viscous,
     "convection": FlowSolver._convection,
     "upwinding": FlowSolver._upwinding,

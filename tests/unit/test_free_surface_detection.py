@@ -27,7 +27,7 @@ def _detect(x, fluid, scan=False):
     pairs = index.size
     coverage = np.empty(n)
     _gradient_weights_2d(x, vol, h, np.zeros(2), start, index, 0, method_id("fpm"), 1e6, n, fluid, np.empty(pairs),
-                         np.empty(pairs, dtype=index.dtype), np.empty((pairs, 2)), np.empty(0),
+                         np.empty(pairs, dtype=index.dtype), np.empty((pairs, 2)), np.empty(0), np.empty(0),
                          np.empty(n, dtype=np.int64), np.empty(n), np.empty(n, dtype=np.int8), coverage)
     surface = coverage[:fluid] < THRESHOLD
     if scan:

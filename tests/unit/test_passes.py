@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from fpm_core import naive, physics
-from fpm_core.kernels import SUPPORT, kernel_derivative
+from fpm_core.kernels import SUPPORT, kernel_derivative, kernel_value
 from fpm_core.neighbours import Box, _build
 from fpm_core.operators import DEFAULT_MAX_CONDITION, _gradient_at, _gradient_weights_2d
 from fpm_core.passes import (
@@ -41,7 +41,7 @@ def test_first_and_viscous_passes_equal_gradients_then_eq20(viscous):
     weight, active, gw = np.empty(p), np.empty(p, np.int32), np.empty((p, 2))
     end, cond, status, cov = np.empty(n, np.int64), np.ones(n), np.zeros(n, np.int8), np.ones(n)
     _gradient_weights_2d(x, vol, h, np.zeros(2), start, index, 0, 2, DEFAULT_MAX_CONDITION, nf, n, weight, active,
-                         gw, np.empty(0), end, cond, status, cov)
+                         gw, np.empty(0), np.empty(0), end, cond, status, cov)
     rho = 1000.0 + rng.normal(size=n)
     body, mu = np.array([0.3, -9.81]), 1e-3 if viscous else 0.0
     grad, drho, dv = np.empty((n, 3, 2)), np.empty(nf), np.empty((nf, 2))
@@ -66,43 +66,50 @@ def test_first_and_viscous_passes_equal_gradients_then_eq20(viscous):
 
 
 def _fluid_and_wall(rng, n=60, nf=45):
-    """Random fluid above a row of wall particles, with the solver's weights (W'/r and the gradient weights kept)."""
+    """Random fluid above a row of wall particles, with the solver's weights (W'/r, W ΔV and the gradient weights kept)."""
     x = np.vstack([rng.random((nf, 2)) * [1.0, 0.8] + [0.0, 0.05], np.column_stack([np.linspace(0, 1, n - nf),
                                                                                     np.zeros(n - nf)])])
     vol, h = np.full(n, 1.0 / n), np.full(n, 1.6 / np.sqrt(n))
     start, index = _build(x, (SUPPORT + 0.3) * h, np.zeros(2), np.zeros(2), nf)
     p = index.size
-    weight, active, gw, dw_r = np.empty(p), np.empty(p, np.int32), np.empty((p, 2)), np.empty(p)
+    weight, active, gw, dw_r, pair_weight = np.empty(p), np.empty(p, np.int32), np.empty((p, 2)), np.empty(p), np.empty(p)
     end, cond, status, cov = np.empty(n, np.int64), np.ones(n), np.zeros(n, np.int8), np.ones(n)
     _gradient_weights_2d(x, vol, h, np.zeros(2), start, index, 0, 2, DEFAULT_MAX_CONDITION, nf, nf, weight, active,
-                         gw, dw_r, end, cond, status, cov)
-    return x, vol, h, start, end, active, dw_r, gw
+                         gw, dw_r, pair_weight, end, cond, status, cov)
+    return x, vol, h, start, end, active, dw_r, pair_weight, gw
 
 
 def test_weights_keep_the_kernel_derivative_over_r_of_each_active_pair():
-    x, _, h, start, end, active, dw_r, _ = _fluid_and_wall(np.random.default_rng(3))
+    x, vol, h, start, end, active, dw_r, pair_weight, _ = _fluid_and_wall(np.random.default_rng(3))
     for i in range(45):
         j = active[start[i]:end[i]]
         r = np.linalg.norm(x[j] - x[i], axis=1)
         expected = kernel_derivative(r, h[i], 2) / r  # q = r/h here, r·(1/h) there: W' → 0 at the rim
         np.testing.assert_allclose(dw_r[start[i]:end[i]], expected, rtol=1e-12, atol=1e-14 * np.abs(expected).max())
+        np.testing.assert_allclose(pair_weight[start[i]:end[i]], kernel_value(r, h[i], 2) * vol[j], rtol=1e-12,
+                                   atol=1e-14 * vol[j].max() * kernel_value(np.zeros(1), h[i], 2)[0])
 
 
-@pytest.mark.parametrize("symmetric, delta, correction, alpha, wall_alpha, strength", [
-    (False, 0.1, "none", 0.2, 0.2, 3.0), (True, 0.1, "none", 0.2, 0.0, 3.0),
-    (False, 0.1, "fourtakas", 0.2, 0.05, 3.0), (False, 0.1, "antuono", 0.0, 0.1, 0.0),
-    (False, 0.0, "none", 0.0, 0.0, 0.0), (False, 0.0, "none", 0.0, 0.0, 3.0)])  # last: the wall force alone
-def test_pair_pass_equals_the_dense_references(symmetric, delta, correction, alpha, wall_alpha, strength):
+@pytest.mark.parametrize("symmetric, delta, correction, alpha, wall_alpha, strength, self_coupling", [
+    (False, 0.1, "none", 0.2, 0.2, 3.0, False), (True, 0.1, "none", 0.2, 0.0, 3.0, False),
+    (False, 0.1, "fourtakas", 0.2, 0.05, 3.0, True),  # the dam break's set
+    (False, 0.1, "antuono", 0.0, 0.1, 0.0, False), (False, 0.0, "none", 0.0, 0.0, 0.0, False),
+    (False, 0.0, "none", 0.0, 0.0, 3.0, False),  # the wall force alone
+    (False, 0.0, "none", 0.0, 0.0, 0.0, True)])  # the reversed self-coupling alone
+def test_pair_pass_equals_the_dense_references(symmetric, delta, correction, alpha, wall_alpha, strength,
+                                               self_coupling):
     rng = np.random.default_rng(11)
-    x, vol, h, start, end, active, dw_r, _ = _fluid_and_wall(rng)
+    x, vol, h, start, end, active, dw_r, pair_weight, gw = _fluid_and_wall(rng)
     n, nf, length, c, body = len(x), 45, np.zeros(2), 30.0, np.array([0.3, -9.81])
     cutoff, n1, n2, rho0, gamma = 0.1, 12, 4, 1000.0, 7.0
     rho = 1000.0 + 5.0 * rng.normal(size=n)
     p, v = 1e4 * rng.random(n), rng.normal(size=(n, 2))
     grad_rho = rng.normal(size=(n, 2)) * 50.0
     surface = rng.random(nf) < 0.3
-    drho, dv, grad_p = rng.normal(size=nf), rng.normal(size=(nf, 2)), np.zeros((nf, 2))
-    ref_drho, ref_dv, ref_grad_p = drho.copy(), dv.copy(), np.zeros((nf, 2))
+    drho, dv = rng.normal(size=nf), rng.normal(size=(nf, 2))
+    # ∇p: written by the symmetric term, read (at the neighbours) by the self-coupling; never both (spec.py)
+    grad_p = rng.normal(size=(nf, 2)) * 1e4 if self_coupling else np.zeros((nf, 2))
+    ref_drho, ref_dv, ref_grad_p = drho.copy(), dv.copy(), grad_p.copy()
     if symmetric:
         physics.sph_symmetric_pressure_gradient(x, length, start, end, active, p, rho, vol, h, 0, nf, ref_grad_p)
         physics.momentum(rho, ref_grad_p, np.zeros((0, 3, 2)), 0.0, body, nf, ref_dv)
@@ -115,10 +122,15 @@ def test_pair_pass_equals_the_dense_references(symmetric, delta, correction, alp
         ref_dv += wall_force
     if alpha or wall_alpha:
         ref_dv += naive.artificial_viscosity(x, v, rho, vol, h, c, alpha, nf, wall_alpha=wall_alpha)
+    if self_coupling:
+        coupling = naive.pressure_self_coupling(x, p, grad_p, rho, vol, h, surface, nf)
+        assert np.abs(coupling).max() > 1e-3 * np.abs(ref_dv).max()  # far above the tolerance below
+        ref_dv += coupling
     ref_drho[surface] = 0.0
     mode = {"none": NO_CORRECTION, "fourtakas": FOURTAKAS, "antuono": ANTUONO}[correction]
     _pair_pass(x, v, length, start, end, active, dw_r, p, rho, vol, h, c, body, nf, symmetric, delta, mode, rho0,
-               gamma, body, grad_rho, alpha, wall_alpha, strength, cutoff, n1, n2, surface, grad_p, drho, dv)
+               gamma, body, grad_rho, alpha, wall_alpha, strength, cutoff, n1, n2, surface, self_coupling, gw,
+               pair_weight, grad_p, drho, dv)
     # the same terms, summed in another order (the dense references over all pairs)
     np.testing.assert_allclose(grad_p, ref_grad_p, rtol=1e-12, atol=1e-12 * np.abs(ref_grad_p).max(initial=1.0))
     np.testing.assert_allclose(dv, ref_dv, rtol=1e-12, atol=1e-12 * np.abs(ref_dv).max())
@@ -194,7 +206,7 @@ def test_state_ok_flags_each_failure():
 
 def test_upwind_dissipation_equals_the_dense_reference_and_vanishes_on_linear_fields():
     rng = np.random.default_rng(7)
-    x, vol, h, start, end, active, _, gw = _fluid_and_wall(rng)
+    x, vol, h, start, end, active, _, _, gw = _fluid_and_wall(rng)
     n, nf = len(x), 45
     dense = np.zeros((n, n, 2))
     for i in range(nf):

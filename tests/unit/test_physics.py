@@ -185,7 +185,7 @@ def test_free_surface_scan_clears_a_void_and_keeps_the_outer_ring():
         cov, cond, status = np.empty(count), np.empty(count), np.empty(count, dtype=np.int8)
         _gradient_weights_2d(x, vol, h, np.zeros(2), nb.start, nb.index, 0, method_id("fpm"), 1e6, count, count,
                              np.empty(pairs), np.empty(pairs, dtype=nb.index.dtype), np.empty((pairs, 2)), np.empty(0),
-                             np.empty(count, dtype=np.int64), cond, status, cov)
+                             np.empty(0), np.empty(count, dtype=np.int64), cond, status, cov)
         surface = cov < 0.75
         ring = np.isclose(x, 0.5).any(axis=1) | np.isclose(x, n - 0.5).any(axis=1)
         assert (surface & ~ring).sum() == flagged and np.all(surface[ring])
@@ -238,17 +238,30 @@ def test_surface_pressure_is_the_hydrostatic_pressure_of_half_a_spacing():
 
 
 def _fpm_pairs(x, vol, h, rows):
-    """The solver's FPM pair weights for x: (start, end, index, active, weight, grad_weight)."""
+    """The solver's FPM pair weights for x: (start, end, active, pair_weight, grad_weight)."""
     from fpm_core.operators import _gradient_weights_2d, method_id
 
     n = len(x)
     start, index = _build(x, (SUPPORT + 0.3) * h, np.zeros(2), np.zeros(2), n)
     pairs = index.size
     active, grad_weight, end = np.empty(pairs, dtype=index.dtype), np.empty((pairs, 2)), np.empty(n, dtype=np.int64)
-    weight = np.empty(pairs)
-    _gradient_weights_2d(x, vol, h, np.zeros(2), start, index, 0, method_id("fpm"), 1e6, 0, rows, weight,
-                         active, grad_weight, np.empty(0), end, np.empty(n), np.empty(n, dtype=np.int8), np.empty(n))
-    return start, end, index, active, weight, grad_weight
+    pair_weight = np.empty(pairs)
+    _gradient_weights_2d(x, vol, h, np.zeros(2), start, index, 0, method_id("fpm"), 1e6, n, rows, np.empty(pairs),
+                         active, grad_weight, np.empty(0), pair_weight, end, np.empty(n), np.empty(n, dtype=np.int8),
+                         np.empty(n))
+    return start, end, active, pair_weight, grad_weight
+
+
+def _reversed_self_coupling(x, pairs, p, grad_p, rho, surface, dv):
+    """Add to dv the reversed self-coupling of every particle of x (all fluid), by the solver's pair pass with it
+    as its only term (passes._pair_pass; the factor is physics._self_coupling_factor)."""
+    from fpm_core.passes import NO_CORRECTION, _pair_pass
+
+    start, end, active, pair_weight, grad_weight = pairs
+    n = len(x)
+    _pair_pass(x, np.zeros((n, 2)), np.zeros(2), start, end, active, np.empty(0), p, rho, np.ones(n), np.ones(n), 1.0,
+               np.zeros(2), n, False, 0.0, NO_CORRECTION, 1.0, 1.0, np.zeros(2), np.empty((0, 2)), 0.0, 0.0, 0.0, 0.0,
+               0, 0, surface, True, grad_weight, pair_weight, grad_p, np.zeros(n), dv)
 
 
 def test_pressure_self_coupling_matches_the_dense_reference():
@@ -261,10 +274,8 @@ def test_pressure_self_coupling_matches_the_dense_reference():
     p, rho = rng.uniform(0.0, 5.0, n), rng.uniform(990.0, 1010.0, n)
     grad_p = rng.normal(size=(n, 2))
     surface = rng.random(nf) < 0.2
-    start, end, index, active, weight, grad_weight = _fpm_pairs(x, vol, h, n)
     dv = np.zeros((nf, 2))
-    physics.pressure_self_coupling(x, np.zeros(2), start, end, index, active, weight, grad_weight, p, grad_p, rho,
-                                   surface, nf, dv)
+    _reversed_self_coupling(x, _fpm_pairs(x, vol, h, n), p, grad_p, rho, surface, dv)
     ref = naive.pressure_self_coupling(x, p, grad_p, rho, vol, h, surface, nf)
     assert np.abs(ref).max() > 1e-3 and np.all(dv[surface] == 0.0)
     np.testing.assert_allclose(dv, ref, rtol=1e-9, atol=1e-12)
@@ -278,10 +289,8 @@ def test_pressure_self_coupling_leaves_a_linear_pressure_field_alone():
     vol, h = np.ones(n), np.full(n, 1.3)
     p = 1000.0 * 9.81 * (8.0 - x[:, 1]) + 30.0 * x[:, 0]
     grad_p = np.tile([30.0, -9810.0], (n, 1))
-    start, end, index, active, weight, grad_weight = _fpm_pairs(x, vol, h, n)
     dv = np.zeros((n, 2))
-    physics.pressure_self_coupling(x, np.zeros(2), start, end, index, active, weight, grad_weight, p, grad_p,
-                                   np.full(n, 1000.0), np.zeros(n, bool), n, dv)
+    _reversed_self_coupling(x, _fpm_pairs(x, vol, h, n), p, grad_p, np.full(n, 1000.0), np.zeros(n, bool), dv)
     assert np.abs(dv).max() < 1e-9 * 9.81
 
 
@@ -293,7 +302,8 @@ def test_fpm_self_mode_grows_at_rate_c_g_and_the_reversed_coupling_makes_it_osci
     n = len(x)
     i = int(np.argmin(np.hypot(x[:, 0] - 4.5, x[:, 1] - 4.5)))
     vol, h = np.ones(n), np.full(n, 1.3)
-    start, end, index, active, weight, grad_weight = _fpm_pairs(x, vol, h, n)
+    pairs = _fpm_pairs(x, vol, h, n)
+    start, end, active, _, grad_weight = pairs
     g = grad_weight[start[i]:end[i]].sum(axis=0)
     assert np.hypot(*g) * 1.3 > 0.3  # lopsided
     c, rho0 = 10.0, 1.0
@@ -308,8 +318,7 @@ def test_fpm_self_mode_grows_at_rate_c_g_and_the_reversed_coupling_makes_it_osci
             dv = np.zeros((n, 2))
             dv[i] = -grad_p[i] / rho[i]
             if reversed_coupling:
-                physics.pressure_self_coupling(x, np.zeros(2), start, end, index, active, weight, grad_weight, p,
-                                               grad_p, rho, np.zeros(n, bool), n, dv)
+                _reversed_self_coupling(x, pairs, p, grad_p, rho, np.zeros(n, bool), dv)
             v[i] += dt * dv[i]
             div = ((v[active[start[i]:end[i]]] - v[i]) * grad_weight[start[i]:end[i]]).sum()
             rho[i] += dt * (-rho[i] * div)

@@ -12,10 +12,9 @@ EXPECTED = {
     "cavity": ("weights", "pressure", "wall_pressure", "gradients", "nested_viscous", "convection"),
     "couette": ("weights", "pressure", "wall_pressure", "gradients", "nested_viscous", "pair_terms"),
     "poiseuille": ("weights", "pressure", "wall_pressure", "gradients", "nested_viscous", "pair_terms"),
-    "dam_break": ("weights", "pressure", "tensile_clamp", "free_surface", "wall_pressure", "gradients", "pair_terms",
-                  "self_coupling"),
+    "dam_break": ("weights", "pressure", "tensile_clamp", "free_surface", "wall_pressure", "gradients", "pair_terms"),
     "still_water": ("weights", "pressure", "tensile_clamp", "free_surface", "wall_pressure", "gradients",
-                    "pair_terms", "self_coupling"),
+                    "pair_terms"),
     "elliptical_drop": ("weights", "pressure", "free_surface", "gradients", "pair_terms"),
     "taylor_green": ("weights", "laplacian_weights", "pressure", "gradients", "direct_viscous", "shifting"),
 }
@@ -47,12 +46,13 @@ def _dam_break(**changes):
 
 def test_terms_a_scene_does_not_declare_have_no_pass():
     bare = _dam_break(**{"stabilisers.delta_sph": None, "stabilisers.artificial_viscosity": None,
-                         "stabilisers.tensile_clamp": False, "wall_force": None})
+                         "stabilisers.tensile_clamp": False, "wall_force": None,
+                         "stabilisers.stable_self_coupling": False})
     plan = compile_plan(bare)
     assert "tensile_clamp" not in plan
     terms = plan.passes[plan.keys.index("pair_terms")].terms
     assert len(terms) == 1 and "free surface" in terms[0]  # only Dρ/Dt = 0 at the surface is left
-    assert not plan.pair_kernel  # so no W'/r per pair is kept
+    assert not plan.pair_kernel and not plan.pair_weights  # so no W'/r or W ΔV per pair is kept
 
 
 def test_declared_terms_appear_with_their_options():

@@ -21,7 +21,7 @@ def solver_gradients(x, vol, h, f, method, kernel, periodic, skin):
     weight, active, grad_weight = np.empty(p), np.empty(p, np.int32), np.empty((p, 2))
     end, cond, status, coverage = np.empty(n, np.int64), np.empty(n), np.empty(n, np.int8), np.empty(n)
     _gradient_weights_2d(x, vol, h, box.length, start, index, kernel_id(kernel), method_id(method),
-                         DEFAULT_MAX_CONDITION, 0, n, weight, active, grad_weight, np.empty(0), end, cond, status,
+                         DEFAULT_MAX_CONDITION, 0, n, weight, active, grad_weight, np.empty(0), np.empty(0), end, cond, status,
                          coverage)
     grad = np.empty((n, f.shape[1], 2))
     for i in range(n):
@@ -91,14 +91,14 @@ def test_rows_without_operator_get_the_same_weights_and_no_pairs():
     p = index.size
 
     def weights(operator_rows):
-        out = [np.empty(p), np.zeros(p, np.int32), np.zeros((p, 2)), np.empty(0), np.empty(n, np.int64), np.ones(n),
-               np.zeros(n, np.int8), np.ones(n)]
+        out = [np.empty(p), np.zeros(p, np.int32), np.zeros((p, 2)), np.empty(0), np.empty(0), np.empty(n, np.int64),
+               np.ones(n), np.zeros(n, np.int8), np.ones(n)]
         _gradient_weights_2d(x, vol, h, np.zeros(2), start, index, 0, 2, DEFAULT_MAX_CONDITION, 0, operator_rows,
                              *out)
         return out
 
     full, part = weights(n), weights(80)
     np.testing.assert_array_equal(part[0], full[0])  # W_ij ΔV_j everywhere
-    np.testing.assert_array_equal(part[4][80:], start[80:-1])  # no active pairs past operator_rows
+    np.testing.assert_array_equal(part[5][80:], start[80:-1])  # no active pairs past operator_rows
     np.testing.assert_array_equal(part[2][: start[80]], full[2][: start[80]])
-    assert np.all(part[5][80:] == 1.0) and np.all(part[6][80:] == 0)
+    assert np.all(part[6][80:] == 1.0) and np.all(part[7][80:] == 0)
