@@ -56,7 +56,6 @@ from types import TracebackType
 from typing import Any
 
 import h5py
-import meshio
 import numpy as np
 
 from fpm_core.spec import FIELD_NAMES
@@ -321,6 +320,8 @@ class ResultWriter:
         return rows
 
     def _write_vtu_frame(self, frame: int, t: float, arrays: Mapping[str, np.ndarray]) -> None:
+        import meshio  # here: ~60 ms of every start, and only VTU frames need it
+
         relative = f"{FRAMES_DIR}/{frame}.vtu"
         points = arrays["position"]
         mesh = meshio.Mesh(
