@@ -18,17 +18,23 @@ from .physics import (
     _repulsive_pair,
     _self_coupling_factor,
     _sph_pressure_pair,
+    _strain_rate_at,
 )
 
 
 @njit(cache=True, parallel=True)
-def _first_pass(f, start, end, active, grad_weight, rho, body_force, fluid_count, rows, inviscid, grad, drho, dv):
-    """∇ of every column of f (v^x, v^y, p, …) at particles i < rows; Eq. 20a, and Eq. 20b if inviscid, for the fluid."""
+def _first_pass(f, start, end, active, grad_weight, rho, body_force, fluid_count, rows, inviscid, grad, eps, drho,
+                dv):
+    """∇ of every column of f (v^x, v^y, p, …) at particles i < rows; the strain rate (Eqs. 19/21) into eps if it
+    has rows; Eq. 20a, and Eq. 20b if inviscid, for the fluid."""
     dim = grad.shape[2]
     grad_p = grad[:, dim]
     no_eps = np.empty((0, 1, 1))
+    strain = eps.shape[0] > 0
     for i in prange(rows):
         _gradient_at(i, f, start, end, active, grad_weight, grad)
+        if strain:
+            _strain_rate_at(i, grad, dim, eps)
         if i < fluid_count:
             drho[i] = _continuity_at(i, rho, grad)
             if inviscid:

@@ -146,25 +146,30 @@ def upwind_dissipation(x, length, v, rho, grad, start, end, index, grad_weight, 
         drho[i] += theta * acc_rho
 
 
+@njit(cache=True, inline="always")
+def _strain_rate_at(i, grad, dim, out):
+    """Eqs. 19/21 at particle i from grad[i, β, α] = ∂v^β/∂x^α (the first dim rows of grad), into out[i]."""
+    div = 0.0
+    for a in range(dim):
+        div += grad[i, a, a]
+    k = 0
+    for a in range(dim):
+        for b in range(a, dim):
+            e = grad[i, b, a] + grad[i, a, b]
+            if a == b:
+                e -= 2.0 / 3.0 * div
+            out[i, k] = e
+            k += 1
+
+
 @njit(cache=True, parallel=True)
 def strain_rate(grad_v, out):
     """Eqs. 19/21: ε^{αβ} = ∂v^β/∂x^α + ∂v^α/∂x^β − (2/3)(∇·v)δ^{αβ}, stored as the upper triangle.
 
     ``out[i]`` holds (ε^xx, ε^xy, ε^yy) in 2D, (ε^xx, ε^xy, ε^xz, ε^yy, ε^yz, ε^zz) in 3D.
     """
-    n, dim = grad_v.shape[0], grad_v.shape[1]
-    for i in prange(n):
-        div = 0.0
-        for a in range(dim):
-            div += grad_v[i, a, a]
-        k = 0
-        for a in range(dim):
-            for b in range(a, dim):
-                e = grad_v[i, b, a] + grad_v[i, a, b]
-                if a == b:
-                    e -= 2.0 / 3.0 * div
-                out[i, k] = e
-                k += 1
+    for i in prange(grad_v.shape[0]):
+        _strain_rate_at(i, grad_v, grad_v.shape[1], out)
 
 
 @njit(cache=True, inline="always")

@@ -98,7 +98,8 @@ def compile_plan(spec: CaseSpec) -> Plan:
         pair_terms.append("Dρ/Dt = 0 on the free surface (ρ stays that of its pressure)")
 
     gradient_writes = ("∇v", "∇p") + (("∇ρ",) if density_gradient else ())
-    first_writes = gradient_writes + ("Dρ/Dt",) + (("Dv/Dt",) if not (nested or symmetric) else ())
+    first_writes = gradient_writes + (("ε",) if nested else ()) + ("Dρ/Dt",) + \
+        (("Dv/Dt",) if not (nested or symmetric) else ())
     approximation = {"fpm": "Eq. 10", "cspm": "Eq. 15", "sph": "Eq. 14"}[d.method]
     passes = [Pass("weights", f"{d.method.upper()} gradient weights of each pair", approximation,
                    ("gradient weights",) + (("W'/r",) if pair_kernel else ()), "pair", once=eulerian)]
@@ -120,14 +121,16 @@ def compile_plan(spec: CaseSpec) -> Plan:
         passes.append(Pass("wall_velocity", "free-slip wall velocity: the fluid's tangential part",
                            "free slip", ("v at walls",), "pair"))
     walls_rho = ", walls' ρ from their pressure" if d.wall_density == "extrapolated" else ""
-    passes.append(Pass("gradients", "∇ of v and p, continuity" + ("" if nested or symmetric else ", momentum") + walls_rho,
-                       f"{approximation}, Eq. 20a" + ("" if nested or symmetric else ", 20b"), first_writes, "pair"))
+    passes.append(Pass("gradients", "∇ of v and p" + (", strain rate" if nested else "") + ", continuity"
+                       + ("" if nested or symmetric else ", momentum") + walls_rho,
+                       f"{approximation}" + (", Eq. 19" if nested else "") + ", Eq. 20a"
+                       + ("" if nested or symmetric else ", 20b"), first_writes, "pair"))
     if symmetric and nested:
         passes.append(Pass("symmetric_pressure", "∇p, symmetric SPH form", "Monaghan 1994", ("∇p",), "pair"))
     if nested:
         share = "" if d.viscous_blend == 0.0 else f", share {1.0 - d.viscous_blend:g}"
-        passes.append(Pass("nested_viscous", f"strain rate and its gradient, momentum{share}", "Eqs. 19, 21, 20b",
-                           ("ε", "∇ε", "Dv/Dt"), "pair"))
+        passes.append(Pass("nested_viscous", f"gradient of the strain rate, momentum{share}", "Eqs. 21, 20b",
+                           ("∇ε", "Dv/Dt"), "pair"))
     if pair_terms:
         passes.append(Pass("pair_terms", "the fused pair terms", "see each term", ("Dρ/Dt", "Dv/Dt"), "pair",
                            terms=tuple(pair_terms)))

@@ -47,7 +47,6 @@ from .physics import (
     repulsive_force,
     shepard_density,
     sph_symmetric_pressure_gradient,
-    strain_rate,
     surface_pressure,
     tensile_clamp,
     upwind_dissipation,
@@ -349,7 +348,7 @@ class FlowSolver:
                 self.fields1[self.nf:, 3] = self.density(self.p[self.nf:])
         momentum_here = not (self.plan.nested or self.spec.discretisation.sph_pressure == "symmetric")
         _first_pass(self.fields1, self.start, self.active_end, self.active, self.grad_weight, rho, self.body_force,
-                    self.nf, self._gradient_rows, momentum_here, self.grad1, self.drho, self.dv)
+                    self.nf, self._gradient_rows, momentum_here, self.grad1, self.eps, self.drho, self.dv)
 
     def _symmetric_pressure(self, x, v, rho):
         """The symmetric ∇p (Monaghan 1994) replaces the difference form before the nested viscous pass."""
@@ -357,8 +356,7 @@ class FlowSolver:
                                         self.volume, self.h, self.kernel, self.nf, self.grad1[:, 2])
 
     def _nested_viscous(self, x, v, rho):
-        """Eq. 21, the share (1 − blend) of the viscous term."""
-        strain_rate(self.grad1[:, :2], self.eps)
+        """Eq. 21, the share (1 − blend) of the viscous term; the strain rate is the gradients pass's."""
         _viscous_pass(self.eps, self.start, self.active_end, self.active, self.grad_weight, rho, self.grad1,
                       (1.0 - self.blend) * self.mu, self.body_force, self.nf, self.grad_eps, self.dv)
 

@@ -29,7 +29,7 @@ def unfused_gradients(f, start, end, active, grad_weight, rows):
 
 
 @pytest.mark.parametrize("viscous", [False, True])
-def test_first_and_viscous_passes_equal_gradients_then_eq20(viscous):
+def test_first_and_viscous_passes_equal_gradients_strain_rate_then_eq20(viscous):
     rng = np.random.default_rng(5)
     n, nf = 50, 40
     x = rng.random((n, 2))
@@ -45,7 +45,8 @@ def test_first_and_viscous_passes_equal_gradients_then_eq20(viscous):
     rho = 1000.0 + rng.normal(size=n)
     body, mu = np.array([0.3, -9.81]), 1e-3 if viscous else 0.0
     grad, drho, dv = np.empty((n, 3, 2)), np.empty(nf), np.empty((nf, 2))
-    _first_pass(fields, start, end, active, gw, rho, body, nf, n, not viscous, grad, drho, dv)
+    eps = np.empty((n if viscous else 0, 3))  # the strain rate, with the viscous pass only
+    _first_pass(fields, start, end, active, gw, rho, body, nf, n, not viscous, grad, eps, drho, dv)
     ref_grad = unfused_gradients(fields, start, end, active, gw, n)
     np.testing.assert_array_equal(grad, ref_grad)
     ref_drho = np.empty(nf)
@@ -53,11 +54,12 @@ def test_first_and_viscous_passes_equal_gradients_then_eq20(viscous):
     np.testing.assert_array_equal(drho, ref_drho)
     ref_dv = np.empty((nf, 2))
     if viscous:
-        eps = np.empty((n, 3))
-        physics.strain_rate(grad[:, :2], eps)
+        ref_eps = np.empty((n, 3))
+        physics.strain_rate(ref_grad[:, :2], ref_eps)
+        np.testing.assert_array_equal(eps, ref_eps)
         grad_eps = np.empty((nf, 3, 2))
         _viscous_pass(eps, start, end, active, gw, rho, grad, mu, body, nf, grad_eps, dv)
-        ref_grad_eps = unfused_gradients(eps, start, end, active, gw, nf)[:nf]
+        ref_grad_eps = unfused_gradients(ref_eps, start, end, active, gw, nf)[:nf]
         np.testing.assert_array_equal(grad_eps, ref_grad_eps)
         physics.momentum(rho, ref_grad[:, 2], ref_grad_eps, mu, body, nf, ref_dv)
     else:
