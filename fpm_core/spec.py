@@ -423,7 +423,7 @@ class Stabilisers(_Model):
     tensile_clamp: bool = False
     """p ≥ p(ρ0) (0 for Tait): no tension, the usual cure of clumping where a breaking front stretches."""
     stable_self_coupling: bool = False
-    """Reverse the self-coupling of the difference-form ∇p (physics.pressure_self_coupling): where a
+    """Reverse the self-coupling of the difference-form ∇p (physics._self_coupling_factor): where a
     particle's support is lopsided, Eqs. 20a/20b with the same gradient let its own density grow at
     rate c|Σ_j g_ij| (a particle next to a void compresses itself in a few dozen steps); the added
     force 2(p_i − p̂_i) Σ_j g_ij/ρ_i, zero for a linear pressure field, turns that into an oscillation.

@@ -39,7 +39,7 @@ def test_only_declared_terms_are_assembled(tmp_path, monkeypatch):
     def forbidden(*args):
         raise AssertionError("a term the scene did not declare was computed")
 
-    for name in ("strain_rate", "wall_pressure", "_pair_pass"):
+    for name in ("_viscous_pass", "wall_pressure", "_pair_pass"):
         monkeypatch.setattr(solver_module, name, forbidden)
     fpm_core.run(single_particle(), tmp_path)  # inviscid, no walls
 
