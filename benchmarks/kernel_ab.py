@@ -1,6 +1,6 @@
 """Issue 14, third pass: this tree's fused kernels against those of main at d2395f3, in one process.
 
-    git archive d2395f3 fpm_core | tar -x -C /tmp/before && mv /tmp/before/fpm_core /tmp/before/fpm_before
+    mkdir -p /tmp/before && git archive d2395f3 fpm_core | tar -x -C /tmp/before && mv /tmp/before/fpm_core /tmp/before/fpm_before
     python benchmarks/kernel_ab.py --before /tmp/before [--resolution 448] [--rounds 30]
 
 On a loaded machine fresh processes timed one after the other differ by ±25 %; two kernels called

@@ -1,6 +1,6 @@
 """Whole solver steps of two versions of fpmflow in one process, alternated: the before/after ratio on a shared machine.
 
-    git archive REV fpm_core | tar -x -C /tmp/before && mv /tmp/before/fpm_core /tmp/before/fpm_before
+    mkdir -p /tmp/before && git archive REV fpm_core | tar -x -C /tmp/before && mv /tmp/before/fpm_core /tmp/before/fpm_before
     python benchmarks/step_ab.py --before /tmp/before [--case dam_break] [--resolution 50] [--steps 50] [--rounds 40]
 
 On a loaded machine fresh processes timed one after the other differ by ±25 %; here both
