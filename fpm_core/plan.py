@@ -34,6 +34,7 @@ class Plan:
     nested: bool  # the nested viscous term (Eq. 21): gradients also at the wall particles
     density_gradient: bool  # ∇ρ is formed with ∇v and ∇p
     pair_kernel: bool  # W'/r of every pair is kept for the fused pair loop
+    pair_weights: bool  # W_ij ΔV_j of every pair is kept for the fused pair loop (the self-coupling term)
     shepard_weights: bool  # W_ij ΔV_j also in the fluid rows (density re-initialisation)
     symmetric_gauge: bool  # the symmetric ∇p takes p − p(ρ0) (a pressure p(ρ0) ≠ 0)
 
@@ -95,6 +96,9 @@ def compile_plan(spec: CaseSpec) -> Plan:
     if av is not None and av.wall_alpha > 0.0:
         pair_terms.append(f"artificial viscosity α = {av.wall_alpha:g} between fluid and wall particles")
     pair_kernel = bool(pair_terms) and pair_terms != ["repulsive wall force (Section 5.1)"]
+    if stab.stable_self_coupling:
+        pair_terms.append("the difference-form ∇p's self-coupling reversed: −2 (p_i − p̂_i) G_i/ρ_i "
+                          "(stable_self_coupling, docs/method.md)")
     imposed = spec.free_surface is not None and spec.free_surface.condition == "imposed"
     if imposed:
         pair_terms.append("Dρ/Dt = 0 on the free surface (ρ stays that of its pressure)")
@@ -102,7 +106,8 @@ def compile_plan(spec: CaseSpec) -> Plan:
         pair_terms.append("Dρ/Dt = 0 on the free surface below ρ0 (held at ρ0)")
 
     gradient_writes = ("∇v", "∇p") + (("∇ρ",) if density_gradient else ())
-    first_writes = gradient_writes + ("Dρ/Dt",) + (("Dv/Dt",) if not (nested or symmetric) else ())
+    first_writes = gradient_writes + (("ε",) if nested else ()) + ("Dρ/Dt",) + \
+        (("Dv/Dt",) if not (nested or symmetric) else ())
     approximation = {"fpm": "Eq. 10", "cspm": "Eq. 15", "sph": "Eq. 14"}[d.method]
     passes = [Pass("weights", f"{d.method.upper()} gradient weights of each pair", approximation,
                    ("gradient weights",) + (("W'/r",) if pair_kernel else ()), "pair", once=eulerian)]
@@ -134,20 +139,19 @@ def compile_plan(spec: CaseSpec) -> Plan:
         passes.append(Pass("wall_velocity", "no-slip wall velocity 2 v_wall − the fluid's, extrapolated",
                            "Adami et al. 2012, Eqs. 22-23", ("v at walls",), "pair"))
     walls_rho = ", walls' ρ from their pressure" if d.wall_density == "extrapolated" else ""
-    passes.append(Pass("gradients", "∇ of v and p, continuity" + ("" if nested or symmetric else ", momentum") + walls_rho,
-                       f"{approximation}, Eq. 20a" + ("" if nested or symmetric else ", 20b"), first_writes, "pair"))
+    passes.append(Pass("gradients", "∇ of v and p" + (", strain rate" if nested else "") + ", continuity"
+                       + ("" if nested or symmetric else ", momentum") + walls_rho,
+                       f"{approximation}" + (", Eq. 19" if nested else "") + ", Eq. 20a"
+                       + ("" if nested or symmetric else ", 20b"), first_writes, "pair"))
     if symmetric and nested:
         passes.append(Pass("symmetric_pressure", symmetric_term, "Monaghan 1994", ("∇p",), "pair"))
     if nested:
         share = "" if d.viscous_blend == 0.0 else f", share {1.0 - d.viscous_blend:g}"
-        passes.append(Pass("nested_viscous", f"strain rate and its gradient, momentum{share}", "Eqs. 19, 21, 20b",
-                           ("ε", "∇ε", "Dv/Dt"), "pair"))
+        passes.append(Pass("nested_viscous", f"gradient of the strain rate, momentum{share}", "Eqs. 21, 20b",
+                           ("∇ε", "Dv/Dt"), "pair"))
     if pair_terms:
         passes.append(Pass("pair_terms", "the fused pair terms", "see each term", ("Dρ/Dt", "Dv/Dt"), "pair",
                            terms=tuple(pair_terms)))
-    if stab.stable_self_coupling:
-        passes.append(Pass("self_coupling", "the difference-form ∇p's self-coupling reversed: −2 (p_i − p̂_i) G_i/ρ_i",
-                           "stable_self_coupling, docs/method.md", ("Dv/Dt",), "pair"))
     if direct:
         share = "" if d.viscous_blend == 1.0 else f", share {d.viscous_blend:g}"
         passes.append(Pass("direct_viscous", f"viscous term by the direct Laplacian{share}", "(μ/ρ) ∇²v",
@@ -170,4 +174,5 @@ def compile_plan(spec: CaseSpec) -> Plan:
         after_kick.append(Pass("shepard", "density re-initialisation", "Shepard filter", ("ρ",), "pair",
                                every=stab.density_reinitialisation.every))
     return Plan(tuple(passes), tuple(after_kick), nested=nested, density_gradient=density_gradient, pair_kernel=pair_kernel,
-                shepard_weights=stab.density_reinitialisation is not None, symmetric_gauge=symmetric_gauge)
+                pair_weights=stab.stable_self_coupling, shepard_weights=stab.density_reinitialisation is not None,
+                symmetric_gauge=symmetric_gauge)
