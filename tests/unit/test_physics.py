@@ -337,7 +337,7 @@ def test_transport_velocity_matches_the_dense_reference():
     vol, h = rng.uniform(0.8, 1.2, n), np.full(n, 1.3)
     rho, v = rng.uniform(990.0, 1010.0, n), rng.normal(size=(n, 2))
     shift = 1e-3 * rng.normal(size=(nf, 2))
-    start, end, index, active, weight, grad_weight = _fpm_pairs(x, vol, h, n)
+    start, end, active, _, grad_weight = _fpm_pairs(x, vol, h, n)
     acc, drho, dv = np.empty((nf, 2)), np.zeros(nf), np.zeros((nf, 2))
     physics.transport_velocity(start, end, active, grad_weight, rho, v, shift, 2.0e3, nf, acc, drho, dv)
     ref_acc, ref_drho, ref_dv = naive.transport_velocity(x, v, rho, shift, vol, h, 2.0e3, nf)
@@ -357,7 +357,7 @@ def test_transport_velocity_background_push_is_zero_on_a_lattice_and_restores_a_
     for offset, sign in ((0.0, 0.0), (0.2, -1.0)):
         y = x.copy()
         y[centre, 0] += offset
-        start, end, index, active, weight, grad_weight = _fpm_pairs(y, vol, h, n)
+        start, end, active, _, grad_weight = _fpm_pairs(y, vol, h, n)
         acc = np.empty((n, 2))
         physics.transport_velocity(start, end, active, grad_weight, np.ones(n), np.zeros((n, 2)),
                                    np.zeros((n, 2)), 1.0, n, acc, np.zeros(n), np.zeros((n, 2)))
