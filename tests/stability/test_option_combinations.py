@@ -48,8 +48,8 @@ def _draw(rng) -> dict:
     nu = rng.choice([0.0, 1e-3])
     method = rng.choice(["fpm", "cspm", "sph"])
     frame = rng.choice(["lagrangian", "lagrangian", "eulerian"])
-    disc = {"method": method, "kernel": rng.choice(["cubic_spline", "wendland_c2"]), "h_over_dx": rng.choice([1.1, 1.3]),
-            "frame": frame}
+    disc = {"method": method, "kernel": rng.choice(["cubic_spline", "wendland_c2"]),
+            "h_over_dx": rng.choice([1.1, 1.3]), "frame": frame}
     if nu > 0.0:
         disc["viscous_blend"] = rng.choice([0.0, 0.5, 1.0])
     if method == "sph":
