@@ -77,9 +77,10 @@ refused: the sloping bed the check was written for has 4.6 and blew up at step 2
 stability test's ±25 % start, 0.013, recovers."""
 PARALLEL_MIN_PARTICLES = 20_000
 """Below this, one thread: launching a parallel region costs more than it saves (measured)."""
-_SCRATCH = frozenset({"fields1", "grad1", "eps", "grad_eps", "_shift", "_transport_acc", "pass_seconds"})
-"""Arrays each step fills before it reads them, and the pass timer (bench.py): not part of a checkpoint
-(a checkpoint written before the timer existed still resumes)."""
+_SCRATCH = frozenset({"fields1", "grad1", "eps", "grad_eps", "_shift", "_transport_acc", "_support", "_no_surface",
+                      "pass_seconds"})
+"""Arrays each step fills before it reads them (or never writes), and the pass timer (bench.py): not part
+of a checkpoint (a checkpoint written before the timer existed still resumes)."""
 _PAIR_ARRAYS = frozenset({"weight", "active", "active_end", "grad_weight", "dw_r", "pair_weight", "laplacian_weight"})
 """The per-pair weights: with moving particles every derivatives call recomputes them (not in a checkpoint)."""
 
@@ -179,6 +180,8 @@ class FlowSolver:
         self.status = np.zeros(n, dtype=np.int8)
         self.coverage = np.ones(n)
         self.surface = np.zeros(nf, dtype=bool)
+        self._no_surface = np.zeros(nf, dtype=bool)  # number_density's mask where no particle is left out
+        self._support = np.empty(nf)
         self.held = self.surface  # surface particles whose p and ρ are set: all (imposed), those below ρ0 (implicit)
         self._rho_surface = np.full(nf, self.rho0)  # ρ of the surface pressure (physics.surface_pressure)
         self._self_kernel = np.array([kernel_value(0.0, h, 2, spec.discretisation.kernel)[0] for h in scene.h[:nf]]) \
@@ -337,9 +340,7 @@ class FlowSolver:
             free_surface_scan(x, self.box.length, self.start, self.index, self.volume, self.h, self.kernel,
                               self.coverage[:nf] < SURE_SURFACE, nf, self.surface)
         if fs.connected_air:
-            support = np.empty(nf)
-            number_density(x, self.box.length, self.start, self.index, self.scene.volume, self.h, self.kernel,
-                           np.zeros(nf, dtype=bool), nf, support)
+            support = self._start_support(x)
             connected_air_surface(x, self.scene.spacing, float(self.h.max()), nf, support >= FULL_SUPPORT,
                                   self.surface)
         if fs.condition == "implicit":  # the symmetric ∇p holds p = 0 outside (spec.FreeSurface.condition)
@@ -351,6 +352,12 @@ class FlowSolver:
         surface_pressure(x, self.box.length, self.start, self.index, self.volume, self.h, self.kernel, self.surface,
                          self.body_force, self.rho0, self.p_ref, nf, self.p)
         self._rho_surface[self.surface] = self.density(self.p[:nf][self.surface])
+
+    def _start_support(self, x):
+        """Σ_j W_ij ΔV_j⁰ of every fluid particle (physics.number_density with no surface), in a reused array."""
+        number_density(x, self.box.length, self.start, self.index, self.scene.volume, self.h, self.kernel,
+                       self._no_surface, self.nf, self._support)
+        return self._support
 
     def _wall_pressure(self, x, v, rho):
         wall_pressure(x, self.box.length, self.start, self.index, self.weight, self.nf, self.p, rho, self.body_force,
@@ -595,10 +602,9 @@ class FlowSolver:
         """
         nf = self.nf
         self._neighbours(self.x)
-        support = np.empty(nf)
-        number_density(self.x, self.box.length, self.start, self.index, self.scene.volume, self.h, self.kernel,
-                       np.zeros(nf, dtype=bool), nf, support)
-        near_wall = np.array([np.any(self.index[self.start[i]:self.start[i + 1]] >= nf) for i in range(nf)])
+        support = self._start_support(self.x)
+        owner = np.repeat(np.arange(self.start.size - 1), np.diff(self.start))
+        near_wall = np.bincount(owner[self.index >= nf], minlength=self.start.size - 1)[:nf] > 0
         interior = support[~near_wall]
         lattice = float(np.median(interior)) if interior.size else 1.0
         off = near_wall & (np.abs(support / lattice - 1.0) > 1.0 - FULL_SUPPORT)
