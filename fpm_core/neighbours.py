@@ -12,6 +12,8 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit, prange
 
+from .parallel import chunk_bounds, chunk_count
+
 MAX_CELLS_PER_PARTICLE = 8
 """Cap on cells per particle: a stray far particle coarsens the grid instead of exhausting memory."""
 
@@ -170,7 +172,22 @@ def _scan(x3, xs3, radius, length3, reach, fold, coord, cell_start, cell_lead, o
     """
     n = x3.shape[0]
     counts = np.zeros(n, dtype=np.int64)
-    for i in prange(n):
+    for ch in prange(chunk_count(n)):  # a thin shell (fpm_core/parallel.py)
+        _scan_chunk(np.int64(ch), x3, xs3, radius, length3, reach, fold, coord, cell_start, cell_lead, order, ncell,
+                    lead, start, index, fill, counts)
+    return counts
+
+
+@njit(cache=True, error_model="numpy")
+def _scan_chunk(ch, x3, xs3, radius, length3, reach, fold, coord, cell_start, cell_lead, order, ncell, lead, start,
+                index, fill, counts):
+    """_scan for the particles of chunk ch, their counts into counts."""
+    # the box read once: index is written in the loops, and for all the compiler knows it could alias these
+    l0, l1, l2 = length3[0], length3[1], length3[2]
+    f0, f1, f2 = fold[0], fold[1], fold[2]
+    n0, n1, n2 = ncell[0], ncell[1], ncell[2]
+    lo, hi = chunk_bounds(ch, x3.shape[0])
+    for i in range(lo, hi):
         total = start[i + 1] - start[i] if fill else 0
         if fill and total == 0:
             continue
@@ -179,28 +196,28 @@ def _scan(x3, xs3, radius, length3, reach, fold, coord, cell_start, cell_lead, o
         restricted = i >= lead
         k = start[i]
         c = 0
-        z0, z1 = _cell_range(coord[i, 2], ncell[2], reach[2], fold[2])
-        y0, y1 = _cell_range(coord[i, 1], ncell[1], reach[1], fold[1])
-        x0, x1 = _cell_range(coord[i, 0], ncell[0], reach[0], fold[0])
+        z0, z1 = _cell_range(coord[i, 2], n2, reach[2], f2)
+        y0, y1 = _cell_range(coord[i, 1], n1, reach[1], f1)
+        x0, x1 = _cell_range(coord[i, 0], n0, reach[0], f0)
         for gz in range(z0, z1):
-            cz, sz, okz = _neighbour_cell(gz, ncell[2], length3[2], fold[2])
+            cz, sz, okz = _neighbour_cell(gz, n2, l2, f2)
             for gy in range(y0, y1):
-                cy, sy, oky = _neighbour_cell(gy, ncell[1], length3[1], fold[1])
+                cy, sy, oky = _neighbour_cell(gy, n1, l1, f1)
                 for gx in range(x0, x1):
-                    cx, sx, okx = _neighbour_cell(gx, ncell[0], length3[0], fold[0])
+                    cx, sx, okx = _neighbour_cell(gx, n0, l0, f0)
                     if not (okx and oky and okz) or (fill and c == total):
                         continue
-                    cid = cx + ncell[0] * (cy + ncell[1] * cz)
+                    cid = cx + n0 * (cy + n1 * cz)
                     for s in range(cell_start[cid], cell_lead[cid] if restricted else cell_start[cid + 1]):
                         d0 = xs3[s, 0] + sx - px
                         d1 = xs3[s, 1] + sy - py
                         d2 = xs3[s, 2] + sz - pz
-                        if fold[0]:
-                            d0 -= length3[0] * np.floor(d0 / length3[0] + 0.5)
-                        if fold[1]:
-                            d1 -= length3[1] * np.floor(d1 / length3[1] + 0.5)
-                        if fold[2]:
-                            d2 -= length3[2] * np.floor(d2 / length3[2] + 0.5)
+                        if f0:
+                            d0 -= l0 * np.floor(d0 / l0 + 0.5)
+                        if f1:
+                            d1 -= l1 * np.floor(d1 / l1 + 0.5)
+                        if f2:
+                            d2 -= l2 * np.floor(d2 / l2 + 0.5)
                         inside = d0 * d0 + d1 * d1 + d2 * d2 < r2max
                         if fill:
                             j = order[s]
@@ -212,7 +229,6 @@ def _scan(x3, xs3, radius, length3, reach, fold, coord, cell_start, cell_lead, o
                             c += inside
         # the count includes i itself (distance 0) where i lists all particles
         counts[i] = c if fill or restricted else max(c - 1, 0)
-    return counts
 
 
 @njit(cache=True)

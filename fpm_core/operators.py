@@ -29,11 +29,11 @@ from numba import njit, prange
 
 from .kernels import SUPPORT, _normalisation, _w_and_dw, kernel_id
 from .neighbours import Box, Neighbours, check_points, find_neighbours
+from .parallel import chunk_bounds, chunk_count
 
 METHODS = {"sph": 0, "cspm": 1, "fpm": 2}
 AS_REQUESTED, CSPM_FALLBACK, SHEPARD_FALLBACK = 0, 1, 2
 DEFAULT_MAX_CONDITION = 1e6
-_CHUNK = 256  # particles per parallel chunk: scratch arrays are allocated per chunk, not per particle
 
 
 def method_id(method: str) -> int:
@@ -43,7 +43,7 @@ def method_id(method: str) -> int:
         raise ValueError(f"unknown method {method!r}; choose one of {sorted(METHODS)}") from None
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _invert(a, n, inv, work):
     """Gauss–Jordan inverse of the leading n×n block of ``a`` into ``inv``; returns 1-norm condition (inf if singular)."""
     norm = 0.0
@@ -175,15 +175,23 @@ def _build_operators(x, vol, h, length, start, index, kernel, method, max_cond, 
     offset = np.zeros((n, m))
     cond = np.ones(n)
     status = np.zeros(n, dtype=np.int8)
-    nchunks = (n + _CHUNK - 1) // _CHUNK
-    for ch in prange(nchunks):
-        a, s, inv, work = np.empty((m, m)), np.empty((m, m)), np.empty((m, m)), np.empty((m, m))
-        dx = np.empty(dim)
-        for i in range(ch * _CHUNK, min(n, (ch + 1) * _CHUNK)):
-            _basis_and_moments(i, x, vol, h, length, start, index, kernel, phi, 0, a, dx)
-            cond[i], status[i] = _factor(a, h[i], method, max_cond, sph_difference, cmat[i], offset[i], s, inv,
-                                         work)
+    for ch in prange(chunk_count(n)):  # a thin shell (fpm_core/parallel.py)
+        _build_operators_chunk(np.int64(ch), x, vol, h, length, start, index, kernel, method, max_cond, sph_difference,
+                               phi, cmat, offset, cond, status)
     return phi, cmat, offset, cond, status
+
+
+@njit(cache=True, error_model="numpy")
+def _build_operators_chunk(ch, x, vol, h, length, start, index, kernel, method, max_cond, sph_difference, phi, cmat,
+                           offset, cond, status):
+    """_build_operators for the particles of chunk ch."""
+    m = x.shape[1] + 1
+    a, s, inv, work = np.empty((m, m)), np.empty((m, m)), np.empty((m, m)), np.empty((m, m))
+    dx = np.empty(x.shape[1])
+    lo, hi = chunk_bounds(ch, x.shape[0])
+    for i in range(lo, hi):
+        _basis_and_moments(i, x, vol, h, length, start, index, kernel, phi, 0, a, dx)
+        cond[i], status[i] = _factor(a, h[i], method, max_cond, sph_difference, cmat[i], offset[i], s, inv, work)
 
 
 @njit(cache=True, inline="always")
@@ -262,90 +270,99 @@ def _gradient_weights_2d(x, vol, h, length, start, index, kernel, method, max_co
     for the pair terms that need the kernel gradient (x_i − x_j) W'/r (passes._pair_pass), and if
     pair_weight has P entries it gets W_ij ΔV_j there (the self-coupling term of the pair pass).
     """
-    n = x.shape[0]
+    for ch in prange(chunk_count(x.shape[0])):  # a thin shell (fpm_core/parallel.py)
+        _gradient_weights_chunk(np.int64(ch), x, vol, h, length, start, index, kernel, method, max_cond, weight_from,
+                                operator_rows, weight, active, grad_weight, dw_r, pair_weight, end, cond, status,
+                                coverage)
+
+
+@njit(cache=True, error_model="numpy")
+def _gradient_weights_chunk(ch, x, vol, h, length, start, index, kernel, method, max_cond, weight_from,
+                            operator_rows, weight, active, grad_weight, dw_r, pair_weight, end, cond, status,
+                            coverage):
+    """_gradient_weights_2d for the particles of chunk ch (scratch arrays allocated once per chunk)."""
     lx, ly = length[0], length[1]
     inv_lx = 1.0 / lx if lx > 0.0 else 0.0
     inv_ly = 1.0 / ly if ly > 0.0 else 0.0
     keep_dw_r = dw_r.shape[0] > 0
     keep_pair_weight = pair_weight.shape[0] > 0
-    nchunks = (n + _CHUNK - 1) // _CHUNK
-    for ch in prange(nchunks):
-        a, s, inv, work = np.empty((3, 3)), np.empty((3, 3)), np.empty((3, 3)), np.empty((3, 3))
-        cmat, offset = np.empty((3, 3)), np.empty(3)
-        phi = np.empty((0, 3))
-        for i in range(ch * _CHUNK, min(n, (ch + 1) * _CHUNK)):
-            lo, hi = start[i], start[i + 1]
-            if phi.shape[0] < hi - lo:
-                phi = np.empty((2 * (hi - lo), 3))
-            h_i = h[i]
-            inv_h = 1.0 / h_i
-            # the margin keeps every pair the kernel itself would count (q < 2 after rounding)
-            r2_cut = (SUPPORT * h_i) ** 2 * (1.0 + 1e-12)
-            norm = _normalisation(kernel, 2, h_i)
-            if i >= operator_rows:  # weights only: no gradient is taken at this particle
-                for k in range(lo, hi):
-                    j = index[k]
-                    dx, dy = _offset_2d(x, i, j, lx, ly, inv_lx, inv_ly)
-                    r2 = dx * dx + dy * dy
-                    weight[k] = 0.0 if r2 > r2_cut else \
-                        _w_and_dw(kernel, 2, np.sqrt(r2) * inv_h, norm, inv_h)[0] * vol[j]
-                end[i] = lo
-                continue
-            a00 = _w_and_dw(kernel, 2, 0.0, norm, inv_h)[0] * vol[i]
-            a01 = a02 = a10 = a11 = a12 = a20 = a21 = a22 = 0.0
-            k_out = lo
+    a, s, inv, work = np.empty((3, 3)), np.empty((3, 3)), np.empty((3, 3)), np.empty((3, 3))
+    cmat, offset = np.empty((3, 3)), np.empty(3)
+    phi = np.empty((0, 3))
+    first, last = chunk_bounds(ch, x.shape[0])
+    for i in range(first, last):
+        lo, hi = start[i], start[i + 1]
+        if phi.shape[0] < hi - lo:
+            phi = np.empty((2 * (hi - lo), 3))
+        h_i = h[i]
+        inv_h = 1.0 / h_i
+        # the margin keeps every pair the kernel itself would count (q < 2 after rounding)
+        r2_cut = (SUPPORT * h_i) ** 2 * (1.0 + 1e-12)
+        norm = _normalisation(kernel, 2, h_i)
+        if i >= operator_rows:  # weights only: no gradient is taken at this particle
             for k in range(lo, hi):
                 j = index[k]
                 dx, dy = _offset_2d(x, i, j, lx, ly, inv_lx, inv_ly)
                 r2 = dx * dx + dy * dy
-                if r2 > r2_cut:  # W = ∇W = 0: the pair adds nothing
-                    if i >= weight_from:
-                        weight[k] = 0.0
-                    continue
-                r = np.sqrt(r2)
-                w, dw = _w_and_dw(kernel, 2, r * inv_h, norm, inv_h)
-                p0 = w * vol[j]
-                f = dw / r if r > 0.0 else 0.0
-                gv = -f * vol[j]
-                p1, p2 = gv * dx, gv * dy
+                weight[k] = 0.0 if r2 > r2_cut else \
+                    _w_and_dw(kernel, 2, np.sqrt(r2) * inv_h, norm, inv_h)[0] * vol[j]
+            end[i] = lo
+            continue
+        a00 = _w_and_dw(kernel, 2, 0.0, norm, inv_h)[0] * vol[i]
+        a01 = a02 = a10 = a11 = a12 = a20 = a21 = a22 = 0.0
+        k_out = lo
+        for k in range(lo, hi):
+            j = index[k]
+            dx, dy = _offset_2d(x, i, j, lx, ly, inv_lx, inv_ly)
+            r2 = dx * dx + dy * dy
+            if r2 > r2_cut:  # W = ∇W = 0: the pair adds nothing
                 if i >= weight_from:
-                    weight[k] = p0
-                row = k_out - lo
-                phi[row, 0], phi[row, 1], phi[row, 2] = p0, p1, p2
-                active[k_out] = j
-                if keep_dw_r:
-                    dw_r[k_out] = f
-                if keep_pair_weight:
-                    pair_weight[k_out] = p0
-                k_out += 1
-                a00 += p0
-                a01 += p0 * dx
-                a02 += p0 * dy
-                a10 += p1
-                a11 += p1 * dx
-                a12 += p1 * dy
-                a20 += p2
-                a21 += p2 * dx
-                a22 += p2 * dy
-            end[i] = k_out
-            a[0, 0], a[0, 1], a[0, 2] = a00, a01, a02
-            a[1, 0], a[1, 1], a[1, 2] = a10, a11, a12
-            a[2, 0], a[2, 1], a[2, 2] = a20, a21, a22
-            coverage[i] = _min_eigenvalue(a, 2)
-            cnd = _fpm_gradient_rows_2d(a, h_i, max_cond, cmat) if method == 2 else np.inf
-            if cnd <= max_cond:
-                cond[i], status[i] = cnd, AS_REQUESTED
-            else:  # SPH and CSPM, and FPM's fallbacks
-                cnd, st = _factor(a, h_i, min(method, 1), max_cond, True, cmat, offset, s, inv, work)
-                cond[i] = cnd
-                status[i] = CSPM_FALLBACK if method == 2 and st == AS_REQUESTED else st
-            c10, c11, c12 = cmat[1, 0], cmat[1, 1], cmat[1, 2]
-            c20, c21, c22 = cmat[2, 0], cmat[2, 1], cmat[2, 2]
-            for k in range(lo, k_out):
-                row = k - lo
-                p0, p1, p2 = phi[row, 0], phi[row, 1], phi[row, 2]
-                grad_weight[k, 0] = c10 * p0 + c11 * p1 + c12 * p2
-                grad_weight[k, 1] = c20 * p0 + c21 * p1 + c22 * p2
+                    weight[k] = 0.0
+                continue
+            r = np.sqrt(r2)
+            w, dw = _w_and_dw(kernel, 2, r * inv_h, norm, inv_h)
+            p0 = w * vol[j]
+            f = dw / r if r > 0.0 else 0.0
+            gv = -f * vol[j]
+            p1, p2 = gv * dx, gv * dy
+            if i >= weight_from:
+                weight[k] = p0
+            row = k_out - lo
+            phi[row, 0], phi[row, 1], phi[row, 2] = p0, p1, p2
+            active[k_out] = j
+            if keep_dw_r:
+                dw_r[k_out] = f
+            if keep_pair_weight:
+                pair_weight[k_out] = p0
+            k_out += 1
+            a00 += p0
+            a01 += p0 * dx
+            a02 += p0 * dy
+            a10 += p1
+            a11 += p1 * dx
+            a12 += p1 * dy
+            a20 += p2
+            a21 += p2 * dx
+            a22 += p2 * dy
+        end[i] = k_out
+        a[0, 0], a[0, 1], a[0, 2] = a00, a01, a02
+        a[1, 0], a[1, 1], a[1, 2] = a10, a11, a12
+        a[2, 0], a[2, 1], a[2, 2] = a20, a21, a22
+        coverage[i] = _min_eigenvalue(a, 2)
+        cnd = _fpm_gradient_rows_2d(a, h_i, max_cond, cmat) if method == 2 else np.inf
+        if cnd <= max_cond:
+            cond[i], status[i] = cnd, AS_REQUESTED
+        else:  # SPH and CSPM, and FPM's fallbacks
+            cnd, st = _factor(a, h_i, min(method, 1), max_cond, True, cmat, offset, s, inv, work)
+            cond[i] = cnd
+            status[i] = CSPM_FALLBACK if method == 2 and st == AS_REQUESTED else st
+        c10, c11, c12 = cmat[1, 0], cmat[1, 1], cmat[1, 2]
+        c20, c21, c22 = cmat[2, 0], cmat[2, 1], cmat[2, 2]
+        for k in range(lo, k_out):
+            row = k - lo
+            p0, p1, p2 = phi[row, 0], phi[row, 1], phi[row, 2]
+            grad_weight[k, 0] = c10 * p0 + c11 * p1 + c12 * p2
+            grad_weight[k, 1] = c20 * p0 + c21 * p1 + c22 * p2
 
 
 @njit(cache=True, inline="always")
@@ -368,24 +385,31 @@ def _apply(f, start, index, phi, cmat, offset):
     n, nf = f.shape
     m = phi.shape[1]
     out = np.empty((n, nf, m))
-    nchunks = (n + _CHUNK - 1) // _CHUNK
-    for ch in prange(nchunks):
-        b = np.empty((nf, m))
-        for i in range(ch * _CHUNK, min(n, (ch + 1) * _CHUNK)):
-            b[:, :] = 0.0
-            for k in range(start[i], start[i + 1]):
-                j = index[k]
-                for q in range(nf):
-                    df = f[j, q] - f[i, q]
-                    for mm in range(m):
-                        b[q, mm] += df * phi[k, mm]
-            for q in range(nf):
-                for r in range(m):
-                    acc = f[i, q] * offset[i, r]
-                    for c in range(m):
-                        acc += cmat[i, r, c] * b[q, c]
-                    out[i, q, r] = acc
+    for ch in prange(chunk_count(n)):  # a thin shell (fpm_core/parallel.py)
+        _apply_chunk(np.int64(ch), f, start, index, phi, cmat, offset, out)
     return out
+
+
+@njit(cache=True, error_model="numpy")
+def _apply_chunk(ch, f, start, index, phi, cmat, offset, out):
+    """_apply for the particles of chunk ch, into out."""
+    nf, m = f.shape[1], phi.shape[1]
+    b = np.empty((nf, m))
+    lo, hi = chunk_bounds(ch, f.shape[0])
+    for i in range(lo, hi):
+        b[:, :] = 0.0
+        for k in range(start[i], start[i + 1]):
+            j = index[k]
+            for q in range(nf):
+                df = f[j, q] - f[i, q]
+                for mm in range(m):
+                    b[q, mm] += df * phi[k, mm]
+        for q in range(nf):
+            for r in range(m):
+                acc = f[i, q] * offset[i, r]
+                for c in range(m):
+                    acc += cmat[i, r, c] * b[q, c]
+                out[i, q, r] = acc
 
 
 @dataclass(frozen=True)
@@ -501,38 +525,44 @@ def _laplacian_weights(x, vol, h, length, start, end, index, kernel, count, weig
     Zero weights where M is singular or nearly so (too few neighbours): its Cholesky factor has a
     pivot below QUADRATIC_MIN_PIVOT × max diag(M).
     """
+    for ch in prange(chunk_count(count)):  # a thin shell (fpm_core/parallel.py)
+        _laplacian_weights_chunk(np.int64(ch), x, vol, h, length, start, end, index, kernel, count, weight)
+
+
+@njit(cache=True, error_model="numpy")
+def _laplacian_weights_chunk(ch, x, vol, h, length, start, end, index, kernel, count, weight):
+    """_laplacian_weights for the particles of chunk ch."""
     m = 6
-    nchunks = (count + _CHUNK - 1) // _CHUNK
-    for ch in prange(nchunks):
-        a, z = np.empty((m, m)), np.empty(m)
-        basis = np.empty((0, m))
-        for i in range(ch * _CHUNK, min(count, (ch + 1) * _CHUNK)):
-            lo, hi = start[i], end[i]
-            if basis.shape[0] < hi - lo:
-                basis = np.empty((2 * (hi - lo), m))
-            inv_h = 1.0 / h[i]
-            norm = _normalisation(kernel, 2, h[i])
-            a[:, :] = 0.0
-            a[0, 0] = _w_and_dw(kernel, 2, 0.0, norm, inv_h)[0] * vol[i]
+    a, z = np.empty((m, m)), np.empty(m)
+    basis = np.empty((0, m))
+    first, last = chunk_bounds(ch, count)
+    for i in range(first, last):
+        lo, hi = start[i], end[i]
+        if basis.shape[0] < hi - lo:
+            basis = np.empty((2 * (hi - lo), m))
+        inv_h = 1.0 / h[i]
+        norm = _normalisation(kernel, 2, h[i])
+        a[:, :] = 0.0
+        a[0, 0] = _w_and_dw(kernel, 2, 0.0, norm, inv_h)[0] * vol[i]
+        for k in range(lo, hi):
+            row = basis[k - lo]
+            w = _quadratic_basis(i, index[k], x, length, inv_h, kernel, norm, vol, row)
+            for r in range(m):
+                for c in range(r + 1):
+                    a[r, c] += w * row[r] * row[c]
+            for c in range(m):
+                row[c] *= w  # keep P_j W_ij ΔV_j for the weights
+        if not _cholesky_solve_laplacian(a, z):
             for k in range(lo, hi):
-                row = basis[k - lo]
-                w = _quadratic_basis(i, index[k], x, length, inv_h, kernel, norm, vol, row)
-                for r in range(m):
-                    for c in range(r + 1):
-                        a[r, c] += w * row[r] * row[c]
-                for c in range(m):
-                    row[c] *= w  # keep P_j W_ij ΔV_j for the weights
-            if not _cholesky_solve_laplacian(a, z):
-                for k in range(lo, hi):
-                    weight[k] = 0.0
-                continue
-            scale = 2.0 * inv_h * inv_h
-            for k in range(lo, hi):
-                row = basis[k - lo]
-                acc = 0.0
-                for c in range(m):
-                    acc += z[c] * row[c]
-                weight[k] = scale * acc
+                weight[k] = 0.0
+            continue
+        scale = 2.0 * inv_h * inv_h
+        for k in range(lo, hi):
+            row = basis[k - lo]
+            acc = 0.0
+            for c in range(m):
+                acc += z[c] * row[c]
+            weight[k] = scale * acc
 
 
 @njit(cache=True, inline="always")

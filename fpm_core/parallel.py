@@ -1,0 +1,28 @@
+"""The shape of every parallel kernel (issue 14): a thin ``prange`` shell over chunks of particles.
+
+Numba's parfor passes type a ``prange`` loop's body twice and copy it, and their cost grows with
+the body (inlined helpers included). So a parallel kernel only loops over chunks of CHUNK
+particles and calls a plain ``@njit`` function that does one chunk's work, compiled once on its
+own. Per chunk, not per particle: a call with tens of array arguments that LLVM does not inline
+costs ~0.2 µs, and per particle it made the solver's passes 1.3–9× slower (measured).
+"""
+
+from __future__ import annotations
+
+from numba import njit
+
+CHUNK = 256
+"""Particles per chunk: enough to amortise a call and a chunk's scratch arrays, few enough to share the work."""
+
+
+@njit(cache=True, inline="always")
+def chunk_count(n):
+    """Chunks of CHUNK particles covering particles 0..n−1."""
+    return (n + CHUNK - 1) // CHUNK
+
+
+@njit(cache=True, inline="always")
+def chunk_bounds(ch, n):
+    """Particles lo..hi−1 of chunk ch (of n particles)."""
+    lo = ch * CHUNK
+    return lo, min(n, lo + CHUNK)
