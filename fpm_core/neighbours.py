@@ -77,9 +77,13 @@ def _extent(x, a):
 def _grid(x, radius_max, lo_p, length):
     """Cell origin, size and count per axis (3 axes, unused ones have one cell)."""
     n, dim = x.shape
+    # the allocations _build makes too: each other allocator and dtype is one more compilation (~0.1 s)
     origin = np.zeros(3)
-    size = np.ones(3)
-    ncell = np.ones(3, dtype=np.int64)
+    size = np.zeros(3)
+    ncell = np.zeros(3, dtype=np.int64)
+    for a in range(3):
+        size[a] = 1.0
+        ncell[a] = 1
     for a in range(dim):
         if length[a] > 0.0:
             ncell[a] = max(1, int(length[a] / radius_max))
@@ -256,7 +260,7 @@ def _build(x, radius, lo_p, length, lead):
         reach[a] = 1
     fold = (length3 > 0.0) & (ncell < 3)
     start = np.zeros(n + 1, dtype=np.int64)
-    index = np.zeros(0, dtype=np.int32)
+    index = np.empty(0, dtype=np.int32)  # as the fill's: one allocator compiled
     # count, then fill: a loop variable, not the literals False and True, so _scan is compiled once
     for fill in (False, True):
         counts = _scan(x3, xs3, radius, length3, reach, fold, coord, cell_start, cell_lead, order, ncell, lead,
