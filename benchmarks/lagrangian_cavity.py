@@ -1,11 +1,13 @@
 """The Lagrangian cavity (issue 12): the preset's moving-particle defaults and the variants of docs/validation.md.
 
-    NUMBA_NUM_THREADS=1 python benchmarks/lagrangian_cavity.py --resolution 32 --lid-times 12 [--variant NAME] \
+    NUMBA_NUM_THREADS=1 python benchmarks/lagrangian_cavity.py --resolution 32 --lid-times 12 [--variant NAME ...] \
         [--out /tmp/lagrangian_cavity]
 
-Runs ``cavity(re=100, frame="lagrangian")`` with one change (``--variant``) and prints, every
+Runs ``cavity(re=100, frame="lagrangian")`` with the changes ``--variant`` names, in turn, and prints, every
 ``--every`` lid times L/U, the max centreline deviation from the converged FD solution
-(cavity_fd_reference.csv, % of the lid speed), the max and the mean |ρ/ρ0 − 1| and the packing
+(cavity_fd_reference.csv, % of the lid speed; the velocity probed with FPM at the reference's points,
+validation.cavity_profiles), the max change of the two profiles since the frame before (% of the lid
+speed: steady when it stops falling), the max |ρ/ρ0 − 1|, the mean ρ/ρ0 − 1 and the packing
 (mean number density over its start), or where the run stopped.
 """
 
@@ -14,12 +16,14 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+import numpy as np
+
 from fpm_core import RunError, run
 from fpm_core.output import Result
 from fpm_core.presets import preset
 from fpm_core.spec import RepulsiveForce, TransportVelocity
 from fpm_core.timestep import sound_speed
-from fpm_core.validation import cavity_errors
+from fpm_core.validation import cavity_errors, cavity_profiles
 
 RE = 100.0
 LID_TIME = 0.01  # s: the 1 mm cavity's side over the lid speed 0.1 m/s at Re 100
@@ -34,9 +38,8 @@ def _walls(spec, change):
         update={"walls": [change(w) for w in spec.geometry.walls]})})
 
 
-def variant(name: str, resolution: int, t_end: float):
-    """The preset's Lagrangian cavity at Re 100 with one change (see VARIANTS)."""
-    spec = preset("cavity", re=RE, resolution=resolution, t_end=t_end, frame="lagrangian")
+def change(name: str, spec, resolution: int, t_end: float):
+    """``spec`` with one change (see VARIANTS)."""
     dx, side = 1e-3 / resolution, 1e-3
     if name == "paper_frame":  # the earlier preset: single wall rows, resting corners, blend 0.5, no stabilisers
         single = preset("cavity", re=RE, resolution=resolution, t_end=t_end)
@@ -56,13 +59,30 @@ def variant(name: str, resolution: int, t_end: float):
     elif name == "resting_lid_corners":
         spec = _walls(spec, lambda w: w.model_copy(update={"velocity": (0.0, 0.0)})
                       if w.start[1] > side and (w.end[0] <= 0.0 or w.start[0] >= side) else w)
+    elif name == "summation_density":  # Adami et al. 2013: ρ from the positions every step (δ-SPH does not apply)
+        spec = _update(_update(spec, "discretisation", density="summation"), "stabilisers", delta_sph=None)
+    elif name == "sph":  # the symmetric SPH momentum, the form Adami et al. use
+        spec = _update(spec, "discretisation", method="sph", sph_pressure="symmetric")
+    elif name == "no_wall_force":
+        spec = spec.model_copy(update={"wall_force": None})
+    elif name == "adami_dt":  # 0.25 h/(c + U) (Adami et al. 2013, c = 10 U) instead of 0.25 h/c
+        spec = _update(spec, "time", dt=spec.time.dt / 1.1)
     elif name != "defaults":
         raise ValueError(f"unknown variant {name!r}: one of {', '.join(VARIANTS)}")
-    return type(spec).model_validate(spec.model_dump())
+    return spec
 
 
 VARIANTS = ("defaults", "paper_frame", "no_transport_velocity", "background_pressure_x2", "no_delta_sph",
-            "wall_force_half_dx", "extrapolated_wall_velocity", "resting_lid_corners")
+            "wall_force_half_dx", "extrapolated_wall_velocity", "resting_lid_corners", "summation_density", "sph",
+            "no_wall_force", "adami_dt")
+
+
+def variant(names, resolution: int, t_end: float):
+    """The preset's Lagrangian cavity at Re 100 with each named change applied in turn."""
+    spec = preset("cavity", re=RE, resolution=resolution, t_end=t_end, frame="lagrangian")
+    for name in names:
+        spec = change(name, spec, resolution, t_end)
+    return type(spec).model_validate(spec.model_dump())
 
 
 def main() -> None:
@@ -70,29 +90,38 @@ def main() -> None:
     p.add_argument("--resolution", type=int, default=32)
     p.add_argument("--lid-times", type=float, default=12.0, help="t_end in L/U")
     p.add_argument("--every", type=float, default=1.0, help="L/U between frames")
-    p.add_argument("--variant", choices=VARIANTS, default="defaults")
+    p.add_argument("--variant", choices=VARIANTS, nargs="+", default=["defaults"], help="changes, applied in turn")
     p.add_argument("--out", type=Path, default=Path("/tmp/lagrangian_cavity"))
+    p.add_argument("--read-back", action="store_true", help="print the table of an earlier run in --out")
     args = p.parse_args()
     spec = variant(args.variant, args.resolution, args.lid_times * LID_TIME)
     spec = _update(spec, "output", vtu=False, every=max(1, round(args.every * LID_TIME / spec.time.dt)),
                    fields=["density", "pressure", "kind", "volume"])
-    out = args.out / f"{args.variant}_{args.resolution}"
-    try:
-        run(spec, out)
-        status = "ran"
-    except RunError as err:
-        status = f"stopped: {err}"
+    label = "+".join(args.variant)
+    out = args.out / f"{label}_{args.resolution}"
+    status = "read back"
+    if not args.read_back:
+        try:
+            run(spec, out)
+            status = "ran"
+        except RunError as err:
+            status = f"stopped: {err}"
     result = Result.open(out)
-    print(f"{args.variant}, {args.resolution}²: {status}")
-    print("| L/U | u % | v % | max |ρ/ρ0 − 1| | mean ρ/ρ0 − 1 | packing |")
-    print("|---|---|---|---|---|---|")
+    print(f"{label}, {args.resolution}²: {status}")
+    print("| L/U | u % | v % | change % | max |ρ/ρ0 − 1| | mean ρ/ρ0 − 1 | packing |")
+    print("|---|---|---|---|---|---|---|")
+    before = None
     for k in range(1, len(result.times)):
         e = cavity_errors(result, spec, k)
+        profiles = cavity_profiles(result, spec, k)
+        change = "" if before is None else f"{100 * max(np.abs(profiles[p][1] - before[p][1]).max() for p in profiles):.2f}"
+        before = profiles
         frame = result.frame(k)
         mean = frame["density"][frame["kind"] == 0].mean() / spec.fluid.rho0 - 1.0
         print(f"| {result.times[k] / LID_TIME:.2f} | {100 * e['u_vertical_centreline']:.2f} | "
-              f"{100 * e['v_horizontal_centreline']:.2f} | {result.diagnostics['max_density_deviation'][k]:.3f} | "
-              f"{100 * mean:+.2f} % | {result.diagnostics['packing'][k]:.3f} |")
+              f"{100 * e['v_horizontal_centreline']:.2f} | {change} | "
+              f"{result.diagnostics['max_density_deviation'][k]:.3f} | {100 * mean:+.2f} % | "
+              f"{result.diagnostics['packing'][k]:.3f} |")
 
 
 if __name__ == "__main__":

@@ -612,6 +612,11 @@ def number_density(x, length, start, index, volume0, h, kernel, surface, fluid_c
         out[i] = acc if interior else np.nan
 
 
+def summation_density(mass, volume0, support):
+    """ρ_i = m_i Σ_j W_ij ΔV_j⁰/ΔV_i⁰ from ``support`` = Σ_j W_ij ΔV_j⁰ (number_density): Adami et al. 2013's m_i Σ_j W_ij."""
+    return mass / volume0 * support
+
+
 @njit(cache=True, inline="always")
 def _self_coupling_factor(p_i, rho_i, p_hat_sum, w_sum):
     """2 (p_i − p̂_i)/ρ_i, p̂_i = p_hat_sum/w_sum: Dv_i/Dt −= it × G_i, G_i = Σ_j g_ij, the difference-form ∇p's

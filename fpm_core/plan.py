@@ -170,6 +170,10 @@ def compile_plan(spec: CaseSpec) -> Plan:
     if stab.particle_shifting is not None:
         after_kick.append(Pass("shifting", f"particle shifting A = {stab.particle_shifting.strength:g} of the "
                                "interior, v carried by δr·∇v", "Lind et al. 2012", ("x", "v"), "pair"))
+    if d.density == "summation":
+        after_kick.append(Pass("summation_density", "ρ from the particles' positions, m_i Σ_j W_ij (fluid and walls, "
+                               "self included); the continuity equation's Dρ/Dt is not used", "Adami et al. 2013",
+                               ("ρ",), "pair"))
     if stab.density_reinitialisation is not None:
         after_kick.append(Pass("shepard", "density re-initialisation", "Shepard filter", ("ρ",), "pair",
                                every=stab.density_reinitialisation.every))

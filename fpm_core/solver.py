@@ -49,6 +49,7 @@ from .physics import (
     repulsive_force,
     shepard_density,
     sph_symmetric_pressure_gradient,
+    summation_density,
     surface_pressure,
     tensile_clamp,
     transport_velocity,
@@ -234,6 +235,10 @@ class FlowSolver:
         self._crossed = np.zeros(nf, dtype=bool)
         self._wall_prescribed = scene.v[nf:].copy()
         self._packing_start = None  # mean interior number density of the first frame
+        self._summation = spec.discretisation.density == "summation"
+        if self._summation:  # the start density from the positions too (the lattice's Σ_j W_ij ΔV_j⁰ ≠ 1 exactly)
+            self._neighbours(self.x)
+            self.rho[:nf] = summation_density(self.mass, scene.volume[:nf], self._start_support(self.x))
 
     def _neighbours(self, x):
         """The Verlet list: radius (2 + SKIN) h, rebuilt once a particle has moved SKIN·h/2."""
@@ -441,6 +446,13 @@ class FlowSolver:
         self_weight = self.volume[: self.nf] * self._self_kernel
         shepard_density(self.start, self.index, self.weight, rho, self_weight, self.nf, rho_half)
 
+    def sum_density(self) -> None:
+        """The half-step ρ from the positions after the drift (discretisation.density = "summation"); with Dρ/Dt
+        zeroed the ρ predicted for the new time is that sum."""
+        self._neighbours(self.x)
+        self._half[0][:] = summation_density(self.mass, self.scene.volume[: self.nf], self._start_support(self.x))
+        self.drho[:] = 0.0
+
     # -- leapfrog (Eqs. 22-24) ---------------------------------------------------------------
     def predicted(self) -> tuple[np.ndarray, np.ndarray]:
         """ρ and v at the current time t (Eq. 23); the initial state before the first step.
@@ -479,6 +491,8 @@ class FlowSolver:
         reinit = self.spec.stabilisers.density_reinitialisation
         if reinit is not None and self.step_index % reinit.every == 0:
             self.reinitialise_density()
+        if self._summation:
+            self.sum_density()
 
     # -- measurements ------------------------------------------------------------------------
     def frame(self, fields) -> dict[str, np.ndarray]:

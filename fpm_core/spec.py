@@ -512,6 +512,12 @@ class Discretisation(_Model):
     (ρ − ρ0)/dx and the mass is not kept (cavity Re 400, 64²: mean ρ −2.4 % over 30 L/U)."""
     transport_velocity: TransportVelocity | None = None
     """Lagrangian frame only: move the particles with Adami et al.'s (2013) transport velocity."""
+    density: Literal["continuity", "summation"] = "continuity"
+    """ρ of the fluid particles from the continuity equation (Eq. 20a, the paper's) or, Lagrangian frame
+    only, from their positions after every drift (physics.summation_density): ρ_i = m_i Σ_j W_ij ΔV_j⁰/ΔV_i⁰
+    over fluid and wall particles, self included, Adami et al.'s (2013) m_i Σ_j W_ij. It keeps the mass
+    where moving particles' continuity equation does not (the Lagrangian cavity, docs/validation.md);
+    not with a free surface (a cut support reads as expansion) or a stabiliser that changes Dρ/Dt."""
 
 
 class TimeSpec(_Model):
@@ -587,6 +593,19 @@ class CaseSpec(_Model):
             if self.stabilisers.particle_shifting is not None:
                 raise ValueError("discretisation.transport_velocity and stabilisers.particle_shifting both move "
                                  "particles off the flow: choose one")
+        if self.discretisation.density == "summation":
+            if self.discretisation.frame != "lagrangian":
+                raise ValueError("discretisation.density 'summation' takes ρ from moving particles' positions: it "
+                                 "needs frame = lagrangian (fixed particles would keep their start density)")
+            if self.free_surface is not None:
+                raise ValueError("discretisation.density 'summation' reads a free surface's cut kernel support as "
+                                 "expansion: leave it out with free_surface")
+            dropped = {"stabilisers.delta_sph": self.stabilisers.delta_sph,
+                       "stabilisers.density_reinitialisation": self.stabilisers.density_reinitialisation}
+            for name, value in dropped.items():
+                if value is not None:
+                    raise ValueError(f"{name} changes Dρ/Dt or ρ, which discretisation.density 'summation' "
+                                     "replaces every step: leave one of them out")
         if self.discretisation.sph_pressure != "difference" and self.discretisation.method != "sph":
             raise ValueError("discretisation.sph_pressure applies to method 'sph' only")
         if self.free_surface is not None and self.free_surface.condition == "implicit" and \

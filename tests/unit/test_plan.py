@@ -36,6 +36,16 @@ def test_the_lagrangian_cavity_above_re_1_moves_its_particles_with_the_transport
     assert paper.keys == ("weights", "pressure", "wall_pressure", "gradients", "nested_viscous", "pair_terms")
 
 
+def test_the_summation_density_is_an_after_kick_pass():
+    spec = preset("cavity", re=100.0, frame="lagrangian")
+    spec = spec.model_copy(update={"discretisation": spec.discretisation.model_copy(update={"density": "summation"}),
+                                   "stabilisers": spec.stabilisers.model_copy(update={"delta_sph": None})})
+    plan = compile_plan(type(spec).model_validate(spec.model_dump()))
+    assert plan.keys == ("weights", "laplacian_weights", "pressure", "wall_pressure", "gradients", "pair_terms",
+                         "direct_viscous", "transport_velocity", "summation_density")
+    assert plan.after_kick[-1].source == "Adami et al. 2013"
+
+
 def test_extrapolated_no_slip_walls_get_the_wall_velocity_pass():
     spec = preset("cavity", re=100.0, frame="lagrangian")
     walls = [w.model_copy(update={"slip": "no_slip_extrapolated"}) for w in spec.geometry.walls]

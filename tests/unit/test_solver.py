@@ -287,3 +287,33 @@ def test_a_transport_velocity_beside_walls_that_do_not_fill_the_support_is_refus
     cavity = fpm_core.preset("cavity", re=100.0, resolution=16, frame="lagrangian")
     scene = build_scene(cavity)
     solver_module.FlowSolver(cavity, scene, 1e-5).check_transport_walls_at_start()
+
+
+def test_the_summation_density_is_the_particles_kernel_sum_and_keeps_their_volume():
+    """discretisation.density = "summation" (Adami et al. 2013, ρ_i = m_i Σ_j W_ij): after 40 steps of a sheared,
+    compressing periodic flow (particles moved up to 0.3 spacings) each ρ_i is m_i/ΔV_i⁰ times
+    naive.number_density at the particles' positions, and their volumes m/ρ fill the box as the lattice's did
+    (measured −0.024 %; bound 0.1 %)."""
+    from fpm_core import naive
+
+    def solver(density):
+        spec = single_particle(
+            geometry={"fluid": [{"origin": [0.0, 0.0], "size": [1.2, 1.2], "counts": [12, 12],
+                                 "velocity": ["0.5*sin(2*pi*y/1.2) + 0.2*sin(2*pi*x/1.2)", "0.3*cos(2*pi*x/1.2)"]}],
+                      "periodic": [[0.0, 1.2], [0.0, 1.2]]},
+            fluid={"rho0": 1000.0, "nu": 1e-3}, eos={"kind": "linear", "sound_speed": 20.0}, body_force=[0.0, 0.0],
+            discretisation={"h_over_dx": 1.3, "viscous_blend": 1.0, "density": density})
+        return solver_module.FlowSolver(spec, build_scene(spec), 1e-3)
+
+    assert "summation_density" not in solver("continuity").plan
+    summed = solver("summation")
+    start_volume = (summed.mass / summed.rho[: summed.nf]).sum()
+    for _ in range(40):
+        summed.step()
+    rho, _ = summed.predicted()
+    nf = summed.nf
+    expected = summed.mass / summed.scene.volume[:nf] * naive.number_density(
+        summed.x, summed.scene.volume, summed.h, np.zeros(nf, bool), nf, periodic=[(0.0, 1.2), (0.0, 1.2)])
+    np.testing.assert_allclose(rho[:nf], expected, rtol=1e-12)
+    assert np.abs(summed.x - summed.scene.x).max() > 0.02  # off the lattice
+    assert abs((summed.mass / rho[:nf]).sum() / start_volume - 1.0) < 1e-3

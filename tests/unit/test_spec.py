@@ -81,6 +81,23 @@ def test_transport_velocity_is_refused_where_it_does_not_apply(name, message):
         CaseSpec.model_validate(tree)
 
 
+@pytest.mark.parametrize("name,changes,message", [
+    ("cavity", {}, "needs frame = lagrangian"),  # the Eulerian cavity: fixed particles
+    ("dam_break", {"stabilisers": {}}, "free surface's cut kernel support"),
+    ("couette", {"discretisation": {"frame": "lagrangian"}, "stabilisers": {"delta_sph": {"delta": 0.1}}},
+     "stabilisers.delta_sph changes"),
+    ("couette", {"discretisation": {"frame": "lagrangian"}, "stabilisers": {"density_reinitialisation": {}}},
+     "stabilisers.density_reinitialisation changes"),
+])
+def test_summation_density_is_refused_where_it_does_not_apply(name, changes, message):
+    tree = preset(name).model_dump(mode="json")
+    for part, values in changes.items():
+        tree[part] = {**tree[part], **values} if values else {}
+    tree["discretisation"]["density"] = "summation"
+    with pytest.raises(ValidationError, match=message):
+        CaseSpec.model_validate(tree)
+
+
 def test_preset_rejects_unknown_names_and_parameters():
     with pytest.raises(ValueError, match="unknown preset"):
         preset("dam")
