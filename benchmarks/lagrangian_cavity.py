@@ -21,9 +21,9 @@ import numpy as np
 from fpm_core import RunError, run
 from fpm_core.output import Result
 from fpm_core.presets import preset
-from fpm_core.spec import RepulsiveForce, TransportVelocity
+from fpm_core.spec import DeltaSPH, RepulsiveForce, Stabilisers, TransportVelocity
 from fpm_core.timestep import sound_speed
-from fpm_core.validation import cavity_errors, cavity_profiles
+from fpm_core.validation import cavity_errors, cavity_profiles, cavity_profiles_averaged
 
 RE = 100.0
 LID_TIME = 0.01  # s: the 1 mm cavity's side over the lid speed 0.1 m/s at Re 100
@@ -45,6 +45,12 @@ def change(name: str, spec, resolution: int, t_end: float):
         single = preset("cavity", re=RE, resolution=resolution, t_end=t_end)
         spec = _update(single, "discretisation", frame="lagrangian")
         spec = spec.model_copy(update={"wall_force": RepulsiveForce(strength=(10.0 * 0.1) ** 2, cutoff=0.5 * dx)})
+    elif name == "previous_preset":  # before issue 12's second pass: continuity ρ, δ-SPH 0.1, wall force from dx
+        spec = _walls(spec, lambda w: w.model_copy(update={"slip": "no_slip"}))
+        spec = _update(spec, "discretisation", density="continuity", sph_pressure="difference")
+        lid = spec.geometry.walls[-1].velocity[0]
+        spec = spec.model_copy(update={"wall_force": RepulsiveForce(strength=(10.0 * lid) ** 2, cutoff=dx),
+                                       "stabilisers": Stabilisers(delta_sph=DeltaSPH(delta=0.1, correction="none"))})
     elif name == "no_transport_velocity":
         spec = _update(spec, "discretisation", transport_velocity=None)
     elif name == "background_pressure_x2":
@@ -67,14 +73,19 @@ def change(name: str, spec, resolution: int, t_end: float):
         spec = spec.model_copy(update={"wall_force": None})
     elif name == "adami_dt":  # 0.25 h/(c + U) (Adami et al. 2013, c = 10 U) instead of 0.25 h/c
         spec = _update(spec, "time", dt=spec.time.dt / 1.1)
+    elif name == "sound_speed_x2":  # c = 20 U (δ = 1/4 %), dt halved with it
+        sound = spec.eos.sound_speed.model_copy(update={"density_variation": spec.eos.sound_speed.density_variation / 4})
+        spec = _update(_update(spec, "eos", sound_speed=sound), "time", dt=spec.time.dt / 2.0)
+    elif name == "h_1.3":  # h = 1.3 dx (the walls' three rows still fill the support 2h)
+        spec = _update(spec, "discretisation", h_over_dx=1.3)
     elif name != "defaults":
         raise ValueError(f"unknown variant {name!r}: one of {', '.join(VARIANTS)}")
     return spec
 
 
-VARIANTS = ("defaults", "paper_frame", "no_transport_velocity", "background_pressure_x2", "no_delta_sph",
+VARIANTS = ("defaults", "previous_preset", "paper_frame", "no_transport_velocity", "background_pressure_x2", "no_delta_sph",
             "wall_force_half_dx", "extrapolated_wall_velocity", "resting_lid_corners", "summation_density", "sph",
-            "no_wall_force", "adami_dt")
+            "no_wall_force", "adami_dt", "sound_speed_x2", "h_1.3")
 
 
 def variant(names, resolution: int, t_end: float):
@@ -90,6 +101,7 @@ def main() -> None:
     p.add_argument("--resolution", type=int, default=32)
     p.add_argument("--lid-times", type=float, default=12.0, help="t_end in L/U")
     p.add_argument("--every", type=float, default=1.0, help="L/U between frames")
+    p.add_argument("--rows", type=float, default=1.0, help="L/U between table rows (a multiple of --every)")
     p.add_argument("--variant", choices=VARIANTS, nargs="+", default=["defaults"], help="changes, applied in turn")
     p.add_argument("--out", type=Path, default=Path("/tmp/lagrangian_cavity"))
     p.add_argument("--read-back", action="store_true", help="print the table of an earlier run in --out")
@@ -108,20 +120,38 @@ def main() -> None:
             status = f"stopped: {err}"
     result = Result.open(out)
     print(f"{label}, {args.resolution}²: {status}")
-    print("| L/U | u % | v % | change % | max |ρ/ρ0 − 1| | mean ρ/ρ0 − 1 | packing |")
-    print("|---|---|---|---|---|---|---|")
-    before = None
-    for k in range(1, len(result.times)):
-        e = cavity_errors(result, spec, k)
-        profiles = cavity_profiles(result, spec, k)
-        change = "" if before is None else f"{100 * max(np.abs(profiles[p][1] - before[p][1]).max() for p in profiles):.2f}"
-        before = profiles
+    print(table(result, spec, args.rows))
+
+
+def table(result: Result, spec, rows: float) -> str:
+    """A row every ``rows`` L/U: the centreline deviation of that frame and of the profiles averaged over the
+    frames since the row before, the max change of each since the row before, and the density and packing."""
+    frames = range(1, len(result.times))
+    lid_times = result.times / LID_TIME
+    lines = ["| L/U | u % | v % | change % | averaged u % | averaged v % | averaged change % | max dev ρ/ρ0 | "
+             "mean ρ/ρ0 − 1 | packing |", "|---|---|---|---|---|---|---|---|---|---|"]
+    block = np.floor((lid_times + 0.5 * lid_times[1]) / rows)  # a row at the frame nearest each multiple of ``rows``
+    row_frames = [k for k in frames if block[k] > block[k - 1]]
+    before, before_mean, last = None, None, 0
+    for k in row_frames:
+        window = range(last + 1, k + 1)
+        now, mean = cavity_profiles(result, spec, k), cavity_profiles_averaged(result, spec, window)
+        change = "" if before is None else f"{100 * _max_change(now, before):.2f}"
+        mean_change = "" if before_mean is None else f"{100 * _max_change(mean, before_mean):.2f}"
+        e, m = cavity_errors(result, spec, k), cavity_errors(result, spec, averaged_over=window)
         frame = result.frame(k)
-        mean = frame["density"][frame["kind"] == 0].mean() / spec.fluid.rho0 - 1.0
-        print(f"| {result.times[k] / LID_TIME:.2f} | {100 * e['u_vertical_centreline']:.2f} | "
-              f"{100 * e['v_horizontal_centreline']:.2f} | {change} | "
-              f"{result.diagnostics['max_density_deviation'][k]:.3f} | {100 * mean:+.2f} % | "
-              f"{result.diagnostics['packing'][k]:.3f} |")
+        rho = frame["density"][frame["kind"] == 0].mean() / spec.fluid.rho0 - 1.0
+        lines.append(f"| {lid_times[k]:.2f} | {100 * e['u_vertical_centreline']:.2f} | "
+                     f"{100 * e['v_horizontal_centreline']:.2f} | {change} | {100 * m['u_vertical_centreline']:.2f} | "
+                     f"{100 * m['v_horizontal_centreline']:.2f} | {mean_change} | "
+                     f"{result.diagnostics['max_density_deviation'][k]:.3f} | {100 * rho:+.2f} % | "
+                     f"{result.diagnostics['packing'][k]:.3f} |")
+        before, before_mean, last = now, mean, k
+    return "\n".join(lines)
+
+
+def _max_change(profiles, before) -> float:
+    return max(float(np.abs(profiles[p][1] - before[p][1]).max()) for p in profiles)
 
 
 if __name__ == "__main__":

@@ -130,21 +130,25 @@ HIGH_RE_H_OVER_DX = 0.9
 def _cavity_lattice_walls(side: float, dx: float, h_over_dx: float, lid: float) -> list[WallSegment]:
     """Rows of wall particles on the fluid's lattice at dx/2, 3dx/2, … outside each wall line, as many as
     the kernel support needs (3 at h = 1.1 dx), with the 3 × 3 corner blocks; the rows above the lid
-    line, corners included, move with the lid (as PySPH's cavity). Every row carries its wall's own
-    velocity: with no_slip_extrapolated the moving particles clump at the walls (docs/validation.md). The
-    bottom row's middle piece comes first and a lid piece last (validation reads the side and lid speed there)."""
+    line, corners included, move with the lid (as PySPH's cavity). Every row takes the extrapolated no-slip
+    velocity 2 v_wall − the fluid's (Adami et al. 2012; with the continuity density, not the summation the
+    preset uses, the moving particles clumped at the walls, docs/validation.md). The bottom row's middle
+    piece comes first and a lid piece last (validation reads the side and lid speed there)."""
     rows = max(3, math.ceil(SUPPORT * h_over_dx))
     n, ext = round(side / dx), rows * dx
+    slip = "no_slip_extrapolated"
     bottom, sides, top = [], [], []
     for r in range(rows):
         off = (r + 0.5) * dx
-        bottom.append(WallSegment(start=(0.0, -off), end=(side, -off), count=n))
+        bottom.append(WallSegment(start=(0.0, -off), end=(side, -off), count=n, slip=slip))
         for start, end in ((-ext, 0.0), (side, side + ext)):
-            bottom.append(WallSegment(start=(start, -off), end=(end, -off), count=rows))
-            top.append(WallSegment(start=(start, side + off), end=(end, side + off), count=rows, velocity=(lid, 0.0)))
+            bottom.append(WallSegment(start=(start, -off), end=(end, -off), count=rows, slip=slip))
+            top.append(WallSegment(start=(start, side + off), end=(end, side + off), count=rows, velocity=(lid, 0.0),
+                                   slip=slip))
         for x in (-off, side + off):
-            sides.append(WallSegment(start=(x, 0.0), end=(x, side), count=n))
-        top.append(WallSegment(start=(0.0, side + off), end=(side, side + off), count=n, velocity=(lid, 0.0)))
+            sides.append(WallSegment(start=(x, 0.0), end=(x, side), count=n, slip=slip))
+        top.append(WallSegment(start=(0.0, side + off), end=(side, side + off), count=n, velocity=(lid, 0.0),
+                               slip=slip))
     return bottom + sides + top
 
 
@@ -184,12 +188,15 @@ def cavity(re: Reynolds = 1.0, method: Method = "fpm", resolution: Resolution = 
     with moving particles the recirculation disorders them near the lid corners, and the
     nested viscous operator, blind to grid-scale modes, lets the noise grow until the run
     fails near t = 0.12 s (measured; see docs/validation.md). ``frame="lagrangian"`` is the
-    paper's moving-particle version, with the wall force. Above Re 1 it moves the particles with
-    Adami et al.'s (2013) transport velocity (p_b = ρ0 c²), on three rows of lattice walls with the
-    lid over the corners (``_cavity_lattice_walls``), δ-SPH δ = 0.1, the wall force from r0 = dx and
-    the direct Laplacian: at Re 100, 32², it runs 12 L/U (the paper's frame stops at 0.1 L/U), but
-    the mean density drifts (−18 % at 12 L/U) and the centreline deviation stays at 6–14 % (issue 12's
-    ≤ 3 % not met; docs/validation.md, "Lagrangian cavity").
+    paper's moving-particle version, with the wall force. Above Re 1 it is Adami et al.'s (2013)
+    scheme: the particles move with the transport velocity (p_b = ρ0 c²), ρ is the summation density
+    m_i Σ_j W_ij (no wall force, no δ-SPH), on three rows of lattice walls with the lid over the corners
+    and the extrapolated no-slip velocity (``_cavity_lattice_walls``), the direct Laplacian, and with
+    ``method="sph"`` the symmetric SPH pressure term. Measured at Re 100, 64², 10 L/U (docs/validation.md,
+    "Lagrangian cavity"): the mean density stays at +0.2…+0.35 % (the continuity density of the previous
+    scheme fell 1.4 % per L/U); the centreline profiles averaged over the last L/U are 2.44 / 1.07 % of U off
+    the FD reference (issue 12's 3 % met for the mean field), but the instantaneous field fluctuates by
+    2–10 % of U from frame to frame (not steady in the issue's sense).
     """
     if resolution < 4:
         raise ValueError("resolution must be >= 4 (particles across the cavity)")
@@ -222,14 +229,15 @@ def cavity(re: Reynolds = 1.0, method: Method = "fpm", resolution: Resolution = 
         ),
         fluid=Fluid(rho0=WATER.rho0, nu=WATER.nu),
         eos=LinearEOS(sound_speed=sound),
-        wall_force=RepulsiveForce(strength=(10.0 * lid) ** 2, cutoff=(1.0 if transported else 0.5) * dx)
-        if frame == "lagrangian" else None,
-        stabilisers=Stabilisers(delta_sph=DeltaSPH(delta=0.1, correction="none")) if transported else Stabilisers(),
+        wall_force=RepulsiveForce(strength=(10.0 * lid) ** 2, cutoff=0.5 * dx)
+        if frame == "lagrangian" and not transported else None,
         discretisation=Discretisation(method=method, kernel="wendland_c2" if high_re else "cubic_spline",
                                       h_over_dx=HIGH_RE_H_OVER_DX if high_re else H_OVER_DX, frame=frame,
                                       viscous_blend=viscous_blend, upwinding=upwinding,
+                                      sph_pressure="symmetric" if transported and method == "sph" else "difference",
                                       wall_density="extrapolated" if high_re else "rest",
-                                      transport_velocity=TransportVelocity() if transported else None),
+                                      transport_velocity=TransportVelocity() if transported else None,
+                                      density="summation" if transported else "continuity"),
         time=TimeSpec(t_end=t_end, dt=dt),
         output=OutputSpec(every=max(1, round(0.05 / dt)), fields=["density", "pressure", "kind"]),
     )

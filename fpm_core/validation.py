@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import time
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -106,19 +107,31 @@ def cavity_profiles(result: Result, spec: CaseSpec, i: int = -1,
     return out
 
 
+def cavity_profiles_averaged(result: Result, spec: CaseSpec, frames: Sequence[int],
+                             reference=cavity_reference) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """The profiles of :func:`cavity_profiles` averaged over the frames ``frames`` (their time mean, for a field
+    that fluctuates about a steady state: the Lagrangian cavity)."""
+    each = [cavity_profiles(result, spec, k, reference) for k in frames]
+    return {p: (each[0][p][0], np.mean([e[p][1] for e in each], axis=0)) for p in each[0]}
+
+
 GHIA_ODD_POINTS = {400.0: ("v_horizontal_centreline", 0.9063)}
 """Ghia's Re 400 v(x = 0.9063) = −0.238 does not lie smoothly between its neighbours (−0.450 at
 0.8594, −0.229 at 0.9453): errors are reported with and without it (reference_data/README.md)."""
 
 
 def cavity_deviations(result: Result, spec: CaseSpec, i: int = -1, reference=cavity_reference,
-                      skip: tuple[tuple[str, float], ...] = ()) -> dict[str, np.ndarray]:
+                      skip: tuple[tuple[str, float], ...] = (),
+                      averaged_over: Sequence[int] | None = None) -> dict[str, np.ndarray]:
     """|ours − reference| (fraction of the lid speed) at each inner point of each centreline
     profile (reference: the converged FD solution, or e.g. :func:`~fpm_core.references.ghia_reference`),
-    leaving out the reference points ``skip`` ((profile, coordinate) pairs, e.g. GHIA_ODD_POINTS)."""
+    leaving out the reference points ``skip`` ((profile, coordinate) pairs, e.g. GHIA_ODD_POINTS); of frame
+    ``i``, or of the profiles averaged over the frames ``averaged_over`` (:func:`cavity_profiles_averaged`)."""
     re = _cavity(spec)[2]
     out = {}
-    for profile, (coord, ours) in cavity_profiles(result, spec, i, reference).items():
+    profiles = cavity_profiles(result, spec, i, reference) if averaged_over is None else \
+        cavity_profiles_averaged(result, spec, averaged_over, reference)
+    for profile, (coord, ours) in profiles.items():
         ref_c, ref_v = reference(re, profile)
         keep = np.ones(len(coord), dtype=bool)
         for name, c in skip:
@@ -129,10 +142,12 @@ def cavity_deviations(result: Result, spec: CaseSpec, i: int = -1, reference=cav
 
 
 def cavity_errors(result: Result, spec: CaseSpec, i: int = -1, reference=cavity_reference,
-                  skip: tuple[tuple[str, float], ...] = ()) -> dict[str, float]:
-    """Max deviation (fraction of the lid speed) of each centreline profile from the reference."""
+                  skip: tuple[tuple[str, float], ...] = (), averaged_over: Sequence[int] | None = None
+                  ) -> dict[str, float]:
+    """Max deviation (fraction of the lid speed) of each centreline profile from the reference (of frame ``i``
+    or averaged over the frames ``averaged_over``)."""
     return {profile: float(dev.max())
-            for profile, dev in cavity_deviations(result, spec, i, reference, skip).items()}
+            for profile, dev in cavity_deviations(result, spec, i, reference, skip, averaged_over).items()}
 
 
 def run_measured(spec: CaseSpec, out_dir: Path, progress=None) -> tuple[Result, float]:

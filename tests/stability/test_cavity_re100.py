@@ -47,18 +47,21 @@ L_OVER_U = 0.01  # s: lid 0.1 m/s over the 1 mm cavity at Re 100
 
 def test_lagrangian_cavity_runs_with_the_transport_velocity_and_stops_without(tmp_path):
     """Issue 12, the Lagrangian cavity at Re 100, 32² (docs/validation.md, "Lagrangian cavity"): with the
-    preset's moving-particle defaults above Re 1 (Adami et al. 2013 transport velocity, p_b = ρ0 c², on three
-    rows of lattice walls, δ-SPH 0.1, wall force from r0 = dx) measured at 2 L/U: max |ρ/ρ0 − 1| = 0.032,
-    packing 1.014 (it runs on to 12 L/U). The same scene without the transport velocity stops at 0.6 L/U;
-    the earlier preset (the paper's frame on single wall rows) at 0.1 L/U."""
+    preset's moving-particle defaults above Re 1 (Adami et al. 2013: transport velocity, p_b = ρ0 c², and the
+    summation density, on three rows of lattice walls with the extrapolated no-slip velocity) measured at
+    2 L/U: max |ρ/ρ0 − 1| = 0.038, mean ρ/ρ0 − 1 = +0.57 % (the continuity density of the previous preset:
+    −3 %, falling 1.5 % per L/U), packing 1.004 (it runs on to 8 L/U). The same scene without the transport
+    velocity stops at 0.40 L/U (a fluid particle crosses a wall)."""
     from fpm_core import run
 
     spec, result, _, _ = cavity_case("fpm", 32, tmp_path / "transported", re=100.0, t_end=2.0 * L_OVER_U,
                                      frame="lagrangian")
-    assert spec.discretisation.transport_velocity is not None
+    assert spec.discretisation.transport_velocity is not None and spec.discretisation.density == "summation"
     assert result.times[-1] >= 2.0 * L_OVER_U - 1e-12
     assert result.diagnostics["max_density_deviation"].max() < 0.05
     assert result.diagnostics["packing"].max() < 1.02
+    frame = result.frame(-1)
+    assert abs(frame["density"][frame["kind"] == 0].mean() / spec.fluid.rho0 - 1.0) < 0.01
     plain = spec.model_copy(update={"discretisation": spec.discretisation.model_copy(
         update={"transport_velocity": None})})
     with pytest.raises(RunError) as stop:

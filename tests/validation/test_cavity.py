@@ -42,13 +42,32 @@ def test_fpm_cavity_with_the_direct_laplacian_meets_the_target(tmp_path):
 
 
 @pytest.mark.slow
-def test_lagrangian_cavity_re100_at_64_runs_10_lid_times(tmp_path):
-    """Issue 12's Lagrangian cavity, Re 100, 64², preset defaults (transport velocity, lattice walls; docs/validation.md,
-    "Lagrangian cavity"), against cavity_fd_reference.csv (Re 100). The target (steady, ≤ 3 % of U) is NOT met:
-    measured at 10 L/U (23 273 steps, 13 min on a shared machine) u 3.69 %, v 5.97 %, max |ρ/ρ0 − 1| 0.144, the
-    mean density −13.7 % and still falling (−1.4 % per L/U). The bounds are those values, rounded up: a change that
-    makes it worse fails here; one that makes it steady should replace them with the target."""
-    spec, result, _, errors = cavity_case("fpm", 64, tmp_path, re=100.0, t_end=0.1, frame="lagrangian")
-    assert result.times[-1] >= 0.1 - 1e-12
-    assert errors["u_vertical_centreline"] < 0.04 and errors["v_horizontal_centreline"] < 0.065, errors
-    assert result.diagnostics["max_density_deviation"].max() < 0.16
+def test_lagrangian_cavity_re100_at_64_keeps_its_mass_and_its_mean_field_is_within_3_percent(tmp_path):
+    """Issue 12's Lagrangian cavity, Re 100, 64², preset defaults (Adami et al. 2013: transport velocity and
+    summation density, lattice walls with the extrapolated no-slip velocity; docs/validation.md, "Lagrangian
+    cavity"), against cavity_fd_reference.csv (Re 100), frames every 0.04 L/U to 10 L/U (23 273 steps).
+    The mass is steady: mean ρ/ρ0 − 1 between +0.17 and +0.35 % in every frame after the start (the previous
+    preset's continuity density: −13.7 % at 10 L/U). The centreline profiles averaged over the frames after
+    9 L/U (26) meet the issue's 3 %: measured u 2.44 %, v 1.07 %. The instantaneous field does NOT: it
+    fluctuates by 2–10 % of U from frame to frame (the last frame: u 5.94 %, v 3.58 %; the whole-L/U frames
+    from 5 to 10 L/U: u 2.5–10.5 %, v 1.4–5.2 %), so the bounds on the last frame only guard what is reached,
+    as does the bound on max |ρ/ρ0 − 1| (0.19 in one frame at 6.3 L/U, otherwise ≤ 0.09)."""
+    from fpm_core import run
+    from fpm_core.validation import cavity_errors, cavity_spec
+
+    lid_time = 0.01  # s
+    spec = cavity_spec("fpm", 64, re=100.0, t_end=10.0 * lid_time, frame="lagrangian")
+    spec = spec.model_copy(update={"output": spec.output.model_copy(
+        update={"every": round(0.04 * lid_time / spec.time.dt)})})
+    result = run(spec, tmp_path)
+    assert result.times[-1] >= 10.0 * lid_time - 1e-12
+    means = [result.frame(k)["density"][result.frame(k)["kind"] == 0].mean() / spec.fluid.rho0 - 1.0
+             for k in range(len(result.times))]
+    assert max(abs(m) for m in means) < 0.005, means  # frame 0: the lattice's own sum, +0.18 %
+    last = [k for k in range(len(result.times)) if result.times[k] > 9.0 * lid_time + 1e-12]
+    assert len(last) == 26
+    averaged = cavity_errors(result, spec, averaged_over=last)
+    assert max(averaged.values()) <= 0.03, averaged
+    errors = cavity_errors(result, spec)
+    assert errors["u_vertical_centreline"] < 0.11 and errors["v_horizontal_centreline"] < 0.07, errors
+    assert result.diagnostics["max_density_deviation"].max() < 0.25
