@@ -52,7 +52,8 @@ def eulerian_cavity() -> CaseSpec:
 
 
 def lagrangian_cavity() -> CaseSpec:
-    """The transport velocity (its ṽ − v is state), lattice walls, δ-SPH, the wall force (64 steps)."""
+    """The transport velocity (its ṽ − v is state), the summation density, lattice walls with extrapolated
+    velocities (64 steps)."""
     spec = fpm_core.preset("cavity", re=100.0, resolution=10, frame="lagrangian")
     spec = with_t_end(spec, 64 * spec.time.dt)
     return with_output(spec, every=7, checkpoint=CheckpointSpec(every_steps=6, every_seconds=None))

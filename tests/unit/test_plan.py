@@ -27,31 +27,15 @@ def test_each_preset_compiles_to_its_listed_passes(name):
     assert all(p.key in _PASSES for p in plan.passes)  # every right-hand-side pass has an implementation
 
 
-def test_the_lagrangian_cavity_above_re_1_moves_its_particles_with_the_transport_velocity():
+def test_the_lagrangian_cavity_above_re_1_is_adami_et_al_s_scheme():
     plan = compile_plan(preset("cavity", re=100.0, frame="lagrangian"))
-    assert plan.keys == ("weights", "laplacian_weights", "pressure", "wall_pressure", "gradients", "pair_terms",
-                         "direct_viscous", "transport_velocity")
+    assert plan.keys == ("weights", "laplacian_weights", "pressure", "wall_pressure", "wall_velocity", "gradients",
+                         "direct_viscous", "transport_velocity", "summation_density")
     assert "Adami et al. 2013" in plan.passes[-1].source
+    assert plan.after_kick[-1].source == "Adami et al. 2013"  # ρ from the positions after the drift
+    assert plan.passes[plan.keys.index("wall_velocity")].source == "Adami et al. 2012, Eqs. 22-23"
     paper = compile_plan(preset("cavity", frame="lagrangian"))  # Re 1: the paper's frame, no transport velocity
     assert paper.keys == ("weights", "pressure", "wall_pressure", "gradients", "nested_viscous", "pair_terms")
-
-
-def test_the_summation_density_is_an_after_kick_pass():
-    spec = preset("cavity", re=100.0, frame="lagrangian")
-    spec = spec.model_copy(update={"discretisation": spec.discretisation.model_copy(update={"density": "summation"}),
-                                   "stabilisers": spec.stabilisers.model_copy(update={"delta_sph": None})})
-    plan = compile_plan(type(spec).model_validate(spec.model_dump()))
-    assert plan.keys == ("weights", "laplacian_weights", "pressure", "wall_pressure", "gradients", "pair_terms",
-                         "direct_viscous", "transport_velocity", "summation_density")
-    assert plan.after_kick[-1].source == "Adami et al. 2013"
-
-
-def test_extrapolated_no_slip_walls_get_the_wall_velocity_pass():
-    spec = preset("cavity", re=100.0, frame="lagrangian")
-    walls = [w.model_copy(update={"slip": "no_slip_extrapolated"}) for w in spec.geometry.walls]
-    spec = spec.model_copy(update={"geometry": spec.geometry.model_copy(update={"walls": walls})})
-    plan = compile_plan(type(spec).model_validate(spec.model_dump()))
-    assert plan.passes[plan.keys.index("wall_velocity")].source == "Adami et al. 2012, Eqs. 22-23"
 
 
 def test_the_eulerian_cavity_computes_its_weights_once():
