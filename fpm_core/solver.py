@@ -607,12 +607,14 @@ class FlowSolver:
                 f"holds the fluid)")
 
     def check_transport_walls_at_start(self) -> None:
-        """Refuse a transport velocity (Adami et al. 2013) beside walls that do not fill the kernel support evenly.
+        """Refuse a transport velocity or a summation density (Adami et al. 2013) beside walls that do not fill
+        the kernel support evenly.
 
-        Its background push −(p_b/ρ) Σ_j g_ij vanishes only where a particle's support is full and even; a
+        The background push −(p_b/ρ) Σ_j g_ij vanishes only where a particle's support is full and even; a
         wall of too few rows (or one half a spacing too close) leaves Σ_j W_ij ΔV_j⁰ off 1 there, and p_b =
         ρ0 c² then drives the fluid into or off the wall within a few tens of steps, even at rest (measured:
-        1.2 m/s after 0.02 s in a channel at rest between single wall rows).
+        1.2 m/s after 0.02 s in a channel at rest between single wall rows); the summation density m_i Σ_j W_ij
+        would read the same deficit as an expansion, and its pressure would move water at rest.
         """
         nf = self.nf
         self._neighbours(self.x)
@@ -623,13 +625,14 @@ class FlowSolver:
         lattice = float(np.median(interior)) if interior.size else 1.0
         off = near_wall & (np.abs(support / lattice - 1.0) > 1.0 - FULL_SUPPORT)
         if off.any():
+            option = "transport_velocity" if self.spec.discretisation.transport_velocity is not None else "density"
             raise ValueError(
-                f"discretisation.transport_velocity: {np.count_nonzero(off)} fluid particles next to a wall have a "
+                f"discretisation.{option}: {np.count_nonzero(off)} fluid particles next to a wall have a "
                 f"kernel support the walls do not fill evenly (Σ W ΔV from {support[off].min():.3g} to "
-                f"{support[off].max():.3g}, {lattice:.3g} in the bulk): the background pressure would push them "
-                f"into or off the wall even at rest. Give each wall rows of particles on the fluid's lattice, as "
-                f"many as the support 2h reaches (the cavity preset's Lagrangian frame has three), or leave "
-                f"transport_velocity out")
+                f"{support[off].max():.3g}, {lattice:.3g} in the bulk): the background pressure or the summed "
+                f"density would push them into or off the wall even at rest. Give each wall rows of particles on "
+                f"the fluid's lattice, as many as the support 2h reaches (the cavity preset's Lagrangian frame has "
+                f"three), or leave transport_velocity out and the density to the continuity equation")
 
     def check_walls(self) -> None:
         """Raise RunError if a fluid particle crossed a wall segment since the last call (every step: one
@@ -689,7 +692,8 @@ def _run(spec, scene, out_dir, progress, wall_start, resume) -> Result:
     saved = checked_for_resume(out_dir, spec, dt) if resume else None
     if saved is None and spec.wall_force is not None:
         solver.check_wall_force_at_start()  # before anything is written
-    if saved is None and spec.discretisation.transport_velocity is not None and spec.geometry.walls:
+    adami = spec.discretisation.transport_velocity is not None or spec.discretisation.density == "summation"
+    if saved is None and adami and spec.geometry.walls:
         solver.check_transport_walls_at_start()
     fields = list(spec.output.fields)
     meta = {"version": __version__, "method": spec.discretisation.method, "dt": dt, "n_steps": n_steps,

@@ -2,7 +2,7 @@
 
 Scenes built by hand (no preset): a periodic channel between wall rows, a periodic box, an annulus between
 circle walls, all at rest with no body force. Method, kernel, h, frame, EOS, SPH pressure form, viscosity and
-its blend, stabilisers, wall slip, wall force and transport velocity are drawn at random (fixed seed); a draw
+its blend, stabilisers, wall slip, wall force, transport velocity and summation density are drawn at random (fixed seed); a draw
 the spec refuses is skipped, one the solver refuses at its start must name the option. Every run must end
 with the fluid at rest to round-off. Random draws of this kind found the symmetric SPH term pushing fluid
 into single wall rows with the linear EOS's background pressure (stopped in 19 steps) and the transport
@@ -75,6 +75,9 @@ def _draw(rng) -> dict:
             "output": {"every": 10, "fields": ["density"], "vtu": False, "checkpoint": None}}
     if frame == "lagrangian" and geometry.get("walls") and rng.random() < 0.4:
         tree["wall_force"] = {"strength": 5.0, "cutoff": 0.025}
+    if frame == "lagrangian" and not ({"delta_sph", "density_reinitialisation"} & set(stabilisers)) and \
+            rng.random() < 0.5:
+        disc["density"] = "summation"
     return tree
 
 
@@ -94,7 +97,7 @@ def _accepted_draws():
 def test_water_at_rest_stays_at_rest(spec, tmp_path):
     try:
         result = fpm_core.run(spec, tmp_path)
-    except ValueError as err:  # refused at the start (wall force, transport velocity beside thin walls)
-        assert "wall_force" in str(err) or "transport_velocity" in str(err), err
+    except ValueError as err:  # refused at the start (wall force, transport velocity or summed density by thin walls)
+        assert any(option in str(err) for option in ("wall_force", "transport_velocity", "density")), err
         return
     assert float(result.diagnostics["max_speed"].max()) < AT_REST

@@ -270,18 +270,21 @@ def test_the_implicit_free_surface_needs_the_symmetric_pressure_term():
         CaseSpec.model_validate(tree)
 
 
-def test_a_transport_velocity_beside_walls_that_do_not_fill_the_support_is_refused(tmp_path):
+@pytest.mark.parametrize("option", [{"transport_velocity": {}}, {"density": "summation"}])
+def test_a_transport_velocity_or_summation_density_beside_walls_that_do_not_fill_the_support_is_refused(
+        tmp_path, option):
     # a periodic channel at rest between single wall rows: the background push −(p_b/ρ) Σ g_ij is not zero
     # beside them, and the fluid moved at 1.2 m/s within 0.02 s before this check (found by random option
-    # combinations); the cavity preset's three lattice rows fill the support and pass
+    # combinations); the summed density reads the same deficit as expansion. The cavity preset's three
+    # lattice rows fill the support and pass
     fluid = {"origin": [0.0, 0.0], "size": [0.4, 0.4], "counts": [8, 8]}
     spec = single_particle(
         geometry={"fluid": [fluid], "periodic": [[0.0, 0.4], None],
                   "walls": [{"start": [0.0, 0.0], "end": [0.4, 0.0], "count": 8},
                             {"start": [0.0, 0.4], "end": [0.4, 0.4], "count": 8}]},
         fluid={"rho0": 1000.0, "nu": 1e-3}, body_force=[0.0, 0.0], time={"t_end": 0.02, "dt": "auto"},
-        discretisation={"h_over_dx": 1.3, "viscous_blend": 1.0, "transport_velocity": {}})
-    with pytest.raises(ValueError, match=r"transport_velocity: 32 fluid particles next to a wall .* fill evenly"):
+        discretisation={"h_over_dx": 1.3, "viscous_blend": 1.0, **option})
+    with pytest.raises(ValueError, match=rf"{next(iter(option))}: 32 fluid particles next to a wall .* fill evenly"):
         fpm_core.run(spec, tmp_path)
     assert not (tmp_path / "results.vtkhdf").exists()  # refused before anything is written
     cavity = fpm_core.preset("cavity", re=100.0, resolution=16, frame="lagrangian")
