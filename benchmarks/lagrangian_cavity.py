@@ -45,9 +45,9 @@ def change(name: str, spec, resolution: int, t_end: float):
         single = preset("cavity", re=RE, resolution=resolution, t_end=t_end)
         spec = _update(single, "discretisation", frame="lagrangian")
         spec = spec.model_copy(update={"wall_force": RepulsiveForce(strength=(10.0 * 0.1) ** 2, cutoff=0.5 * dx)})
-    elif name == "previous_preset":  # before issue 12's second pass: continuity ρ, δ-SPH 0.1, wall force from dx
+    elif name == "previous_preset":  # before issue 12's third pass: continuity ρ, δ-SPH 0.1, wall force from dx
         spec = _walls(spec, lambda w: w.model_copy(update={"slip": "no_slip"}))
-        spec = _update(spec, "discretisation", density="continuity", sph_pressure="difference")
+        spec = _update(spec, "discretisation", density="continuity", sph_pressure="difference", h_over_dx=1.1)
         lid = spec.geometry.walls[-1].velocity[0]
         spec = spec.model_copy(update={"wall_force": RepulsiveForce(strength=(10.0 * lid) ** 2, cutoff=dx),
                                        "stabilisers": Stabilisers(delta_sph=DeltaSPH(delta=0.1, correction="none"))})
@@ -76,8 +76,8 @@ def change(name: str, spec, resolution: int, t_end: float):
     elif name == "sound_speed_x2":  # c = 20 U (δ = 1/4 %), dt halved with it
         sound = spec.eos.sound_speed.model_copy(update={"density_variation": spec.eos.sound_speed.density_variation / 4})
         spec = _update(_update(spec, "eos", sound_speed=sound), "time", dt=spec.time.dt / 2.0)
-    elif name == "h_1.3":  # h = 1.3 dx (the walls' three rows still fill the support 2h)
-        spec = _update(spec, "discretisation", h_over_dx=1.3)
+    elif name in ("h_1.1", "h_1.3"):  # h = 1.1 or 1.3 dx (the walls' three rows fill the support 2h), dt kept
+        spec = _update(spec, "discretisation", h_over_dx=float(name[2:]))
     elif name != "defaults":
         raise ValueError(f"unknown variant {name!r}: one of {', '.join(VARIANTS)}")
     return spec
@@ -85,7 +85,7 @@ def change(name: str, spec, resolution: int, t_end: float):
 
 VARIANTS = ("defaults", "previous_preset", "paper_frame", "no_transport_velocity", "background_pressure_x2", "no_delta_sph",
             "wall_force_half_dx", "extrapolated_wall_velocity", "resting_lid_corners", "summation_density", "sph",
-            "no_wall_force", "adami_dt", "sound_speed_x2", "h_1.3")
+            "no_wall_force", "adami_dt", "sound_speed_x2", "h_1.1", "h_1.3")
 
 
 def variant(names, resolution: int, t_end: float):

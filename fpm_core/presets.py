@@ -127,6 +127,11 @@ HIGH_RE_H_OVER_DX = 0.9
 """h/dx of the Eulerian cavity above Re 100 (Wendland C2): the eight nearest neighbours (docs/validation.md)."""
 
 
+TRANSPORTED_H_OVER_DX = 1.3
+"""h/dx of the Lagrangian cavity above Re 1 (Adami et al.'s scheme): at Re 100, 64², 10 L/U the profiles are
+2.2 / 2.3 % of U off the FD reference against 8.5 / 5.2 % at h = 1.1 dx (docs/validation.md); dt stays 0.25·1.1 dx/c."""
+
+
 def _cavity_lattice_walls(side: float, dx: float, h_over_dx: float, lid: float) -> list[WallSegment]:
     """Rows of wall particles on the fluid's lattice at dx/2, 3dx/2, … outside each wall line, as many as
     the kernel support needs (3 at h = 1.1 dx), with the 3 × 3 corner blocks; the rows above the lid
@@ -191,12 +196,13 @@ def cavity(re: Reynolds = 1.0, method: Method = "fpm", resolution: Resolution = 
     paper's moving-particle version, with the wall force. Above Re 1 it is Adami et al.'s (2013)
     scheme: the particles move with the transport velocity (p_b = ρ0 c²), ρ is the summation density
     m_i Σ_j W_ij (no wall force, no δ-SPH), on three rows of lattice walls with the lid over the corners
-    and the extrapolated no-slip velocity (``_cavity_lattice_walls``), the direct Laplacian, and with
-    ``method="sph"`` the symmetric SPH pressure term. Measured at Re 100, 64², 10 L/U (docs/validation.md,
-    "Lagrangian cavity"): the mean density stays at +0.2…+0.35 % (the continuity density of the previous
-    scheme fell 1.4 % per L/U); the centreline profiles averaged over the last L/U are 2.44 / 1.07 % of U off
-    the FD reference (issue 12's 3 % met for the mean field), but the instantaneous field fluctuates by
-    2–10 % of U from frame to frame (not steady in the issue's sense).
+    and the extrapolated no-slip velocity (``_cavity_lattice_walls``), the direct Laplacian, h = 1.3 dx,
+    and with ``method="sph"`` the symmetric SPH pressure term. Measured at Re 100, 64², 10 L/U
+    (docs/validation.md, "Lagrangian cavity"): the mean density stays at +0.2…+0.3 % (the continuity
+    density of the previous scheme fell 1.4 % per L/U); the centreline profiles are 2.18 / 2.34 % of U off
+    the FD reference at 10 L/U and 1.07 / 0.54 % averaged over the last L/U (issue 12's 3 %), but the
+    instantaneous field still fluctuates by a few % of U from frame to frame (1.4–5.9 % from 7 to 10 L/U:
+    not steady in the issue's sense).
     """
     if resolution < 4:
         raise ValueError("resolution must be >= 4 (particles across the cavity)")
@@ -214,7 +220,8 @@ def cavity(re: Reynolds = 1.0, method: Method = "fpm", resolution: Resolution = 
     dt = min(_scaled_dt(5e-5, resolution), AUTO["acoustic"] * H_OVER_DX * dx / c)
     corners = [WallSegment(start=(x - 0.5 * dx, y), end=(x + 0.5 * dx, y), count=1, volume=dx * dx)
                for x in (0.0, side) for y in (0.0, side)]
-    walls = _cavity_lattice_walls(side, dx, H_OVER_DX, lid) if transported else [
+    h_over_dx = HIGH_RE_H_OVER_DX if high_re else TRANSPORTED_H_OVER_DX if transported else H_OVER_DX
+    walls = _cavity_lattice_walls(side, dx, h_over_dx, lid) if transported else [
         WallSegment(start=(0.0, 0.0), end=(side, 0.0), count=resolution),
         WallSegment(start=(0.0, 0.0), end=(0.0, side), count=resolution),
         WallSegment(start=(side, 0.0), end=(side, side), count=resolution),
@@ -232,7 +239,7 @@ def cavity(re: Reynolds = 1.0, method: Method = "fpm", resolution: Resolution = 
         wall_force=RepulsiveForce(strength=(10.0 * lid) ** 2, cutoff=0.5 * dx)
         if frame == "lagrangian" and not transported else None,
         discretisation=Discretisation(method=method, kernel="wendland_c2" if high_re else "cubic_spline",
-                                      h_over_dx=HIGH_RE_H_OVER_DX if high_re else H_OVER_DX, frame=frame,
+                                      h_over_dx=h_over_dx, frame=frame,
                                       viscous_blend=viscous_blend, upwinding=upwinding,
                                       sph_pressure="symmetric" if transported and method == "sph" else "difference",
                                       wall_density="extrapolated" if high_re else "rest",

@@ -48,10 +48,10 @@ L_OVER_U = 0.01  # s: lid 0.1 m/s over the 1 mm cavity at Re 100
 def test_lagrangian_cavity_runs_with_the_transport_velocity_and_stops_without(tmp_path):
     """Issue 12, the Lagrangian cavity at Re 100, 32² (docs/validation.md, "Lagrangian cavity"): with the
     preset's moving-particle defaults above Re 1 (Adami et al. 2013: transport velocity, p_b = ρ0 c², and the
-    summation density, on three rows of lattice walls with the extrapolated no-slip velocity) measured at
-    2 L/U: max |ρ/ρ0 − 1| = 0.038, mean ρ/ρ0 − 1 = +0.57 % (the continuity density of the previous preset:
-    −3 %, falling 1.5 % per L/U), packing 1.004 (it runs on to 8 L/U). The same scene without the transport
-    velocity stops at 0.40 L/U (a fluid particle crosses a wall)."""
+    summation density, on three rows of lattice walls with the extrapolated no-slip velocity, h = 1.3 dx)
+    measured at 2 L/U: max |ρ/ρ0 − 1| = 0.026, mean ρ/ρ0 − 1 = +0.44 % (the continuity density of the previous
+    preset: −3 %, falling 1.5 % per L/U), packing 1.004. The same scene without the transport velocity stops
+    at 1.04 L/U (a fluid particle crosses a wall)."""
     from fpm_core import run
 
     spec, result, _, _ = cavity_case("fpm", 32, tmp_path / "transported", re=100.0, t_end=2.0 * L_OVER_U,
@@ -66,4 +66,4 @@ def test_lagrangian_cavity_runs_with_the_transport_velocity_and_stops_without(tm
         update={"transport_velocity": None})})
     with pytest.raises(RunError) as stop:
         run(plain, tmp_path / "plain")
-    assert stop.value.t < 1.0 * L_OVER_U
+    assert stop.value.t < 1.5 * L_OVER_U

@@ -44,14 +44,13 @@ def test_fpm_cavity_with_the_direct_laplacian_meets_the_target(tmp_path):
 @pytest.mark.slow
 def test_lagrangian_cavity_re100_at_64_keeps_its_mass_and_its_mean_field_is_within_3_percent(tmp_path):
     """Issue 12's Lagrangian cavity, Re 100, 64², preset defaults (Adami et al. 2013: transport velocity and
-    summation density, lattice walls with the extrapolated no-slip velocity; docs/validation.md, "Lagrangian
-    cavity"), against cavity_fd_reference.csv (Re 100), frames every 0.04 L/U to 10 L/U (23 273 steps).
-    The mass is steady: mean ρ/ρ0 − 1 between +0.17 and +0.35 % in every frame after the start (the previous
-    preset's continuity density: −13.7 % at 10 L/U). The centreline profiles averaged over the frames after
-    9 L/U (26) meet the issue's 3 %: measured u 2.44 %, v 1.07 %. The instantaneous field does NOT: it
-    fluctuates by 2–10 % of U from frame to frame (the last frame: u 5.94 %, v 3.58 %; the whole-L/U frames
-    from 5 to 10 L/U: u 2.5–10.5 %, v 1.4–5.2 %), so the bounds on the last frame only guard what is reached,
-    as does the bound on max |ρ/ρ0 − 1| (0.19 in one frame at 6.3 L/U, otherwise ≤ 0.09)."""
+    summation density, lattice walls with the extrapolated no-slip velocity, h = 1.3 dx; docs/validation.md,
+    "Lagrangian cavity"), against cavity_fd_reference.csv (Re 100), frames every 0.04 L/U to 10 L/U (23 273
+    steps). The mass is steady: mean ρ/ρ0 − 1 from −0.01 to +0.31 % in every frame (the previous preset's
+    continuity density: −13.7 % at 10 L/U). The issue's 3 % is met by the centreline profiles averaged over
+    the frames after 9 L/U (26): measured u 1.03 %, v 0.53 %. The instantaneous field is NOT steady: each
+    frame of the last L/U is u 1.2–5.2 %, v 1.5–5.6 % off (the last one, at 10.00 L/U, 1.75 / 1.83 %), so the
+    bound on each of those frames (6 %) and on max |ρ/ρ0 − 1| (0.113 at 0.88 L/U) only guard what is reached."""
     from fpm_core import run
     from fpm_core.validation import cavity_errors, cavity_spec
 
@@ -63,11 +62,12 @@ def test_lagrangian_cavity_re100_at_64_keeps_its_mass_and_its_mean_field_is_with
     assert result.times[-1] >= 10.0 * lid_time - 1e-12
     means = [result.frame(k)["density"][result.frame(k)["kind"] == 0].mean() / spec.fluid.rho0 - 1.0
              for k in range(len(result.times))]
-    assert max(abs(m) for m in means) < 0.005, means  # frame 0: the lattice's own sum, +0.18 %
+    assert max(abs(m) for m in means) < 0.005, means
     last = [k for k in range(len(result.times)) if result.times[k] > 9.0 * lid_time + 1e-12]
     assert len(last) == 26
     averaged = cavity_errors(result, spec, averaged_over=last)
     assert max(averaged.values()) <= 0.03, averaged
-    errors = cavity_errors(result, spec)
-    assert errors["u_vertical_centreline"] < 0.11 and errors["v_horizontal_centreline"] < 0.07, errors
-    assert result.diagnostics["max_density_deviation"].max() < 0.25
+    for k in last:
+        errors = cavity_errors(result, spec, k)
+        assert max(errors.values()) < 0.06, (result.times[k], errors)
+    assert result.diagnostics["max_density_deviation"].max() < 0.15
