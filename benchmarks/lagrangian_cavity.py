@@ -1,14 +1,16 @@
 """The Lagrangian cavity (issue 12): the preset's moving-particle defaults and the variants of docs/validation.md.
 
-    NUMBA_NUM_THREADS=1 python benchmarks/lagrangian_cavity.py --resolution 32 --lid-times 12 [--variant NAME ...] \
-        [--out /tmp/lagrangian_cavity]
+    NUMBA_NUM_THREADS=1 python benchmarks/lagrangian_cavity.py --resolution 64 --lid-times 10 --every 0.04 \
+        [--variant NAME ...] [--rows 1] [--out /tmp/lagrangian_cavity] [--read-back]
 
-Runs ``cavity(re=100, frame="lagrangian")`` with the changes ``--variant`` names, in turn, and prints, every
-``--every`` lid times L/U, the max centreline deviation from the converged FD solution
-(cavity_fd_reference.csv, % of the lid speed; the velocity probed with FPM at the reference's points,
-validation.cavity_profiles), the max change of the two profiles since the frame before (% of the lid
-speed: steady when it stops falling), the max |ρ/ρ0 − 1|, the mean ρ/ρ0 − 1 and the packing
-(mean number density over its start), or where the run stopped.
+Runs ``cavity(re=100, frame="lagrangian")`` with the changes ``--variant`` names, applied in turn, writing a
+frame every ``--every`` lid times L/U, and prints a row every ``--rows`` L/U: the max centreline deviation
+from the converged FD solution (cavity_fd_reference.csv, % of the lid speed; the velocity probed with FPM at
+the reference's points, validation.cavity_profiles) of that frame and of the profiles averaged over the
+frames since the row before (validation.cavity_profiles_averaged), the max change of each since the row
+before (steady when it falls below ~0.5 % per L/U), the max |ρ/ρ0 − 1|, the mean ρ/ρ0 − 1 and the packing
+(mean number density over its start); or where the run stopped. ``--read-back`` prints the table of an
+earlier run in ``--out``.
 """
 
 from __future__ import annotations
@@ -74,7 +76,8 @@ def change(name: str, spec, resolution: int, t_end: float):
     elif name == "adami_dt":  # 0.25 h/(c + U) (Adami et al. 2013, c = 10 U) instead of 0.25 h/c
         spec = _update(spec, "time", dt=spec.time.dt / 1.1)
     elif name == "sound_speed_x2":  # c = 20 U (δ = 1/4 %), dt halved with it
-        sound = spec.eos.sound_speed.model_copy(update={"density_variation": spec.eos.sound_speed.density_variation / 4})
+        estimate = spec.eos.sound_speed
+        sound = estimate.model_copy(update={"density_variation": estimate.density_variation / 4})
         spec = _update(_update(spec, "eos", sound_speed=sound), "time", dt=spec.time.dt / 2.0)
     elif name in ("h_1.1", "h_1.3"):  # h = 1.1 or 1.3 dx (the walls' three rows fill the support 2h), dt kept
         spec = _update(spec, "discretisation", h_over_dx=float(name[2:]))
@@ -83,9 +86,9 @@ def change(name: str, spec, resolution: int, t_end: float):
     return spec
 
 
-VARIANTS = ("defaults", "previous_preset", "paper_frame", "no_transport_velocity", "background_pressure_x2", "no_delta_sph",
-            "wall_force_half_dx", "extrapolated_wall_velocity", "resting_lid_corners", "summation_density", "sph",
-            "no_wall_force", "adami_dt", "sound_speed_x2", "h_1.1", "h_1.3")
+VARIANTS = ("defaults", "previous_preset", "paper_frame", "no_transport_velocity", "background_pressure_x2",
+            "no_delta_sph", "wall_force_half_dx", "extrapolated_wall_velocity", "resting_lid_corners",
+            "summation_density", "sph", "no_wall_force", "adami_dt", "sound_speed_x2", "h_1.1", "h_1.3")
 
 
 def variant(names, resolution: int, t_end: float):

@@ -613,7 +613,8 @@ def number_density(x, length, start, index, volume0, h, kernel, surface, fluid_c
 
 
 def summation_density(mass, volume0, support):
-    """ρ_i = m_i Σ_j W_ij ΔV_j⁰/ΔV_i⁰ from ``support`` = Σ_j W_ij ΔV_j⁰ (number_density): Adami et al. 2013's m_i Σ_j W_ij."""
+    """ρ_i = m_i Σ_j W_ij ΔV_j⁰/ΔV_i⁰ from ``support`` = Σ_j W_ij ΔV_j⁰ (number_density): Adami et al. 2013's
+    m_i Σ_j W_ij (kg/m³ from kg, m², and the dimensionless sum)."""
     return mass / volume0 * support
 
 

@@ -129,7 +129,8 @@ HIGH_RE_H_OVER_DX = 0.9
 
 TRANSPORTED_H_OVER_DX = 1.3
 """h/dx of the Lagrangian cavity above Re 1 (Adami et al.'s scheme): at Re 100, 64², 10 L/U the profiles are
-2.2 / 2.3 % of U off the FD reference against 8.5 / 5.2 % at h = 1.1 dx (docs/validation.md); dt stays 0.25·1.1 dx/c."""
+2.2 / 2.3 % of U off the FD reference against 8.5 / 5.2 % at h = 1.1 dx (docs/validation.md); dt stays
+0.25 · 1.1 dx/c."""
 
 
 def _cavity_lattice_walls(side: float, dx: float, h_over_dx: float, lid: float) -> list[WallSegment]:
