@@ -4,8 +4,8 @@ Scenes built by hand (no preset): a periodic channel between wall rows, a period
 circle walls, all at rest with no body force. Method, kernel, h, frame, EOS, SPH pressure form, viscosity and
 its blend, stabilisers, wall slip, wall force, transport velocity and summation density are drawn at random
 (fixed seed); a draw the spec refuses is skipped, one the solver refuses at its start must name the
-option. Every run must end with the fluid at rest to round-off. Random draws of this kind found the symmetric SPH term pushing fluid
-into single wall rows with the linear EOS's background pressure (stopped in 19 steps) and the transport
+option. Every run must end with the fluid at rest to round-off. Random draws of this kind found the
+symmetric SPH term pushing fluid into single wall rows with the linear EOS's background pressure (stopped in 19 steps) and the transport
 velocity driving a channel at rest to 1.2 m/s within 0.02 s.
 """
 
