@@ -1,7 +1,7 @@
 """The Lagrangian cavity (issue 12): the preset's moving-particle defaults and the variants of docs/validation.md.
 
     NUMBA_NUM_THREADS=1 python benchmarks/lagrangian_cavity.py --resolution 64 --lid-times 10 --every 0.04 \
-        [--variant NAME ...] [--rows 1] [--out /tmp/lagrangian_cavity] [--read-back]
+        [--variant NAME ...] [--rows 1] [--out /tmp/lagrangian_cavity] [--read-back | --resume]
 
 Runs ``cavity(re=100, frame="lagrangian")`` with the changes ``--variant`` names, applied in turn, writing a
 frame every ``--every`` lid times L/U, and prints a row every ``--rows`` L/U: the max centreline deviation
@@ -10,7 +10,7 @@ the reference's points, validation.cavity_profiles) of that frame and of the pro
 frames since the row before (validation.cavity_profiles_averaged), the max change of each since the row
 before (steady when it falls below ~0.5 % per L/U), the max |ρ/ρ0 − 1|, the mean ρ/ρ0 − 1 and the packing
 (mean number density over its start); or where the run stopped. ``--read-back`` prints the table of an
-earlier run in ``--out``.
+earlier run in ``--out``; ``--resume`` continues it from its last checkpoint (the same frames as one run).
 """
 
 from __future__ import annotations
@@ -108,6 +108,7 @@ def main() -> None:
     p.add_argument("--variant", choices=VARIANTS, nargs="+", default=["defaults"], help="changes, applied in turn")
     p.add_argument("--out", type=Path, default=Path("/tmp/lagrangian_cavity"))
     p.add_argument("--read-back", action="store_true", help="print the table of an earlier run in --out")
+    p.add_argument("--resume", action="store_true", help="continue an earlier run in --out to a later --lid-times")
     args = p.parse_args()
     spec = variant(args.variant, args.resolution, args.lid_times * LID_TIME)
     spec = _update(spec, "output", vtu=False, every=max(1, round(args.every * LID_TIME / spec.time.dt)),
@@ -117,7 +118,7 @@ def main() -> None:
     status = "read back"
     if not args.read_back:
         try:
-            run(spec, out)
+            run(spec, out, resume=args.resume)
             status = "ran"
         except RunError as err:
             status = f"stopped: {err}"
