@@ -270,20 +270,53 @@ def test_the_implicit_free_surface_needs_the_symmetric_pressure_term():
         CaseSpec.model_validate(tree)
 
 
-def test_a_transport_velocity_beside_walls_that_do_not_fill_the_support_is_refused(tmp_path):
+@pytest.mark.parametrize("option", [{"transport_velocity": {}}, {"density": "summation"}])
+def test_a_transport_velocity_or_summation_density_beside_walls_that_do_not_fill_the_support_is_refused(
+        tmp_path, option):
     # a periodic channel at rest between single wall rows: the background push −(p_b/ρ) Σ g_ij is not zero
     # beside them, and the fluid moved at 1.2 m/s within 0.02 s before this check (found by random option
-    # combinations); the cavity preset's three lattice rows fill the support and pass
+    # combinations); the summed density reads the same deficit as expansion. The cavity preset's three
+    # lattice rows fill the support and pass
     fluid = {"origin": [0.0, 0.0], "size": [0.4, 0.4], "counts": [8, 8]}
     spec = single_particle(
         geometry={"fluid": [fluid], "periodic": [[0.0, 0.4], None],
                   "walls": [{"start": [0.0, 0.0], "end": [0.4, 0.0], "count": 8},
                             {"start": [0.0, 0.4], "end": [0.4, 0.4], "count": 8}]},
         fluid={"rho0": 1000.0, "nu": 1e-3}, body_force=[0.0, 0.0], time={"t_end": 0.02, "dt": "auto"},
-        discretisation={"h_over_dx": 1.3, "viscous_blend": 1.0, "transport_velocity": {}})
-    with pytest.raises(ValueError, match=r"transport_velocity: 32 fluid particles next to a wall .* fill evenly"):
+        discretisation={"h_over_dx": 1.3, "viscous_blend": 1.0, **option})
+    with pytest.raises(ValueError, match=rf"{next(iter(option))}: 32 fluid particles next to a wall .* fill evenly"):
         fpm_core.run(spec, tmp_path)
     assert not (tmp_path / "results.vtkhdf").exists()  # refused before anything is written
     cavity = fpm_core.preset("cavity", re=100.0, resolution=16, frame="lagrangian")
     scene = build_scene(cavity)
     solver_module.FlowSolver(cavity, scene, 1e-5).check_transport_walls_at_start()
+
+
+def test_the_summation_density_is_the_particles_kernel_sum_and_keeps_their_volume():
+    """discretisation.density = "summation" (Adami et al. 2013, ρ_i = m_i Σ_j W_ij): after 40 steps of a sheared,
+    compressing periodic flow (particles moved up to 0.3 spacings) each ρ_i is m_i/ΔV_i⁰ times
+    naive.number_density at the particles' positions, and their volumes m/ρ fill the box as the lattice's did
+    (measured −0.024 %; bound 0.1 %)."""
+    from fpm_core import naive
+
+    def solver(density):
+        spec = single_particle(
+            geometry={"fluid": [{"origin": [0.0, 0.0], "size": [1.2, 1.2], "counts": [12, 12],
+                                 "velocity": ["0.5*sin(2*pi*y/1.2) + 0.2*sin(2*pi*x/1.2)", "0.3*cos(2*pi*x/1.2)"]}],
+                      "periodic": [[0.0, 1.2], [0.0, 1.2]]},
+            fluid={"rho0": 1000.0, "nu": 1e-3}, eos={"kind": "linear", "sound_speed": 20.0}, body_force=[0.0, 0.0],
+            discretisation={"h_over_dx": 1.3, "viscous_blend": 1.0, "density": density})
+        return solver_module.FlowSolver(spec, build_scene(spec), 1e-3)
+
+    assert "summation_density" not in solver("continuity").plan
+    summed = solver("summation")
+    start_volume = (summed.mass / summed.rho[: summed.nf]).sum()
+    for _ in range(40):
+        summed.step()
+    rho, _ = summed.predicted()
+    nf = summed.nf
+    expected = summed.mass / summed.scene.volume[:nf] * naive.number_density(
+        summed.x, summed.scene.volume, summed.h, np.zeros(nf, bool), nf, periodic=[(0.0, 1.2), (0.0, 1.2)])
+    np.testing.assert_allclose(rho[:nf], expected, rtol=1e-12)
+    assert np.abs(summed.x - summed.scene.x).max() > 0.02  # off the lattice
+    assert abs((summed.mass / rho[:nf]).sum() / start_volume - 1.0) < 1e-3

@@ -42,13 +42,32 @@ def test_fpm_cavity_with_the_direct_laplacian_meets_the_target(tmp_path):
 
 
 @pytest.mark.slow
-def test_lagrangian_cavity_re100_at_64_runs_10_lid_times(tmp_path):
-    """Issue 12's Lagrangian cavity, Re 100, 64², preset defaults (transport velocity, lattice walls; docs/validation.md,
-    "Lagrangian cavity"), against cavity_fd_reference.csv (Re 100). The target (steady, ≤ 3 % of U) is NOT met:
-    measured at 10 L/U (23 273 steps, 13 min on a shared machine) u 3.69 %, v 5.97 %, max |ρ/ρ0 − 1| 0.144, the
-    mean density −13.7 % and still falling (−1.4 % per L/U). The bounds are those values, rounded up: a change that
-    makes it worse fails here; one that makes it steady should replace them with the target."""
-    spec, result, _, errors = cavity_case("fpm", 64, tmp_path, re=100.0, t_end=0.1, frame="lagrangian")
-    assert result.times[-1] >= 0.1 - 1e-12
-    assert errors["u_vertical_centreline"] < 0.04 and errors["v_horizontal_centreline"] < 0.065, errors
-    assert result.diagnostics["max_density_deviation"].max() < 0.16
+def test_lagrangian_cavity_re100_at_64_keeps_its_mass_and_its_mean_field_is_within_3_percent(tmp_path):
+    """Issue 12's Lagrangian cavity, Re 100, 64², preset defaults (Adami et al. 2013: transport velocity and
+    summation density, lattice walls with the extrapolated no-slip velocity, h = 1.3 dx; docs/validation.md,
+    "Lagrangian cavity"), against cavity_fd_reference.csv (Re 100), frames every 0.04 L/U to 10 L/U (23 273
+    steps). The mass is steady: mean ρ/ρ0 − 1 from −0.01 to +0.31 % in every frame (the previous preset's
+    continuity density: −13.7 % at 10 L/U). The issue's 3 % is met by the centreline profiles averaged over
+    the frames after 9 L/U (26): measured u 1.03 %, v 0.53 %. The instantaneous field is NOT steady: each
+    frame of the last L/U is u 1.2–5.2 %, v 1.5–5.6 % off (the last one, at 10.00 L/U, 1.75 / 1.83 %), so the
+    bound on each of those frames (6 %) and on max |ρ/ρ0 − 1| (0.113 at 0.88 L/U) only guard what is reached."""
+    from fpm_core import run
+    from fpm_core.validation import cavity_errors, cavity_spec
+
+    lid_time = 0.01  # s
+    spec = cavity_spec("fpm", 64, re=100.0, t_end=10.0 * lid_time, frame="lagrangian")
+    spec = spec.model_copy(update={"output": spec.output.model_copy(
+        update={"every": round(0.04 * lid_time / spec.time.dt)})})
+    result = run(spec, tmp_path)
+    assert result.times[-1] >= 10.0 * lid_time - 1e-12
+    means = [result.frame(k)["density"][result.frame(k)["kind"] == 0].mean() / spec.fluid.rho0 - 1.0
+             for k in range(len(result.times))]
+    assert max(abs(m) for m in means) < 0.005, means
+    last = [k for k in range(len(result.times)) if result.times[k] > 9.0 * lid_time + 1e-12]
+    assert len(last) == 26
+    averaged = cavity_errors(result, spec, averaged_over=last)
+    assert max(averaged.values()) <= 0.03, averaged
+    for k in last:
+        errors = cavity_errors(result, spec, k)
+        assert max(errors.values()) < 0.06, (result.times[k], errors)
+    assert result.diagnostics["max_density_deviation"].max() < 0.15
