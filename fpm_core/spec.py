@@ -517,7 +517,8 @@ class Discretisation(_Model):
     only, from their positions after every drift (physics.summation_density): ρ_i = m_i Σ_j W_ij ΔV_j⁰/ΔV_i⁰
     over fluid and wall particles, self included, Adami et al.'s (2013) m_i Σ_j W_ij. It keeps the mass
     where moving particles' continuity equation does not (the Lagrangian cavity, docs/validation.md);
-    not with a free surface (a cut support reads as expansion) or a stabiliser that changes Dρ/Dt."""
+    not with a free surface (a cut support reads as expansion), a stabiliser that changes Dρ/Dt, or a start
+    pressure (each particle would keep it as a fixed offset wherever it moves)."""
 
 
 class TimeSpec(_Model):
@@ -600,6 +601,11 @@ class CaseSpec(_Model):
             if self.free_surface is not None:
                 raise ValueError("discretisation.density 'summation' reads a free surface's cut kernel support as "
                                  "expansion: leave it out with free_surface")
+            if any(part.pressure != 0.0 or part.hydrostatic for part in self.geometry.fluid):
+                raise ValueError("discretisation.density 'summation' gives each particle ρ = (m_i/ΔV_i⁰) Σ_j W_ij ΔV_j⁰: "
+                                 "a start pressure would stay with every particle as a fixed offset wherever it "
+                                 "moves (a Taylor–Green vortex's max |v| then ends 52 % off): leave the fluid's "
+                                 "pressure and hydrostatic out, or keep the continuity density")
             dropped = {"stabilisers.delta_sph": self.stabilisers.delta_sph,
                        "stabilisers.density_reinitialisation": self.stabilisers.density_reinitialisation}
             for name, value in dropped.items():

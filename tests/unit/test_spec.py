@@ -88,11 +88,18 @@ def test_transport_velocity_is_refused_where_it_does_not_apply(name, message):
      "stabilisers.delta_sph changes"),
     ("couette", {"discretisation": {"frame": "lagrangian"}, "stabilisers": {"density_reinitialisation": {}}},
      "stabilisers.density_reinitialisation changes"),
+    # the vortex's start pressure would stay with each particle (its max |v| ended 52 % off at t = 1, 32²)
+    ("taylor_green", {"stabilisers": {}}, "a start pressure would stay with every particle"),
+    ("taylor_green", {"stabilisers": {}, "body_force": [0.0, -9.81], "hydrostatic": True},
+     "a start pressure would stay with every particle"),
 ])
 def test_summation_density_is_refused_where_it_does_not_apply(name, changes, message):
     tree = preset(name).model_dump(mode="json")
+    changes = dict(changes)
+    if changes.pop("hydrostatic", False):
+        tree["geometry"]["fluid"][0].update(pressure=0.0, hydrostatic=True)
     for part, values in changes.items():
-        tree[part] = {**tree[part], **values} if values else {}
+        tree[part] = {**tree[part], **values} if isinstance(values, dict) and values else values
     tree["discretisation"]["density"] = "summation"
     with pytest.raises(ValidationError, match=message):
         CaseSpec.model_validate(tree)
