@@ -603,8 +603,8 @@ class CaseSpec(_Model):
                                  "expansion: leave it out with free_surface")
             if any(part.pressure != 0.0 or part.hydrostatic for part in self.geometry.fluid):
                 raise ValueError("discretisation.density 'summation' gives each particle ρ = (m_i/ΔV_i⁰) Σ_j W_ij "
-                                 "ΔV_j⁰: a start pressure would stay with every particle as a fixed offset wherever it "
-                                 "moves (a Taylor–Green vortex's max |v| then ends 52 % off): leave the fluid's "
+                                 "ΔV_j⁰: a start pressure would stay with every particle as a fixed offset wherever "
+                                 "it moves (a Taylor–Green vortex's max |v| then ends 52 % off): leave the fluid's "
                                  "pressure and hydrostatic out, or keep the continuity density")
             dropped = {"stabilisers.delta_sph": self.stabilisers.delta_sph,
                        "stabilisers.density_reinitialisation": self.stabilisers.density_reinitialisation}
