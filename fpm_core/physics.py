@@ -612,10 +612,10 @@ def number_density(x, length, start, index, volume0, h, kernel, surface, fluid_c
         out[i] = acc if interior else np.nan
 
 
-def summation_density(mass, volume0, support):
-    """ρ_i = m_i Σ_j W_ij ΔV_j⁰/ΔV_i⁰ from ``support`` = Σ_j W_ij ΔV_j⁰ (number_density): Adami et al. 2013's
-    m_i Σ_j W_ij (kg/m³ from kg, m², and the dimensionless sum)."""
-    return mass / volume0 * support
+def summation_density(start_density, support, out=None):
+    """ρ_i = (m_i/ΔV_i⁰) Σ_j W_ij ΔV_j⁰ from ``support`` = Σ_j W_ij ΔV_j⁰ (number_density): Adami et al. 2013's
+    m_i Σ_j W_ij (kg/m³ from m_i/ΔV_i⁰ in kg/m³ and the dimensionless sum)."""
+    return np.multiply(start_density, support, out=out)
 
 
 @njit(cache=True, inline="always")

@@ -78,8 +78,8 @@ refused: the sloping bed the check was written for has 4.6 and blew up at step 2
 stability test's ±25 % start, 0.013, recovers."""
 PARALLEL_MIN_PARTICLES = 20_000
 """Below this, one thread: launching a parallel region costs more than it saves (measured)."""
-_SCRATCH = frozenset({"fields1", "grad1", "eps", "grad_eps", "_shift", "_transport_acc", "_support", "_no_surface",
-                      "pass_seconds"})
+_SCRATCH = frozenset({"fields1", "grad1", "eps", "grad_eps", "_shift", "_transport_acc", "_carried", "_support",
+                      "_no_surface", "_start_density", "pass_seconds"})
 """Arrays each step fills before it reads them (or never writes), and the pass timer (bench.py): not part
 of a checkpoint (a checkpoint written before the timer existed still resumes)."""
 _PAIR_ARRAYS = frozenset({"weight", "active", "active_end", "grad_weight", "dw_r", "pair_weight", "laplacian_weight"})
@@ -226,6 +226,7 @@ class FlowSolver:
         tv = spec.discretisation.transport_velocity
         self.transport_shift = np.zeros((nf if tv is not None else 0, 2))  # ṽ − v of the last drift
         self._transport_acc = np.zeros_like(self.transport_shift)
+        self._carried = np.zeros_like(self.transport_shift)  # ṽ = v + the shift: the velocity the drift carries
         self.background_pressure = (tv.background_pressure or self.rho0 * self.c**2) if tv is not None else 0.0
         self.eps = np.empty((n if plan.nested else 0, 3))
         self.grad_eps = np.empty((nf if plan.nested else 0, 3, 2))
@@ -235,10 +236,11 @@ class FlowSolver:
         self._crossed = np.zeros(nf, dtype=bool)
         self._wall_prescribed = scene.v[nf:].copy()
         self._packing_start = None  # mean interior number density of the first frame
-        self._summation = spec.discretisation.density == "summation"
-        if self._summation:  # the start density from the positions too (the lattice's Σ_j W_ij ΔV_j⁰ ≠ 1 exactly)
+        # m_i/ΔV_i⁰ of the summation density (plan pass "summation_density"), None without it
+        self._start_density = self.mass / scene.volume[:nf] if "summation_density" in plan else None
+        if self._start_density is not None:  # ρ from the positions at the start too (a lattice's Σ_j W_ij ΔV_j⁰ ≠ 1)
             self._neighbours(self.x)
-            self.rho[:nf] = summation_density(self.mass, scene.volume[:nf], self._start_support(self.x))
+            summation_density(self._start_density, self._start_support(self.x), out=self.rho[:nf])
 
     def _neighbours(self, x):
         """The Verlet list: radius (2 + SKIN) h, rebuilt once a particle has moved SKIN·h/2."""
@@ -450,7 +452,7 @@ class FlowSolver:
         """The half-step ρ from the positions after the drift (discretisation.density = "summation"); with Dρ/Dt
         zeroed the ρ predicted for the new time is that sum."""
         self._neighbours(self.x)
-        self._half[0][:] = summation_density(self.mass, self.scene.volume[: self.nf], self._start_support(self.x))
+        summation_density(self._start_density, self._start_support(self.x), out=self._half[0])
         self.drho[:] = 0.0
 
     # -- leapfrog (Eqs. 22-24) ---------------------------------------------------------------
@@ -480,8 +482,8 @@ class FlowSolver:
         v_half = self._half[1]
         if self.transport_shift.size:  # Adami et al. (2013): drift with ṽ = v + ½ dt ã
             np.multiply(0.5 * dt, self._transport_acc, out=self.transport_shift)
-            self._max_moved2 = _drift(self.x, self._moved, v_half + self.transport_shift, dt, self.box.lo,
-                                      self.box.length)
+            np.add(v_half, self.transport_shift, out=self._carried)
+            self._max_moved2 = _drift(self.x, self._moved, self._carried, dt, self.box.lo, self.box.length)
         elif not self.eulerian:
             self._max_moved2 = _drift(self.x, self._moved, v_half, dt, self.box.lo, self.box.length)
             if self.spec.stabilisers.particle_shifting is not None:
@@ -491,7 +493,7 @@ class FlowSolver:
         reinit = self.spec.stabilisers.density_reinitialisation
         if reinit is not None and self.step_index % reinit.every == 0:
             self.reinitialise_density()
-        if self._summation:
+        if self._start_density is not None:
             self.sum_density()
 
     # -- measurements ------------------------------------------------------------------------
