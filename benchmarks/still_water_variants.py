@@ -4,7 +4,8 @@
         [--t-star 100] [--dam-break]
 
 A variant is the preset's physics with changes joined by "+": ``preset``, ``implicit`` (the implicit surface
-condition), ``wendland`` (Wendland C2 kernel), ``h=1.1`` (h over dx), ``delta=0.05`` (δ-SPH δ), ``alpha=0.1``
+condition), ``antuono`` (δ-SPH's Antuono correction; FPM/CSPM), ``wendland`` (Wendland C2 kernel), ``h=1.1``
+(h over dx), ``delta=0.05`` (δ-SPH δ), ``alpha=0.1``
 (artificial viscosity α), e.g. ``implicit+delta=0.02``. Each is run on the ``still_water`` preset (40×20) to
 t* = --t-star and measured as tests/validation/test_still_water.py does (level drift, floor pressure, speed
 in the last frame, packing), plus the fastest particle after t* = 20 and the level every 10 t*; with
@@ -35,6 +36,8 @@ def changed(spec: CaseSpec, variant: str) -> CaseSpec:
             continue
         if key == "implicit":
             surface = surface.model_copy(update={"condition": "implicit"})
+        elif key == "antuono":
+            stab = stab.model_copy(update={"delta_sph": stab.delta_sph.model_copy(update={"correction": "antuono"})})
         elif key == "wendland":
             disc = disc.model_copy(update={"kernel": "wendland_c2"})
         elif key == "h":

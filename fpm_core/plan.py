@@ -33,6 +33,7 @@ class Plan:
     after_kick: tuple[Pass, ...]  # corrections of the half-step state (``FlowSolver.step``)
     nested: bool  # the nested viscous term (Eq. 21): gradients also at the wall particles
     density_gradient: bool  # ∇ρ is formed with ∇v and ∇p
+    wall_rho_from_p: bool  # the walls' ρ in ∇ρ is that of their (extrapolated) pressure, not ρ0
     pair_kernel: bool  # W'/r of every pair is kept for the fused pair loop
     pair_weights: bool  # W_ij ΔV_j of every pair is kept for the fused pair loop (the self-coupling term)
     shepard_weights: bool  # W_ij ΔV_j also in the fluid rows (density re-initialisation)
@@ -138,7 +139,9 @@ def compile_plan(spec: CaseSpec) -> Plan:
     elif "no_slip_extrapolated" in slips:
         passes.append(Pass("wall_velocity", "no-slip wall velocity 2 v_wall − the fluid's, extrapolated",
                            "Adami et al. 2012, Eqs. 22-23", ("v at walls",), "pair"))
-    walls_rho = ", walls' ρ from their pressure" if d.wall_density == "extrapolated" else ""
+    # Antuono's correction removes the linear part of ρ: a wall row at ρ0 under a hydrostatic column is a jump
+    wall_rho_from_p = walls and density_gradient and (d.wall_density == "extrapolated" or antuono)
+    walls_rho = ", walls' ρ from their pressure" if wall_rho_from_p else ""
     passes.append(Pass("gradients", "∇ of v and p" + (", strain rate" if nested else "") + ", continuity"
                        + ("" if nested or symmetric else ", momentum") + walls_rho,
                        f"{approximation}" + (", Eq. 19" if nested else "") + ", Eq. 20a"
@@ -177,6 +180,7 @@ def compile_plan(spec: CaseSpec) -> Plan:
     if stab.density_reinitialisation is not None:
         after_kick.append(Pass("shepard", "density re-initialisation", "Shepard filter", ("ρ",), "pair",
                                every=stab.density_reinitialisation.every))
-    return Plan(tuple(passes), tuple(after_kick), nested=nested, density_gradient=density_gradient, pair_kernel=pair_kernel,
+    return Plan(tuple(passes), tuple(after_kick), nested=nested, density_gradient=density_gradient,
+                wall_rho_from_p=wall_rho_from_p, pair_kernel=pair_kernel,
                 pair_weights=stab.stable_self_coupling, shepard_weights=stab.density_reinitialisation is not None,
                 symmetric_gauge=symmetric_gauge)

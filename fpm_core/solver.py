@@ -218,7 +218,6 @@ class FlowSolver:
         self.rebuilds = 0
         self.eulerian = spec.discretisation.frame == "eulerian"
         self.upwinding = spec.discretisation.upwinding
-        self._extrapolated_wall_density = spec.discretisation.wall_density == "extrapolated"
         # ∇ρ feeds the convective term (Eulerian frame) and Antuono's δ-SPH correction
         self.fields1 = np.empty((n, 4 if plan.density_gradient else 3))  # v^x, v^y, p (, ρ)
         self.grad1 = np.empty((n, self.fields1.shape[1], 2))
@@ -380,7 +379,7 @@ class FlowSolver:
         self.fields1[:, 2] = self.p
         if self.plan.density_gradient:
             self.fields1[:, 3] = rho
-            if self._extrapolated_wall_density:
+            if self.plan.wall_rho_from_p:
                 self.fields1[self.nf:, 3] = self.density(self.p[self.nf:])
         momentum_here = not (self.plan.nested or self.spec.discretisation.sph_pressure == "symmetric")
         _first_pass(self.fields1, self.start, self.active_end, self.active, self.grad_weight, rho, self.body_force,

@@ -396,7 +396,9 @@ class DeltaSPH(_Model):
     hydrostatic difference ρ_i F·x_ji / c_i² removed (c_i² = dp/dρ at ρ_i); F without its
     components along periodic axes (no pressure gradient holds those), so no effect in a periodic
     channel or without a body force. ``"antuono"`` (Antuono et al. 2010): 2(ρ_j − ρ_i) − (∇ρ_i + ∇ρ_j)·x_ji with the
-    renormalised (FPM or CSPM) ∇ρ, which removes any linear density field.
+    renormalised (FPM or CSPM) ∇ρ, which removes any linear density field; the walls' ρ in that ∇ρ is
+    the one of their extrapolated pressure (with ρ0 a wall row under a hydrostatic column is a jump of
+    ρ − ρ0 across one spacing, and still water 40×20 sank 24 % by t* = 30, docs/validation.md).
     """
 
     delta: PositiveFloat = Field(0.1, le=1.0)
@@ -509,7 +511,9 @@ class Discretisation(_Model):
     wall_density: Literal["rest", "extrapolated"] = "rest"
     """Eulerian frame only: the walls' ρ in ∇ρ of the convective term −v·∇ρ: ρ0 ("rest"), or the ρ
     of their extrapolated pressure ("extrapolated"). With ρ0 the gradient next to a wall is off by
-    (ρ − ρ0)/dx and the mass is not kept (cavity Re 400, 64²: mean ρ −2.4 % over 30 L/U)."""
+    (ρ − ρ0)/dx and the mass is not kept (cavity Re 400, 64²: mean ρ −2.4 % over 30 L/U). The
+    Lagrangian frame forms ∇ρ only for δ-SPH's Antuono correction, which always takes the walls' ρ
+    from their pressure (``DeltaSPH``)."""
     transport_velocity: TransportVelocity | None = None
     """Lagrangian frame only: move the particles with Adami et al.'s (2013) transport velocity."""
     density: Literal["continuity", "summation"] = "continuity"

@@ -75,6 +75,8 @@ def test_declared_terms_appear_with_their_options():
     text = plan.describe()
     assert "Antuono" in text and "α = 0.05 between fluid and wall particles" in text
     assert "∇ρ" in plan.passes[plan.keys.index("gradients")].writes
+    # Antuono's correction takes the walls' ρ from their pressure (a row at ρ0 is a jump under a hydrostatic column)
+    assert plan.wall_rho_from_p and "walls' ρ from their pressure" in plan.passes[plan.keys.index("gradients")].computes
 
 
 def test_fpmflow_explain_prints_the_plan_of_a_preset(capsys):

@@ -74,6 +74,19 @@ def test_still_water_sph_40x20_to_t_star_100(tmp_path):
     assert m.packing <= 0.02  # met
 
 
+def test_still_water_fpm_coarse_with_the_antuono_correction_holds_to_t_star_20(tmp_path):
+    """δ-SPH with Antuono et al.'s (2010) correction (the renormalised ∇ρ's linear part removed), 20×10 to
+    t* = 20, against the issue's still-water targets. Its ∇ρ takes the walls' ρ from their extrapolated
+    pressure; with the walls at ρ0 (before) the floor rows saw a jump of ρ − ρ0 and the water sank: level
+    −14.7 % H, packing +52 %, 0.08 √(gH) here. Measured now: level +0.01 %, floor p 1.0030 ρ0gH, 3.1e-4 √(gH),
+    packing 0.003 %."""
+    base = preset("still_water", resolution=10).stabilisers
+    antuono = base.model_copy(update={"delta_sph": base.delta_sph.model_copy(update={"correction": "antuono"})})
+    _, m = still_water_case("fpm", tmp_path, t_star_end=20.0, resolution=10, stabilisers=antuono)
+    _report("fpm antuono", m)
+    _assert_targets_met(m, floor=0.01)
+
+
 def test_still_water_sph_coarse_with_the_implicit_surface_holds_to_t_star_20(tmp_path):
     """SPH with ``free_surface.condition = "implicit"`` (the symmetric ∇p's own surface condition, Colagrossi
     et al. 2009), 20×10 to t* = 20, against the issue's still-water targets. Measured: level −0.11 % H, speed
