@@ -247,9 +247,25 @@ def _fpm_gradient_rows_2d(a, hi, max_cond, cmat):
     return cnd
 
 
+PAIR_HEADROOM_DIVISOR, PAIR_HEADROOM_MIN = 32, 32
+"""Slots a chunk gets beyond its active pairs of the last call: a thirty-second of them plus 32 (a chunk of
+CHUNK particles, ~3 000 pairs at h = 1.1 dx, gains or loses far fewer in one step)."""
+
+
+@njit(cache=True, inline="always")
+def _chunk_offsets(chunk_used, chunk_start):
+    """chunk_start[ch]: chunk ch's first slot in the compact pair arrays, from its active pairs of the last call
+    (chunk_used) with head-room; chunk_start[-1] is the size the pair arrays need."""
+    chunk_start[0] = 0
+    for ch in range(chunk_used.shape[0]):
+        used = chunk_used[ch]
+        chunk_start[ch + 1] = chunk_start[ch] + used + used // PAIR_HEADROOM_DIVISOR + PAIR_HEADROOM_MIN
+
+
 @njit(cache=True, parallel=True)
 def _gradient_weights_2d(x, vol, h, length, start, index, kernel, method, max_cond, weight_from, operator_rows,
-                         weight, active, grad_weight, dw_r, pair_weight, end, cond, status, coverage):
+                         weight, chunk_used, chunk_start, active, grad_weight, dw_r, pair_weight, active_start, end,
+                         cond, status, coverage):
     """Per-pair gradient weights of the chosen method in 2D, for solvers that need only gradients.
 
     With the difference form every method's gradient is ∇f_i = Σ_j g_ij (f_j − f_i), where
@@ -262,24 +278,46 @@ def _gradient_weights_2d(x, vol, h, length, start, index, kernel, method, max_co
     fluid only for the Shepard filter), the operator (moments, C_i, g_ij, cond, status,
     coverage) for i < operator_rows — the particles whose gradients are taken; the others
     keep cond, status and coverage as they are and get no active pairs. The Verlet list (start, index) has a
-    skin: weight keeps its layout (0 beyond the support),
-    and the pairs inside the support are packed into active[start[i]:end[i]] with their g_ij
-    in grad_weight, in list order, so sums over them add the same terms in the same order as
-    sums over the whole list (about 12 instead of 20 pairs per particle on a lattice).
-    If dw_r has P entries it gets W'(r_ij)/r_ij (0 at r = 0) at the same places as grad_weight,
+    skin: weight keeps its layout (0 beyond the support), and the pairs inside the support (about 12 of
+    20 per particle on a lattice) are stored compactly: active[active_start[i]:end[i]] with their g_ij in
+    grad_weight, in list order, so sums over them add the same terms in the same order as sums over the
+    whole list. The pair arrays are shared out by chunks of particles (fpm_core/parallel.py): chunk ch
+    writes from chunk_start[ch], set here from chunk_used (each chunk's active pairs of the last call) with
+    head-room (_chunk_offsets), and chunk_used gets this call's counts. Returns False if a chunk's pairs did
+    not fit (its particles are left unfinished): chunk_start[-1] is then the size the pair arrays need, and a
+    second call with arrays at least that long fills everything.
+    If dw_r has pair entries it gets W'(r_ij)/r_ij (0 at r = 0) at the same places as grad_weight,
     for the pair terms that need the kernel gradient (x_i − x_j) W'/r (passes._pair_pass), and if
-    pair_weight has P entries it gets W_ij ΔV_j there (the self-coupling term of the pair pass).
+    pair_weight has them it gets W_ij ΔV_j there (the self-coupling term of the pair pass).
     """
+    _chunk_offsets(chunk_used, chunk_start)
     for ch in prange(chunk_count(x.shape[0])):  # a thin shell (fpm_core/parallel.py)
         _gradient_weights_chunk(np.int64(ch), x, vol, h, length, start, index, kernel, method, max_cond, weight_from,
-                                operator_rows, weight, active, grad_weight, dw_r, pair_weight, end, cond, status,
-                                coverage)
+                                operator_rows, weight, chunk_start, active, grad_weight, dw_r, pair_weight,
+                                active_start, end, chunk_used, cond, status, coverage)
+    fits = True
+    for ch in range(chunk_used.shape[0]):
+        fits = fits and chunk_start[ch] + chunk_used[ch] <= min(chunk_start[ch + 1], active.shape[0])
+    if not fits:
+        _chunk_offsets(chunk_used, chunk_start)
+    return fits
+
+
+@njit(cache=True, inline="always")
+def _active_count(x, i, index, lo, hi, lx, ly, inv_lx, inv_ly, r2_cut):
+    """Pairs of i's list segment lo..hi inside the support (the distance test of _gradient_weights_chunk)."""
+    count = 0
+    for k in range(lo, hi):
+        dx, dy = _offset_2d(x, i, index[k], lx, ly, inv_lx, inv_ly)
+        if dx * dx + dy * dy <= r2_cut:
+            count += 1
+    return count
 
 
 @njit(cache=True, error_model="numpy")
 def _gradient_weights_chunk(ch, x, vol, h, length, start, index, kernel, method, max_cond, weight_from,
-                            operator_rows, weight, active, grad_weight, dw_r, pair_weight, end, cond, status,
-                            coverage):
+                            operator_rows, weight, chunk_start, active, grad_weight, dw_r, pair_weight, active_start,
+                            end, chunk_used, cond, status, coverage):
     """_gradient_weights_2d for the particles of chunk ch (scratch arrays allocated once per chunk)."""
     lx, ly = length[0], length[1]
     inv_lx = 1.0 / lx if lx > 0.0 else 0.0
@@ -289,6 +327,9 @@ def _gradient_weights_chunk(ch, x, vol, h, length, start, index, kernel, method,
     a, s, inv, work = np.empty((3, 3)), np.empty((3, 3)), np.empty((3, 3)), np.empty((3, 3))
     cmat, offset = np.empty((3, 3)), np.empty(3)
     phi = np.empty((0, 3))
+    room = min(chunk_start[ch + 1], active.shape[0])  # the chunk's slots end here
+    fits = True
+    k_out = chunk_start[ch]
     first, last = chunk_bounds(ch, x.shape[0])
     for i in range(first, last):
         lo, hi = start[i], start[i + 1]
@@ -306,11 +347,17 @@ def _gradient_weights_chunk(ch, x, vol, h, length, start, index, kernel, method,
                 r2 = dx * dx + dy * dy
                 weight[k] = 0.0 if r2 > r2_cut else \
                     _w_and_dw(kernel, 2, np.sqrt(r2) * inv_h, norm, inv_h)[0] * vol[j]
-            end[i] = lo
+            active_start[i] = end[i] = k_out
             continue
+        if not fits or k_out + hi - lo > room:  # the list bounds the active pairs; near the end, count them
+            count = _active_count(x, i, index, lo, hi, lx, ly, inv_lx, inv_ly, r2_cut)
+            if not fits or k_out + count > room:  # no room: only count the chunk's pairs from here on
+                fits = False
+                k_out += count
+                continue
         a00 = _w_and_dw(kernel, 2, 0.0, norm, inv_h)[0] * vol[i]
         a01 = a02 = a10 = a11 = a12 = a20 = a21 = a22 = 0.0
-        k_out = lo
+        k_first = k_out
         for k in range(lo, hi):
             j = index[k]
             dx, dy = _offset_2d(x, i, j, lx, ly, inv_lx, inv_ly)
@@ -327,7 +374,7 @@ def _gradient_weights_chunk(ch, x, vol, h, length, start, index, kernel, method,
             p1, p2 = gv * dx, gv * dy
             if i >= weight_from:
                 weight[k] = p0
-            row = k_out - lo
+            row = k_out - k_first
             phi[row, 0], phi[row, 1], phi[row, 2] = p0, p1, p2
             active[k_out] = j
             if keep_dw_r:
@@ -344,6 +391,7 @@ def _gradient_weights_chunk(ch, x, vol, h, length, start, index, kernel, method,
             a20 += p2
             a21 += p2 * dx
             a22 += p2 * dy
+        active_start[i] = k_first
         end[i] = k_out
         a[0, 0], a[0, 1], a[0, 2] = a00, a01, a02
         a[1, 0], a[1, 1], a[1, 2] = a10, a11, a12
@@ -358,11 +406,12 @@ def _gradient_weights_chunk(ch, x, vol, h, length, start, index, kernel, method,
             status[i] = CSPM_FALLBACK if method == 2 and st == AS_REQUESTED else st
         c10, c11, c12 = cmat[1, 0], cmat[1, 1], cmat[1, 2]
         c20, c21, c22 = cmat[2, 0], cmat[2, 1], cmat[2, 2]
-        for k in range(lo, k_out):
-            row = k - lo
+        for k in range(k_first, k_out):
+            row = k - k_first
             p0, p1, p2 = phi[row, 0], phi[row, 1], phi[row, 2]
             grad_weight[k, 0] = c10 * p0 + c11 * p1 + c12 * p2
             grad_weight[k, 1] = c20 * p0 + c21 * p1 + c22 * p2
+    chunk_used[ch] = k_out - chunk_start[ch]
 
 
 @njit(cache=True, inline="always")

@@ -21,6 +21,7 @@ from .kernels import SUPPORT, kernel_id, kernel_value
 from .neighbours import Box, _build
 from .operators import DEFAULT_MAX_CONDITION, _gradient_weights_2d, _laplacian_weights, method_id
 from .output import Result, ResultWriter
+from .parallel import chunk_count
 from .plan import compile_plan
 from .passes import (
     ANTUONO,
@@ -82,8 +83,11 @@ _SCRATCH = frozenset({"fields1", "grad1", "eps", "grad_eps", "_shift", "_transpo
                       "_no_surface", "_start_density", "pass_seconds"})
 """Arrays each step fills before it reads them (or never writes), and the pass timer (bench.py): not part
 of a checkpoint (a checkpoint written before the timer existed still resumes)."""
-_PAIR_ARRAYS = frozenset({"weight", "active", "active_end", "grad_weight", "dw_r", "pair_weight", "laplacian_weight"})
+_PAIR_ARRAYS = frozenset({"weight", "active", "active_start", "active_end", "grad_weight", "dw_r", "pair_weight",
+                          "laplacian_weight", "_chunk_used", "_chunk_start"})
 """The per-pair weights: with moving particles every derivatives call recomputes them (not in a checkpoint)."""
+PAIR_CAPACITY_HEADROOM = 1.125
+"""The compact pair arrays grow to this times what the active pairs need: reallocated only when they outgrow it."""
 
 
 @dataclass(frozen=True)
@@ -212,6 +216,12 @@ class FlowSolver:
         self._wall_force = (wf.strength, wf.cutoff, wf.n1, wf.n2) if wf is not None else (0.0, 0.0, 0, 0)
         self._passes = tuple(_PASSES[p.key] for p in plan.passes)
         self._every_step = tuple(not p.once for p in plan.passes)
+        # the active pairs, compact (operators._gradient_weights_2d): sized by the first call's count
+        self._chunk_used = np.zeros(chunk_count(n), dtype=np.int64)
+        self._chunk_start = np.zeros(chunk_count(n) + 1, dtype=np.int64)
+        self.active_start = np.empty(n, dtype=np.int64)
+        self.active_end = np.empty(n, dtype=np.int64)
+        self._allocate_pair_arrays(0)
         self.pass_seconds: dict[str, float] | None = None  # a dict: derivatives() adds each pass's wall time
         self._moved = np.zeros((nf, 2))  # displacement since the neighbour list was built
         self._max_moved2 = np.inf  # its largest |·|²; inf: no list yet
@@ -247,20 +257,19 @@ class FlowSolver:
         if self._max_moved2 > self._rebuild_moved2:
             self.start, self.index = _build(x, self.search_radius, self.box.lo, self.box.length,
                                             self._gradient_rows)
-            self._allocate_pair_arrays()
+            self.weight = np.empty(self.index.size)  # W_ij ΔV_j in the list's layout (walls, Shepard filter)
             self._moved[:] = 0.0
             self._max_moved2 = 0.0
             self.rebuilds += 1
 
-    def _allocate_pair_arrays(self):
-        """The per-pair weights of the current list (filled by derivatives)."""
-        self.weight = np.empty(self.index.size)
-        self.active = np.empty(self.index.size, dtype=self.index.dtype)  # pairs inside the support
-        self.active_end = np.empty(self.scene.count, dtype=np.int64)
-        self.grad_weight = np.empty((self.index.size, 2))
-        self.dw_r = np.empty(self.index.size if self.plan.pair_kernel else 0)
-        self.pair_weight = np.empty(self.index.size if self.plan.pair_weights else 0)  # W_ij ΔV_j of the active pairs
-        self.laplacian_weight = np.empty(self.index.size if "laplacian_weights" in self.plan else 0)
+    def _allocate_pair_arrays(self, pairs):
+        """The per-pair weights for ``pairs`` active pairs (compact, operators._gradient_weights_2d) with head-room."""
+        pairs = int(pairs * PAIR_CAPACITY_HEADROOM)
+        self.active = np.empty(pairs, dtype=np.int32)  # pairs inside the support
+        self.grad_weight = np.empty((pairs, 2))
+        self.dw_r = np.empty(pairs if self.plan.pair_kernel else 0)
+        self.pair_weight = np.empty(pairs if self.plan.pair_weights else 0)  # W_ij ΔV_j of the active pairs
+        self.laplacian_weight = np.empty(pairs if "laplacian_weights" in self.plan else 0)
 
     # -- checkpoints -------------------------------------------------------------------------
     def state(self) -> dict[str, object]:
@@ -289,7 +298,7 @@ class FlowSolver:
         for name, value in state.items():
             setattr(self, name, value)
         if not self.eulerian and hasattr(self, "index"):
-            self._allocate_pair_arrays()
+            self.weight = np.empty(self.index.size)
 
     # -- physics -----------------------------------------------------------------------------
     def pressure(self, rho: np.ndarray) -> np.ndarray:
@@ -324,13 +333,15 @@ class FlowSolver:
         if not self.eulerian:
             self.volume[: self.nf] = self.mass / rho[: self.nf]
         self._neighbours(x)
-        _gradient_weights_2d(x, self.volume, self.h, self.box.length, self.start, self.index, self.kernel,
-                             self.method, DEFAULT_MAX_CONDITION, self._weights_from, self._gradient_rows,
-                             self.weight, self.active, self.grad_weight, self.dw_r, self.pair_weight,
-                             self.active_end, self.condition, self.status, self.coverage)
+        while not _gradient_weights_2d(x, self.volume, self.h, self.box.length, self.start, self.index, self.kernel,
+                                       self.method, DEFAULT_MAX_CONDITION, self._weights_from, self._gradient_rows,
+                                       self.weight, self._chunk_used, self._chunk_start, self.active,
+                                       self.grad_weight, self.dw_r, self.pair_weight, self.active_start,
+                                       self.active_end, self.condition, self.status, self.coverage):
+            self._allocate_pair_arrays(self._chunk_start[-1])  # a chunk outgrew its share: room, and again
 
     def _laplacian(self, x, v, rho):
-        _laplacian_weights(x, self.volume, self.h, self.box.length, self.start, self.active_end, self.active,
+        _laplacian_weights(x, self.volume, self.h, self.box.length, self.active_start, self.active_end, self.active,
                            self.kernel, self.nf, self.laplacian_weight)
 
     def _pressure(self, x, v, rho):
@@ -383,7 +394,7 @@ class FlowSolver:
             if self._extrapolated_wall_density:
                 self.fields1[self.nf:, 3] = self.density(self.p[self.nf:])
         momentum_here = not (self.plan.nested or self.spec.discretisation.sph_pressure == "symmetric")
-        _first_pass(self.fields1, self.start, self.active_end, self.active, self.grad_weight, rho, self.body_force,
+        _first_pass(self.fields1, self.active_start, self.active_end, self.active, self.grad_weight, rho, self.body_force,
                     self.nf, self._gradient_rows, momentum_here, self.grad1, self.eps, self.drho, self.dv)
 
     def _symmetric_p(self):
@@ -394,13 +405,13 @@ class FlowSolver:
 
     def _symmetric_pressure(self, x, v, rho):
         """The symmetric ∇p (Monaghan 1994) replaces the difference form before the nested viscous pass."""
-        sph_symmetric_pressure_gradient(x, self.box.length, self.start, self.active_end, self.active,
+        sph_symmetric_pressure_gradient(x, self.box.length, self.active_start, self.active_end, self.active,
                                         self._symmetric_p(), rho, self.volume, self.h, self.kernel, self.nf,
                                         self.grad1[:, 2])
 
     def _nested_viscous(self, x, v, rho):
         """Eq. 21, the share (1 − blend) of the viscous term; the strain rate is the gradients pass's."""
-        _viscous_pass(self.eps, self.start, self.active_end, self.active, self.grad_weight, rho, self.grad1,
+        _viscous_pass(self.eps, self.active_start, self.active_end, self.active, self.grad_weight, rho, self.grad1,
                       (1.0 - self.blend) * self.mu, self.body_force, self.nf, self.grad_eps, self.dv)
 
     def _pair_terms(self, x, v, rho):
@@ -408,26 +419,26 @@ class FlowSolver:
         its p)."""
         grad_rho = self.grad1[:, 3] if self.plan.density_gradient else self.grad1[:0, 0]
         symmetric_p = self._symmetric_p() if self._pair_symmetric else self.p
-        _pair_pass(x, v, self.box.length, self.start, self.active_end, self.active, self.dw_r, symmetric_p, rho,
+        _pair_pass(x, v, self.box.length, self.active_start, self.active_end, self.active, self.dw_r, symmetric_p, rho,
                    self.volume, self.h, self.c, self.body_force, self.nf, self._pair_symmetric, self._delta,
                    self._correction, self.rho0, self._gamma, self._held_force, grad_rho, self._alpha,
                    self._wall_alpha, *self._wall_force, self.held, self.plan.pair_weights, self.grad_weight,
                    self.pair_weight, self.grad1[:, 2], self.drho, self.dv)
 
     def _direct_viscous(self, x, v, rho):
-        direct_viscous(rho, v, self.start, self.active_end, self.active, self.laplacian_weight, self.blend * self.mu,
+        direct_viscous(rho, v, self.active_start, self.active_end, self.active, self.laplacian_weight, self.blend * self.mu,
                        self.nf, self.dv)
 
     def _convection(self, x, v, rho):
         convection(v, self.grad1, self.nf, self.drho, self.dv)
 
     def _upwinding(self, x, v, rho):
-        upwind_dissipation(x, self.box.length, v, rho, self.grad1, self.start, self.active_end, self.active,
+        upwind_dissipation(x, self.box.length, v, rho, self.grad1, self.active_start, self.active_end, self.active,
                            self.grad_weight, self.nf, self.upwinding, self.drho, self.dv)
 
     def _transport_velocity(self, x, v, rho):
         """Adami et al. (2013): the background-pressure acceleration and the artificial-stress terms."""
-        transport_velocity(self.start, self.active_end, self.active, self.grad_weight, rho, v, self.transport_shift,
+        transport_velocity(self.active_start, self.active_end, self.active, self.grad_weight, rho, v, self.transport_shift,
                            self.background_pressure, self.nf, self._transport_acc, self.drho, self.dv)
 
     def shift(self, v_half) -> None:

@@ -13,8 +13,10 @@ import pytest
 from fpm_core import naive, physics
 from fpm_core.kernels import SUPPORT
 from fpm_core.neighbours import _build
-from fpm_core.operators import _gradient_weights_2d, method_id
+from fpm_core.operators import method_id
 from fpm_core.presets import H_OVER_DX_FREE_SURFACE
+
+from .pair_weights import solver_weights
 
 THRESHOLD = 0.65  # presets._free_surface_case
 H = H_OVER_DX_FREE_SURFACE  # dx = 1
@@ -26,11 +28,8 @@ def _detect(x, fluid, scan=False, air=False):
     n = len(x)
     h, vol = np.full(n, H), np.ones(n)
     start, index = _build(x, (SUPPORT + 0.3) * h, np.zeros(2), np.zeros(2), fluid)
-    pairs = index.size
-    coverage = np.empty(n)
-    _gradient_weights_2d(x, vol, h, np.zeros(2), start, index, 0, method_id("fpm"), 1e6, n, fluid, np.empty(pairs),
-                         np.empty(pairs, dtype=index.dtype), np.empty((pairs, 2)), np.empty(0), np.empty(0),
-                         np.empty(n, dtype=np.int64), np.empty(n), np.empty(n, dtype=np.int8), coverage)
+    coverage = solver_weights(x, vol, h, np.zeros(2), start, index, method=method_id("fpm"), weight_from=n,
+                              operator_rows=fluid).coverage
     surface = coverage[:fluid] < THRESHOLD
     if scan:
         physics.free_surface_scan(x, np.zeros(2), start, index, vol, h, 0, coverage[:fluid] < 0.2, fluid, surface)

@@ -7,7 +7,7 @@ import pytest
 from fpm_core import naive, physics
 from fpm_core.kernels import SUPPORT, kernel_derivative, kernel_value
 from fpm_core.neighbours import Box, _build
-from fpm_core.operators import DEFAULT_MAX_CONDITION, _gradient_at, _gradient_weights_2d
+from fpm_core.operators import _gradient_at
 from fpm_core.passes import (
     ANTUONO,
     FOURTAKAS,
@@ -19,6 +19,8 @@ from fpm_core.passes import (
     _state_ok,
     _viscous_pass,
 )
+
+from .pair_weights import solver_weights
 
 
 def unfused_gradients(f, start, end, active, grad_weight, rows):
@@ -37,11 +39,8 @@ def test_first_and_viscous_passes_equal_gradients_strain_rate_then_eq20(viscous)
     fields = rng.normal(size=(n, 3))
     # the solver's weights (tested in test_solver_operators); only the passes are under test here
     start, index = _build(x, (SUPPORT + 0.3) * h, np.zeros(2), np.zeros(2), n)
-    p = index.size
-    weight, active, gw = np.empty(p), np.empty(p, np.int32), np.empty((p, 2))
-    end, cond, status, cov = np.empty(n, np.int64), np.ones(n), np.zeros(n, np.int8), np.ones(n)
-    _gradient_weights_2d(x, vol, h, np.zeros(2), start, index, 0, 2, DEFAULT_MAX_CONDITION, nf, n, weight, active,
-                         gw, np.empty(0), np.empty(0), end, cond, status, cov)
+    pairs = solver_weights(x, vol, h, np.zeros(2), start, index, weight_from=nf)
+    start, end, active, gw = pairs.active_start, pairs.end, pairs.active, pairs.grad_weight
     rho = 1000.0 + rng.normal(size=n)
     body, mu = np.array([0.3, -9.81]), 1e-3 if viscous else 0.0
     grad, drho, dv = np.empty((n, 3, 2)), np.empty(nf), np.empty((nf, 2))
@@ -73,12 +72,9 @@ def _fluid_and_wall(rng, n=60, nf=45):
                                                                                     np.zeros(n - nf)])])
     vol, h = np.full(n, 1.0 / n), np.full(n, 1.6 / np.sqrt(n))
     start, index = _build(x, (SUPPORT + 0.3) * h, np.zeros(2), np.zeros(2), nf)
-    p = index.size
-    weight, active, gw, dw_r, pair_weight = np.empty(p), np.empty(p, np.int32), np.empty((p, 2)), np.empty(p), np.empty(p)
-    end, cond, status, cov = np.empty(n, np.int64), np.ones(n), np.zeros(n, np.int8), np.ones(n)
-    _gradient_weights_2d(x, vol, h, np.zeros(2), start, index, 0, 2, DEFAULT_MAX_CONDITION, nf, nf, weight, active,
-                         gw, dw_r, pair_weight, end, cond, status, cov)
-    return x, vol, h, start, end, active, dw_r, pair_weight, gw
+    p = solver_weights(x, vol, h, np.zeros(2), start, index, weight_from=nf, operator_rows=nf, dw_r=True,
+                       pair_weight=True)
+    return x, vol, h, p.active_start, p.end, p.active, p.dw_r, p.pair_weight, p.grad_weight
 
 
 def test_weights_keep_the_kernel_derivative_over_r_of_each_active_pair():

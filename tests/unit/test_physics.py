@@ -12,6 +12,8 @@ from fpm_core.timestep import resolve_time_step, sound_speed, stable_coefficient
 from fpm_core.presets import poiseuille
 from fpm_core.spec import SoundSpeedEstimate
 
+from .pair_weights import solver_weights
+
 
 def test_linear_eos_eq26():
     rho = np.array([990.0, 1000.0, 1010.0])
@@ -171,7 +173,6 @@ def test_free_surface_scan_clears_a_void_and_keeps_the_outer_ring():
     # Marrone et al. (2010): coverage alone flags the rim of a one- or two-particle interior void
     # (measured 4 and 6 particles below 0.75); the umbrella scan clears them and keeps the outer ring
     from fpm_core.neighbours import find_neighbours
-    from fpm_core.operators import _gradient_weights_2d, method_id
 
     dx, n = 1.0, 14
     lattice = _lattice(n, dx)
@@ -181,11 +182,7 @@ def test_free_surface_scan_clears_a_void_and_keeps_the_outer_ring():
         count = len(x)
         vol, h = np.full(count, dx * dx), np.full(count, 1.1 * dx)
         nb = find_neighbours(x, 2.0 * h)
-        pairs = nb.index.size
-        cov, cond, status = np.empty(count), np.empty(count), np.empty(count, dtype=np.int8)
-        _gradient_weights_2d(x, vol, h, np.zeros(2), nb.start, nb.index, 0, method_id("fpm"), 1e6, count, count,
-                             np.empty(pairs), np.empty(pairs, dtype=nb.index.dtype), np.empty((pairs, 2)), np.empty(0),
-                             np.empty(0), np.empty(count, dtype=np.int64), cond, status, cov)
+        cov = solver_weights(x, vol, h, np.zeros(2), nb.start, nb.index, weight_from=count).coverage
         surface = cov < 0.75
         ring = np.isclose(x, 0.5).any(axis=1) | np.isclose(x, n - 0.5).any(axis=1)
         assert (surface & ~ring).sum() == flagged and np.all(surface[ring])
@@ -239,17 +236,10 @@ def test_surface_pressure_is_the_hydrostatic_pressure_of_half_a_spacing():
 
 def _fpm_pairs(x, vol, h, rows):
     """The solver's FPM pair weights for x: (start, end, active, pair_weight, grad_weight)."""
-    from fpm_core.operators import _gradient_weights_2d, method_id
-
     n = len(x)
     start, index = _build(x, (SUPPORT + 0.3) * h, np.zeros(2), np.zeros(2), n)
-    pairs = index.size
-    active, grad_weight, end = np.empty(pairs, dtype=index.dtype), np.empty((pairs, 2)), np.empty(n, dtype=np.int64)
-    pair_weight = np.empty(pairs)
-    _gradient_weights_2d(x, vol, h, np.zeros(2), start, index, 0, method_id("fpm"), 1e6, n, rows, np.empty(pairs),
-                         active, grad_weight, np.empty(0), pair_weight, end, np.empty(n), np.empty(n, dtype=np.int8),
-                         np.empty(n))
-    return start, end, active, pair_weight, grad_weight
+    p = solver_weights(x, vol, h, np.zeros(2), start, index, weight_from=n, operator_rows=rows, pair_weight=True)
+    return p.active_start, p.end, p.active, p.pair_weight, p.grad_weight
 
 
 def _reversed_self_coupling(x, pairs, p, grad_p, rho, surface, dv):
