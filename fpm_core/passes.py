@@ -16,6 +16,7 @@ from .physics import (
     _minimum_image,
     _momentum_at,
     _repulsive_pair,
+    _strain_divergence_2d,
     _self_coupling_factor,
     _sph_pressure_pair,
     _strain_rate_at,
@@ -42,12 +43,16 @@ def _first_pass(f, start, end, active, grad_weight, rho, body_force, fluid_count
 
 
 @njit(cache=True, parallel=True)
-def _viscous_pass(eps, start, end, active, grad_weight, rho, grad, mu, body_force, fluid_count, grad_eps, dv):
-    """∇ε (Eq. 21 nested in Eq. 20b) and Eq. 20b at the fluid particles; ∇p from the first pass."""
-    grad_p = grad[:, grad.shape[2]]
+def _viscous_pass(eps, start, end, active, grad_weight, rho, grad, mu, body_force, fluid_count, dv):
+    """∇·ε (Eq. 21 nested in Eq. 20b) and Eq. 20b at the fluid particles (2D); ∇p from the first pass."""
+    grad_p = grad[:, 2]
+    no_eps = np.empty((0, 1, 1))
     for i in prange(fluid_count):
-        _gradient_at(i, eps, start, end, active, grad_weight, grad_eps)
-        _momentum_at(i, rho, grad_p, grad_eps, mu, body_force, True, dv)
+        div_x, div_y = _strain_divergence_2d(i, eps, start, end, active, grad_weight)
+        _momentum_at(i, rho, grad_p, no_eps, 0.0, body_force, False, dv)
+        scale = mu * (1.0 / rho[i])  # as _momentum_at's viscous term: bit for bit
+        dv[i, 0] += scale * div_x
+        dv[i, 1] += scale * div_y
 
 
 NO_CORRECTION, FOURTAKAS, ANTUONO = 0, 1, 2

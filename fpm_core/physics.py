@@ -194,6 +194,26 @@ def _momentum_at(i, rho, grad_p, grad_eps, mu, body_force, viscous, out):
         out[i, a] = acc
 
 
+@njit(cache=True, inline="always")
+def _strain_divergence_2d(i, eps, start, end, active, grad_weight):
+    """∂ε^{αβ}/∂x^β of Eq. 20b at particle i (2D) from ∇ε_i = Σ_j g_ij (ε_j − ε_i) over active[start[i]:end[i]].
+
+    Each derivative is summed over the pairs in the same order as operators._gradient_at sums it (bit for bit
+    what :func:`momentum` takes from that gradient), without storing ∇ε: (ε^xx,x + ε^xy,y, ε^xy,x + ε^yy,y).
+    """
+    xx, xy, yy = eps[i, 0], eps[i, 1], eps[i, 2]
+    xx_x = xy_y = xy_x = yy_y = 0.0
+    for k in range(start[i], end[i]):
+        j = active[k]
+        wx, wy = grad_weight[k, 0], grad_weight[k, 1]
+        xx_x += (eps[j, 0] - xx) * wx
+        d_xy = eps[j, 1] - xy
+        xy_x += d_xy * wx
+        xy_y += d_xy * wy
+        yy_y += (eps[j, 2] - yy) * wy
+    return 0.0 + xx_x + xy_y, 0.0 + xy_x + yy_y
+
+
 @njit(cache=True, parallel=True)
 def momentum(rho, grad_p, grad_eps, mu, body_force, fluid_count, out):
     """Eq. 20b: Dv^α/Dt = −(1/ρ) ∂p/∂x^α + (μ/ρ) ∂ε^{αβ}/∂x^β + F^α (body force per unit mass).

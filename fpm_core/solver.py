@@ -79,7 +79,7 @@ refused: the sloping bed the check was written for has 4.6 and blew up at step 2
 stability test's ±25 % start, 0.013, recovers."""
 PARALLEL_MIN_PARTICLES = 20_000
 """Below this, one thread: launching a parallel region costs more than it saves (measured)."""
-_SCRATCH = frozenset({"fields1", "grad1", "eps", "grad_eps", "_shift", "_transport_acc", "_carried", "_support",
+_SCRATCH = frozenset({"fields1", "grad1", "eps", "_shift", "_transport_acc", "_carried", "_support",
                       "_no_surface", "_start_density", "pass_seconds"})
 """Arrays each step fills before it reads them (or never writes), and the pass timer (bench.py): not part
 of a checkpoint (a checkpoint written before the timer existed still resumes)."""
@@ -179,7 +179,7 @@ class FlowSolver:
         self.step_index = 0
         self.t = 0.0
         self._half = None  # (rho, v) at t − dt/2 once started
-        self._now = (self.rho.copy(), self.v.copy())  # predicted (ρ, v), walls as they are
+        self._now = (self.rho, self.v)  # ρ and v at t, walls as they are: predicted() forms them in place
         self._stale = True  # _now is to be formed from _half
         self.condition = np.ones(n)
         self.status = np.zeros(n, dtype=np.int8)
@@ -239,7 +239,6 @@ class FlowSolver:
         self._carried = np.zeros_like(self.transport_shift)  # ṽ = v + the shift: the velocity the drift carries
         self.background_pressure = (tv.background_pressure or self.rho0 * self.c**2) if tv is not None else 0.0
         self.eps = np.empty((n if plan.nested else 0, 3))
-        self.grad_eps = np.empty((nf if plan.nested else 0, 3, 2))
         lines = np.concatenate([wall_lines(w) for w in spec.geometry.walls] or [np.empty((0, 2, 2))])
         self._wall_ends = (np.ascontiguousarray(lines[:, 0]), np.ascontiguousarray(lines[:, 1]))
         self._x_checked = self.x[:nf].copy()  # positions at the last check (wall crossings)
@@ -297,6 +296,7 @@ class FlowSolver:
             raise ValueError(f"the checkpoint lacks solver state {missing}: written by another fpmflow version")
         for name, value in state.items():
             setattr(self, name, value)
+        self.rho, self.v = self._now  # one pair of arrays, as in a run from the start
         if not self.eulerian and hasattr(self, "index"):
             self.weight = np.empty(self.index.size)
 
@@ -412,7 +412,7 @@ class FlowSolver:
     def _nested_viscous(self, x, v, rho):
         """Eq. 21, the share (1 − blend) of the viscous term; the strain rate is the gradients pass's."""
         _viscous_pass(self.eps, self.active_start, self.active_end, self.active, self.grad_weight, rho, self.grad1,
-                      (1.0 - self.blend) * self.mu, self.body_force, self.nf, self.grad_eps, self.dv)
+                      (1.0 - self.blend) * self.mu, self.body_force, self.nf, self.dv)
 
     def _pair_terms(self, x, v, rho):
         """Stabilisers, wall force, the reversed self-coupling, and ρ̇ = 0 on the held free surface (ρ stays that of
@@ -470,8 +470,8 @@ class FlowSolver:
     def predicted(self) -> tuple[np.ndarray, np.ndarray]:
         """ρ and v at the current time t (Eq. 23); the initial state before the first step.
 
-        Formed once per step into the same two arrays: valid until the next step. Before the
-        first step these are the solver's own ρ and v (not copies).
+        Formed once per step into the same two arrays, the solver's own ρ and v (not copies):
+        valid until the next step.
         """
         if self._half is None:
             return self.rho, self.v

@@ -56,10 +56,8 @@ def test_first_and_viscous_passes_equal_gradients_strain_rate_then_eq20(viscous)
         ref_eps = np.empty((n, 3))
         physics.strain_rate(ref_grad[:, :2], ref_eps)
         np.testing.assert_array_equal(eps, ref_eps)
-        grad_eps = np.empty((nf, 3, 2))
-        _viscous_pass(eps, start, end, active, gw, rho, grad, mu, body, nf, grad_eps, dv)
+        _viscous_pass(eps, start, end, active, gw, rho, grad, mu, body, nf, dv)  # ∇·ε not stored: dv bit for bit
         ref_grad_eps = unfused_gradients(ref_eps, start, end, active, gw, nf)[:nf]
-        np.testing.assert_array_equal(grad_eps, ref_grad_eps)
         physics.momentum(rho, ref_grad[:, 2], ref_grad_eps, mu, body, nf, ref_dv)
     else:
         physics.momentum(rho, ref_grad[:, 2], np.zeros((0, 3, 2)), 0.0, body, nf, ref_dv)
