@@ -7,7 +7,6 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
-from .operators import _gradient_at
 from .physics import (
     _artificial_viscosity_pair,
     _continuity_at,
@@ -23,17 +22,48 @@ from .physics import (
 )
 
 
+@njit(cache=True, inline="always")
+def _first_gradients_2d(i, v, p, density, start, end, active, grad_weight, grad):
+    """grad[i] = ∇(v^x, v^y, p, and ρ if density has rows) at particle i, Σ_j g_ij (f_j − f_i) over the active
+    pairs: one sweep for all fields, each summed in the order operators._gradient_at sums it (bit for bit)."""
+    vx, vy, p_i = v[i, 0], v[i, 1], p[i]
+    with_density = density.shape[0] > 0
+    rho_i = density[i] if with_density else 0.0
+    vx_x = vx_y = vy_x = vy_y = p_x = p_y = rho_x = rho_y = 0.0
+    for k in range(start[i], end[i]):
+        j = active[k]
+        wx, wy = grad_weight[k, 0], grad_weight[k, 1]
+        d = v[j, 0] - vx
+        vx_x += d * wx
+        vx_y += d * wy
+        d = v[j, 1] - vy
+        vy_x += d * wx
+        vy_y += d * wy
+        d = p[j] - p_i
+        p_x += d * wx
+        p_y += d * wy
+        if with_density:
+            d = density[j] - rho_i
+            rho_x += d * wx
+            rho_y += d * wy
+    grad[i, 0, 0], grad[i, 0, 1] = vx_x, vx_y
+    grad[i, 1, 0], grad[i, 1, 1] = vy_x, vy_y
+    grad[i, 2, 0], grad[i, 2, 1] = p_x, p_y
+    if with_density:
+        grad[i, 3, 0], grad[i, 3, 1] = rho_x, rho_y
+
+
 @njit(cache=True, parallel=True)
-def _first_pass(f, start, end, active, grad_weight, rho, body_force, fluid_count, rows, inviscid, grad, eps, drho,
-                dv):
-    """∇ of every column of f (v^x, v^y, p, …) at particles i < rows; the strain rate (Eqs. 19/21) into eps if it
-    has rows; Eq. 20a, and Eq. 20b if inviscid, for the fluid."""
+def _first_pass(v, p, density, start, end, active, grad_weight, rho, body_force, fluid_count, rows, inviscid, grad,
+                eps, drho, dv):
+    """∇v, ∇p (and ∇ρ of density if it has rows) at particles i < rows (2D); the strain rate (Eqs. 19/21) into
+    eps if it has rows; Eq. 20a, and Eq. 20b if inviscid, for the fluid."""
     dim = grad.shape[2]
     grad_p = grad[:, dim]
     no_eps = np.empty((0, 1, 1))
     strain = eps.shape[0] > 0
     for i in prange(rows):
-        _gradient_at(i, f, start, end, active, grad_weight, grad)
+        _first_gradients_2d(i, v, p, density, start, end, active, grad_weight, grad)
         if strain:
             _strain_rate_at(i, grad, dim, eps)
         if i < fluid_count:

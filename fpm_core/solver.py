@@ -79,7 +79,7 @@ refused: the sloping bed the check was written for has 4.6 and blew up at step 2
 stability test's ±25 % start, 0.013, recovers."""
 PARALLEL_MIN_PARTICLES = 20_000
 """Below this, one thread: launching a parallel region costs more than it saves (measured)."""
-_SCRATCH = frozenset({"fields1", "grad1", "eps", "_shift", "_transport_acc", "_carried", "_support",
+_SCRATCH = frozenset({"grad1", "eps", "_density_field", "_shift", "_transport_acc", "_carried", "_support",
                       "_no_surface", "_start_density", "pass_seconds"})
 """Arrays each step fills before it reads them (or never writes), and the pass timer (bench.py): not part
 of a checkpoint (a checkpoint written before the timer existed still resumes)."""
@@ -230,8 +230,9 @@ class FlowSolver:
         self.upwinding = spec.discretisation.upwinding
         self._extrapolated_wall_density = spec.discretisation.wall_density == "extrapolated"
         # ∇ρ feeds the convective term (Eulerian frame) and Antuono's δ-SPH correction
-        self.fields1 = np.empty((n, 4 if plan.density_gradient else 3))  # v^x, v^y, p (, ρ)
-        self.grad1 = np.empty((n, self.fields1.shape[1], 2))
+        self.grad1 = np.empty((n, 4 if plan.density_gradient else 3, 2))  # ∇ of v^x, v^y, p (, ρ)
+        # ρ with the walls' from their pressure, for ∇ρ (discretisation.wall_density = "extrapolated")
+        self._density_field = np.empty(n if plan.density_gradient and self._extrapolated_wall_density else 0)
         self._shift = np.empty((nf if spec.stabilisers.particle_shifting is not None else 0, 2))
         tv = spec.discretisation.transport_velocity
         self.transport_shift = np.zeros((nf if tv is not None else 0, 2))  # ṽ − v of the last drift
@@ -387,15 +388,15 @@ class FlowSolver:
                       self.scene.free_slip, self.scene.extrapolated_no_slip, v)
 
     def _gradients(self, x, v, rho):
-        self.fields1[:, :2] = v
-        self.fields1[:, 2] = self.p
-        if self.plan.density_gradient:
-            self.fields1[:, 3] = rho
-            if self._extrapolated_wall_density:
-                self.fields1[self.nf:, 3] = self.density(self.p[self.nf:])
+        density = rho if self.plan.density_gradient else rho[:0]  # ∇ρ only where the plan needs it
+        if self._density_field.size:
+            density = self._density_field
+            density[: self.nf] = rho[: self.nf]
+            density[self.nf:] = self.density(self.p[self.nf:])
         momentum_here = not (self.plan.nested or self.spec.discretisation.sph_pressure == "symmetric")
-        _first_pass(self.fields1, self.active_start, self.active_end, self.active, self.grad_weight, rho, self.body_force,
-                    self.nf, self._gradient_rows, momentum_here, self.grad1, self.eps, self.drho, self.dv)
+        _first_pass(v, self.p, density, self.active_start, self.active_end, self.active, self.grad_weight, rho,
+                    self.body_force, self.nf, self._gradient_rows, momentum_here, self.grad1, self.eps, self.drho,
+                    self.dv)
 
     def _symmetric_p(self):
         """p for the symmetric ∇p: p − p(ρ0) where the plan says so (plan.symmetric_gauge), else p itself."""

@@ -30,22 +30,23 @@ def unfused_gradients(f, start, end, active, grad_weight, rows):
     return out
 
 
-@pytest.mark.parametrize("viscous", [False, True])
-def test_first_and_viscous_passes_equal_gradients_strain_rate_then_eq20(viscous):
+@pytest.mark.parametrize("viscous, density", [(False, False), (True, False), (False, True)])
+def test_first_and_viscous_passes_equal_gradients_strain_rate_then_eq20(viscous, density):
     rng = np.random.default_rng(5)
     n, nf = 50, 40
     x = rng.random((n, 2))
     vol, h = np.full(n, 1.0 / n), np.full(n, 1.6 / np.sqrt(n))
-    fields = rng.normal(size=(n, 3))
+    fields = rng.normal(size=(n, 4 if density else 3))  # v^x, v^y, p (, ρ)
     # the solver's weights (tested in test_solver_operators); only the passes are under test here
     start, index = _build(x, (SUPPORT + 0.3) * h, np.zeros(2), np.zeros(2), n)
     pairs = solver_weights(x, vol, h, np.zeros(2), start, index, weight_from=nf)
     start, end, active, gw = pairs.active_start, pairs.end, pairs.active, pairs.grad_weight
     rho = 1000.0 + rng.normal(size=n)
     body, mu = np.array([0.3, -9.81]), 1e-3 if viscous else 0.0
-    grad, drho, dv = np.empty((n, 3, 2)), np.empty(nf), np.empty((nf, 2))
+    grad, drho, dv = np.empty((n, fields.shape[1], 2)), np.empty(nf), np.empty((nf, 2))
     eps = np.empty((n if viscous else 0, 3))  # the strain rate, with the viscous pass only
-    _first_pass(fields, start, end, active, gw, rho, body, nf, n, not viscous, grad, eps, drho, dv)
+    _first_pass(fields[:, :2].copy(), fields[:, 2].copy(), fields[:, 3].copy() if density else rho[:0], start, end, active, gw, rho, body, nf, n,
+                not viscous, grad, eps, drho, dv)
     ref_grad = unfused_gradients(fields, start, end, active, gw, n)
     np.testing.assert_array_equal(grad, ref_grad)
     ref_drho = np.empty(nf)
