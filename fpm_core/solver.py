@@ -266,7 +266,7 @@ class FlowSolver:
         """The per-pair weights for ``pairs`` active pairs (compact, operators._gradient_weights_2d) with head-room."""
         pairs = int(pairs * PAIR_CAPACITY_HEADROOM)
         self.active = np.empty(pairs, dtype=np.int32)  # pairs inside the support
-        self.grad_weight = np.empty((pairs, 2))
+        self.grad_weight = np.empty((pairs, 2), dtype=self.spec.discretisation.gradient_weight_precision)
         self.dw_r = np.empty(pairs if self.plan.pair_kernel else 0)
         self.pair_weight = np.empty(pairs if self.plan.pair_weights else 0)  # W_ij ΔV_j of the active pairs
         self.laplacian_weight = np.empty(pairs if "laplacian_weights" in self.plan else 0)

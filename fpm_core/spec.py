@@ -519,6 +519,12 @@ class Discretisation(_Model):
     where moving particles' continuity equation does not (the Lagrangian cavity, docs/validation.md);
     not with a free surface (a cut support reads as expansion), a stabiliser that changes Dρ/Dt, or a start
     pressure (each particle would keep it as a fixed offset wherever it moves)."""
+    gradient_weight_precision: Literal["float64", "float32"] = "float64"
+    """Storage of the per-pair gradient weights g_ij, the largest array of a run (16 B per active pair in
+    float64: ~200 of the ~860 B per particle at 10⁶ particles): formed in float64, stored and read as float32
+    they take ~100 B/particle less. Measured against float64 (docs/performance.md, compact pair storage): channel and
+    cavity errors within 1e-9 of the peak velocity, the dam break's front at t* = 1.39 within 0.0013 H0; the
+    step costs the same."""
 
 
 class TimeSpec(_Model):

@@ -320,3 +320,33 @@ def test_the_summation_density_is_the_particles_kernel_sum_and_keeps_their_volum
     np.testing.assert_allclose(rho[:nf], expected, rtol=1e-12)
     assert np.abs(summed.x - summed.scene.x).max() > 0.02  # off the lattice
     assert abs((summed.mass / rho[:nf]).sum() / start_volume - 1.0) < 1e-3
+
+
+@pytest.mark.parametrize("case, steps", [("poiseuille", 50), ("dam_break", 50)])
+def test_gradient_weights_in_float32_stay_within_their_error_budget(case, steps):
+    """discretisation.gradient_weight_precision = "float32" stores g_ij in float32 (formed in float64): the state
+    after 50 steps stays within 1e-7 of the float64 run's (velocity relative to its largest value, positions to
+    the distance it allows; measured 7e-10 in the channel and 4e-9 in the dam break at 20 across: float32
+    rounds g_ij to 6e-8 relative, and the sums average it), and differs from it (the option is not ignored).
+    The validation numbers moved by ≤ 1e-9 in the channels and cavity and 0.0013 H0 in the dam break's front
+    (docs/performance.md, compact pair storage)."""
+    from fpm_core.presets import preset
+    from fpm_core.timestep import resolve_time_step
+
+    states = {}
+    for precision in ("float64", "float32"):
+        spec = preset(case, resolution=20)
+        spec = spec.model_copy(update={"discretisation": spec.discretisation.model_copy(
+            update={"gradient_weight_precision": precision})})
+        scene = build_scene(spec)
+        solver = solver_module.FlowSolver(spec, scene, resolve_time_step(spec, float(scene.h.max())))
+        for _ in range(steps):
+            solver.step()
+        assert solver.grad_weight.dtype == np.dtype(precision)
+        rho, v = solver.predicted()
+        states[precision] = (solver.x.copy(), v.copy(), rho.copy())
+    (x64, v64, rho64), (x32, v32, rho32) = states["float64"], states["float32"]
+    scale = np.abs(v64).max()
+    assert 0.0 < np.abs(v32 - v64).max() <= 1e-7 * scale
+    assert np.abs(rho32 - rho64).max() <= 1e-7 * rho64.max()
+    assert np.abs(x32 - x64).max() <= 1e-7 * scale * steps * solver.dt

@@ -42,6 +42,10 @@ def test_unknown_fields_and_inapplicable_settings_are_rejected():
     tree["discretisation"]["viscous_blend"] = 0.5
     with pytest.raises(ValidationError, match="needs ν > 0"):
         CaseSpec.model_validate(tree)
+    tree = preset("dam_break").model_dump(mode="json")
+    tree["discretisation"]["gradient_weight_precision"] = "float16"  # g_ij in float64 or float32 only
+    with pytest.raises(ValidationError, match="gradient_weight_precision"):
+        CaseSpec.model_validate(tree)
 
 
 @pytest.mark.parametrize("path,value,message", [
