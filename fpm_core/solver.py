@@ -188,7 +188,8 @@ class FlowSolver:
         self._no_surface = np.zeros(nf, dtype=bool)  # number_density's mask where no particle is left out
         self._support = np.empty(nf)
         self.held = self.surface  # surface particles whose p and ρ are set: all (imposed), those below ρ0 (implicit)
-        self._rho_surface = np.full(nf, self.rho0)  # ρ of the surface pressure (physics.surface_pressure)
+        # ρ of the surface pressure (physics.surface_pressure), read where held: none without a free surface
+        self._rho_surface = np.full(nf if spec.free_surface is not None else 0, self.rho0)
         self._self_kernel = np.array([kernel_value(0.0, h, 2, spec.discretisation.kernel)[0] for h in scene.h[:nf]]) \
             if spec.stabilisers.density_reinitialisation is not None else None
         self.search_radius = (SUPPORT + SKIN) * scene.h
@@ -219,8 +220,8 @@ class FlowSolver:
         # the active pairs, compact (operators._gradient_weights_2d): sized by the first call's count
         self._chunk_used = np.zeros(chunk_count(n), dtype=np.int64)
         self._chunk_start = np.zeros(chunk_count(n) + 1, dtype=np.int64)
-        self.active_start = np.empty(n, dtype=np.int64)
-        self.active_end = np.empty(n, dtype=np.int64)
+        self.active_start = np.empty(n, dtype=np.int32)  # offsets into the pair arrays: < 2³¹ pairs
+        self.active_end = np.empty(n, dtype=np.int32)
         self._allocate_pair_arrays(0)
         self.pass_seconds: dict[str, float] | None = None  # a dict: derivatives() adds each pass's wall time
         self._moved = np.zeros((nf, 2))  # displacement since the neighbour list was built

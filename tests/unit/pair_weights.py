@@ -16,8 +16,8 @@ def solver_weights(x, vol, h, length, start, index, kernel=0, method=2, weight_f
     n = len(x)
     operator_rows = n if operator_rows is None else operator_rows
     out = SimpleNamespace(weight=np.empty(index.size), chunk_used=np.zeros(chunk_count(n), np.int64),
-                          chunk_start=np.zeros(chunk_count(n) + 1, np.int64), active_start=np.empty(n, np.int64),
-                          end=np.empty(n, np.int64), cond=np.ones(n), status=np.zeros(n, np.int8),
+                          chunk_start=np.zeros(chunk_count(n) + 1, np.int64), active_start=np.empty(n, np.int32),
+                          end=np.empty(n, np.int32), cond=np.ones(n), status=np.zeros(n, np.int8),
                           coverage=np.ones(n), calls=0)
     while True:
         out.active, out.grad_weight = np.empty(capacity, np.int32), np.empty((capacity, 2))
