@@ -1,7 +1,8 @@
 """Each pass of the step of two versions of fpmflow on the same state, alternated in one process: per-pass ratios.
 
     mkdir -p /tmp/before && git archive REV fpm_core | tar -x -C /tmp/before && mv /tmp/before/fpm_core /tmp/before/fpm_before
-    python benchmarks/kernel_ab.py --before /tmp/before [--case dam_break] [--resolution 50] [--warm-up 200] [--rounds 30]
+    python benchmarks/kernel_ab.py --before /tmp/before [--case dam_break] [--resolution 50] [--warm-up 200]
+        [--rounds 30]
 
 On a loaded machine fresh processes timed one after the other differ by ±25 %; two kernels called
 alternately on the same state in one process see the same load, so the ratio of their best CPU

@@ -196,7 +196,7 @@ def _momentum_at(i, rho, grad_p, grad_eps, mu, body_force, viscous, out):
 
 @njit(cache=True, inline="always")
 def _strain_divergence_2d(i, eps, start, end, active, grad_weight):
-    """∂ε^{αβ}/∂x^β of Eq. 20b at particle i (2D) from ∇ε_i = Σ_j g_ij (ε_j − ε_i) over active[start[i]:end[i]].
+    """∂ε^{αβ}/∂x^β of Eq. 20b at particle i (2D), ∇ε_i = Σ_j g_ij (ε_j − ε_i) over the active pairs.
 
     Each derivative is summed over the pairs in the same order as operators._gradient_at sums it (bit for bit
     what :func:`momentum` takes from that gradient), without storing ∇ε: (ε^xx,x + ε^xy,y, ε^xy,x + ε^yy,y).

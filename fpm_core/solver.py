@@ -428,8 +428,8 @@ class FlowSolver:
                    self.pair_weight, self.grad1[:, 2], self.drho, self.dv)
 
     def _direct_viscous(self, x, v, rho):
-        direct_viscous(rho, v, self.active_start, self.active_end, self.active, self.laplacian_weight, self.blend * self.mu,
-                       self.nf, self.dv)
+        direct_viscous(rho, v, self.active_start, self.active_end, self.active, self.laplacian_weight,
+                       self.blend * self.mu, self.nf, self.dv)
 
     def _convection(self, x, v, rho):
         convection(v, self.grad1, self.nf, self.drho, self.dv)
@@ -440,8 +440,9 @@ class FlowSolver:
 
     def _transport_velocity(self, x, v, rho):
         """Adami et al. (2013): the background-pressure acceleration and the artificial-stress terms."""
-        transport_velocity(self.active_start, self.active_end, self.active, self.grad_weight, rho, v, self.transport_shift,
-                           self.background_pressure, self.nf, self._transport_acc, self.drho, self.dv)
+        transport_velocity(self.active_start, self.active_end, self.active, self.grad_weight, rho, v,
+                           self.transport_shift, self.background_pressure, self.nf, self._transport_acc, self.drho,
+                           self.dv)
 
     def shift(self, v_half) -> None:
         """Particle shifting of the interior (spec.stabilisers.particle_shifting), velocity carried by δr·∇v."""

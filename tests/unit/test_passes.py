@@ -45,7 +45,8 @@ def test_first_and_viscous_passes_equal_gradients_strain_rate_then_eq20(viscous,
     body, mu = np.array([0.3, -9.81]), 1e-3 if viscous else 0.0
     grad, drho, dv = np.empty((n, fields.shape[1], 2)), np.empty(nf), np.empty((nf, 2))
     eps = np.empty((n if viscous else 0, 3))  # the strain rate, with the viscous pass only
-    _first_pass(fields[:, :2].copy(), fields[:, 2].copy(), fields[:, 3].copy() if density else rho[:0], start, end, active, gw, rho, body, nf, n,
+    density_field = fields[:, 3].copy() if density else rho[:0]  # ∇ρ only where asked
+    _first_pass(fields[:, :2].copy(), fields[:, 2].copy(), density_field, start, end, active, gw, rho, body, nf, n,
                 not viscous, grad, eps, drho, dv)
     ref_grad = unfused_gradients(fields, start, end, active, gw, n)
     np.testing.assert_array_equal(grad, ref_grad)

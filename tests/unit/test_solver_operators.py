@@ -109,9 +109,9 @@ def _pairs_of(p, i):
 def test_compact_pairs_are_the_same_from_any_capacity_and_refit_when_a_chunk_outgrows_its_share():
     """The active pairs stored compactly per chunk (operators._gradient_weights_2d): the first call only
     counts each chunk's pairs (their shares come from the last counts), the second fills them; starting with no
-    room or with the whole list's length, each particle gets the same pairs and weights bit for bit; after the particles crowd together, the room sized by the last
-    call's counts is too small for some chunk, the kernel says so, and a call with the room it asks for gives
-    the weights of a fresh start."""
+    room or with the whole list's length, each particle gets the same pairs and weights bit for bit. After the
+    particles crowd together, the room sized by the last call's counts is too small for some chunk, the kernel
+    says so, and a call with the room it asks for gives the weights of a fresh start."""
     rng = np.random.default_rng(12)
     side = 40  # 1600 particles: 7 chunks of fpm_core.parallel.CHUNK
     g = (np.arange(side) + 0.5) / side
