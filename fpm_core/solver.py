@@ -21,6 +21,7 @@ from .kernels import SUPPORT, kernel_id, kernel_value
 from .neighbours import Box, _build
 from .operators import DEFAULT_MAX_CONDITION, _gradient_weights_2d, _laplacian_weights, method_id
 from .output import Result, ResultWriter
+from .parallel import chunk_count
 from .plan import compile_plan
 from .passes import (
     ANTUONO,
@@ -78,12 +79,15 @@ refused: the sloping bed the check was written for has 4.6 and blew up at step 2
 stability test's ±25 % start, 0.013, recovers."""
 PARALLEL_MIN_PARTICLES = 20_000
 """Below this, one thread: launching a parallel region costs more than it saves (measured)."""
-_SCRATCH = frozenset({"fields1", "grad1", "eps", "grad_eps", "_shift", "_transport_acc", "_carried", "_support",
+_SCRATCH = frozenset({"grad1", "eps", "_density_field", "_shift", "_transport_acc", "_carried", "_support",
                       "_no_surface", "_start_density", "pass_seconds"})
 """Arrays each step fills before it reads them (or never writes), and the pass timer (bench.py): not part
 of a checkpoint (a checkpoint written before the timer existed still resumes)."""
-_PAIR_ARRAYS = frozenset({"weight", "active", "active_end", "grad_weight", "dw_r", "pair_weight", "laplacian_weight"})
+_PAIR_ARRAYS = frozenset({"weight", "active", "active_start", "active_end", "grad_weight", "dw_r", "pair_weight",
+                          "laplacian_weight", "_chunk_used", "_chunk_start"})
 """The per-pair weights: with moving particles every derivatives call recomputes them (not in a checkpoint)."""
+PAIR_CAPACITY_HEADROOM = 1.125
+"""The compact pair arrays grow to this times what the active pairs need: reallocated only when they outgrow it."""
 
 
 @dataclass(frozen=True)
@@ -175,7 +179,7 @@ class FlowSolver:
         self.step_index = 0
         self.t = 0.0
         self._half = None  # (rho, v) at t − dt/2 once started
-        self._now = (self.rho.copy(), self.v.copy())  # predicted (ρ, v), walls as they are
+        self._now = (self.rho, self.v)  # ρ and v at t, walls as they are: predicted() forms them in place
         self._stale = True  # _now is to be formed from _half
         self.condition = np.ones(n)
         self.status = np.zeros(n, dtype=np.int8)
@@ -184,7 +188,8 @@ class FlowSolver:
         self._no_surface = np.zeros(nf, dtype=bool)  # number_density's mask where no particle is left out
         self._support = np.empty(nf)
         self.held = self.surface  # surface particles whose p and ρ are set: all (imposed), those below ρ0 (implicit)
-        self._rho_surface = np.full(nf, self.rho0)  # ρ of the surface pressure (physics.surface_pressure)
+        # ρ of the surface pressure (physics.surface_pressure), read where held: none without a free surface
+        self._rho_surface = np.full(nf if spec.free_surface is not None else 0, self.rho0)
         self._self_kernel = np.array([kernel_value(0.0, h, 2, spec.discretisation.kernel)[0] for h in scene.h[:nf]]) \
             if spec.stabilisers.density_reinitialisation is not None else None
         self.search_radius = (SUPPORT + SKIN) * scene.h
@@ -212,6 +217,12 @@ class FlowSolver:
         self._wall_force = (wf.strength, wf.cutoff, wf.n1, wf.n2) if wf is not None else (0.0, 0.0, 0, 0)
         self._passes = tuple(_PASSES[p.key] for p in plan.passes)
         self._every_step = tuple(not p.once for p in plan.passes)
+        # the active pairs, compact (operators._gradient_weights_2d): sized by the first call's count
+        self._chunk_used = np.zeros(chunk_count(n), dtype=np.int64)
+        self._chunk_start = np.zeros(chunk_count(n) + 1, dtype=np.int64)
+        self.active_start = np.empty(n, dtype=np.int32)  # offsets into the pair arrays: < 2³¹ pairs
+        self.active_end = np.empty(n, dtype=np.int32)
+        self._allocate_pair_arrays(0)
         self.pass_seconds: dict[str, float] | None = None  # a dict: derivatives() adds each pass's wall time
         self._moved = np.zeros((nf, 2))  # displacement since the neighbour list was built
         self._max_moved2 = np.inf  # its largest |·|²; inf: no list yet
@@ -219,8 +230,9 @@ class FlowSolver:
         self.eulerian = spec.discretisation.frame == "eulerian"
         self.upwinding = spec.discretisation.upwinding
         # ∇ρ feeds the convective term (Eulerian frame) and Antuono's δ-SPH correction
-        self.fields1 = np.empty((n, 4 if plan.density_gradient else 3))  # v^x, v^y, p (, ρ)
-        self.grad1 = np.empty((n, self.fields1.shape[1], 2))
+        self.grad1 = np.empty((n, 4 if plan.density_gradient else 3, 2))  # ∇ of v^x, v^y, p (, ρ)
+        # ρ with the walls' from their pressure, for ∇ρ (plan.wall_rho_from_p)
+        self._density_field = np.empty(n if plan.wall_rho_from_p else 0)
         self._shift = np.empty((nf if spec.stabilisers.particle_shifting is not None else 0, 2))
         tv = spec.discretisation.transport_velocity
         self.transport_shift = np.zeros((nf if tv is not None else 0, 2))  # ṽ − v of the last drift
@@ -228,7 +240,6 @@ class FlowSolver:
         self._carried = np.zeros_like(self.transport_shift)  # ṽ = v + the shift: the velocity the drift carries
         self.background_pressure = (tv.background_pressure or self.rho0 * self.c**2) if tv is not None else 0.0
         self.eps = np.empty((n if plan.nested else 0, 3))
-        self.grad_eps = np.empty((nf if plan.nested else 0, 3, 2))
         lines = np.concatenate([wall_lines(w) for w in spec.geometry.walls] or [np.empty((0, 2, 2))])
         self._wall_ends = (np.ascontiguousarray(lines[:, 0]), np.ascontiguousarray(lines[:, 1]))
         self._x_checked = self.x[:nf].copy()  # positions at the last check (wall crossings)
@@ -246,20 +257,19 @@ class FlowSolver:
         if self._max_moved2 > self._rebuild_moved2:
             self.start, self.index = _build(x, self.search_radius, self.box.lo, self.box.length,
                                             self._gradient_rows)
-            self._allocate_pair_arrays()
+            self.weight = np.empty(self.index.size)  # W_ij ΔV_j in the list's layout (walls, Shepard filter)
             self._moved[:] = 0.0
             self._max_moved2 = 0.0
             self.rebuilds += 1
 
-    def _allocate_pair_arrays(self):
-        """The per-pair weights of the current list (filled by derivatives)."""
-        self.weight = np.empty(self.index.size)
-        self.active = np.empty(self.index.size, dtype=self.index.dtype)  # pairs inside the support
-        self.active_end = np.empty(self.scene.count, dtype=np.int64)
-        self.grad_weight = np.empty((self.index.size, 2))
-        self.dw_r = np.empty(self.index.size if self.plan.pair_kernel else 0)
-        self.pair_weight = np.empty(self.index.size if self.plan.pair_weights else 0)  # W_ij ΔV_j of the active pairs
-        self.laplacian_weight = np.empty(self.index.size if "laplacian_weights" in self.plan else 0)
+    def _allocate_pair_arrays(self, pairs):
+        """The per-pair weights for ``pairs`` active pairs (compact, operators._gradient_weights_2d) with head-room."""
+        pairs = int(pairs * PAIR_CAPACITY_HEADROOM)
+        self.active = np.empty(pairs, dtype=np.int32)  # pairs inside the support
+        self.grad_weight = np.empty((pairs, 2), dtype=self.spec.discretisation.gradient_weight_precision)
+        self.dw_r = np.empty(pairs if self.plan.pair_kernel else 0)
+        self.pair_weight = np.empty(pairs if self.plan.pair_weights else 0)  # W_ij ΔV_j of the active pairs
+        self.laplacian_weight = np.empty(pairs if "laplacian_weights" in self.plan else 0)
 
     # -- checkpoints -------------------------------------------------------------------------
     def state(self) -> dict[str, object]:
@@ -287,8 +297,9 @@ class FlowSolver:
             raise ValueError(f"the checkpoint lacks solver state {missing}: written by another fpmflow version")
         for name, value in state.items():
             setattr(self, name, value)
+        self.rho, self.v = self._now  # one pair of arrays, as in a run from the start
         if not self.eulerian and hasattr(self, "index"):
-            self._allocate_pair_arrays()
+            self.weight = np.empty(self.index.size)
 
     # -- physics -----------------------------------------------------------------------------
     def pressure(self, rho: np.ndarray) -> np.ndarray:
@@ -323,13 +334,15 @@ class FlowSolver:
         if not self.eulerian:
             self.volume[: self.nf] = self.mass / rho[: self.nf]
         self._neighbours(x)
-        _gradient_weights_2d(x, self.volume, self.h, self.box.length, self.start, self.index, self.kernel,
-                             self.method, DEFAULT_MAX_CONDITION, self._weights_from, self._gradient_rows,
-                             self.weight, self.active, self.grad_weight, self.dw_r, self.pair_weight,
-                             self.active_end, self.condition, self.status, self.coverage)
+        while not _gradient_weights_2d(x, self.volume, self.h, self.box.length, self.start, self.index, self.kernel,
+                                       self.method, DEFAULT_MAX_CONDITION, self._weights_from, self._gradient_rows,
+                                       self.weight, self._chunk_used, self._chunk_start, self.active,
+                                       self.grad_weight, self.dw_r, self.pair_weight, self.active_start,
+                                       self.active_end, self.condition, self.status, self.coverage):
+            self._allocate_pair_arrays(self._chunk_start[-1])  # a chunk outgrew its share: room, and again
 
     def _laplacian(self, x, v, rho):
-        _laplacian_weights(x, self.volume, self.h, self.box.length, self.start, self.active_end, self.active,
+        _laplacian_weights(x, self.volume, self.h, self.box.length, self.active_start, self.active_end, self.active,
                            self.kernel, self.nf, self.laplacian_weight)
 
     def _pressure(self, x, v, rho):
@@ -375,15 +388,15 @@ class FlowSolver:
                       self.scene.free_slip, self.scene.extrapolated_no_slip, v)
 
     def _gradients(self, x, v, rho):
-        self.fields1[:, :2] = v
-        self.fields1[:, 2] = self.p
-        if self.plan.density_gradient:
-            self.fields1[:, 3] = rho
-            if self.plan.wall_rho_from_p:
-                self.fields1[self.nf:, 3] = self.density(self.p[self.nf:])
+        density = rho if self.plan.density_gradient else rho[:0]  # ∇ρ only where the plan needs it
+        if self._density_field.size:
+            density = self._density_field
+            density[: self.nf] = rho[: self.nf]
+            density[self.nf:] = self.density(self.p[self.nf:])
         momentum_here = not (self.plan.nested or self.spec.discretisation.sph_pressure == "symmetric")
-        _first_pass(self.fields1, self.start, self.active_end, self.active, self.grad_weight, rho, self.body_force,
-                    self.nf, self._gradient_rows, momentum_here, self.grad1, self.eps, self.drho, self.dv)
+        _first_pass(v, self.p, density, self.active_start, self.active_end, self.active, self.grad_weight, rho,
+                    self.body_force, self.nf, self._gradient_rows, momentum_here, self.grad1, self.eps, self.drho,
+                    self.dv)
 
     def _symmetric_p(self):
         """p for the symmetric ∇p: p − p(ρ0) where the plan says so (plan.symmetric_gauge), else p itself."""
@@ -393,41 +406,42 @@ class FlowSolver:
 
     def _symmetric_pressure(self, x, v, rho):
         """The symmetric ∇p (Monaghan 1994) replaces the difference form before the nested viscous pass."""
-        sph_symmetric_pressure_gradient(x, self.box.length, self.start, self.active_end, self.active,
+        sph_symmetric_pressure_gradient(x, self.box.length, self.active_start, self.active_end, self.active,
                                         self._symmetric_p(), rho, self.volume, self.h, self.kernel, self.nf,
                                         self.grad1[:, 2])
 
     def _nested_viscous(self, x, v, rho):
         """Eq. 21, the share (1 − blend) of the viscous term; the strain rate is the gradients pass's."""
-        _viscous_pass(self.eps, self.start, self.active_end, self.active, self.grad_weight, rho, self.grad1,
-                      (1.0 - self.blend) * self.mu, self.body_force, self.nf, self.grad_eps, self.dv)
+        _viscous_pass(self.eps, self.active_start, self.active_end, self.active, self.grad_weight, rho, self.grad1,
+                      (1.0 - self.blend) * self.mu, self.body_force, self.nf, self.dv)
 
     def _pair_terms(self, x, v, rho):
         """Stabilisers, wall force, the reversed self-coupling, and ρ̇ = 0 on the held free surface (ρ stays that of
         its p)."""
         grad_rho = self.grad1[:, 3] if self.plan.density_gradient else self.grad1[:0, 0]
         symmetric_p = self._symmetric_p() if self._pair_symmetric else self.p
-        _pair_pass(x, v, self.box.length, self.start, self.active_end, self.active, self.dw_r, symmetric_p, rho,
+        _pair_pass(x, v, self.box.length, self.active_start, self.active_end, self.active, self.dw_r, symmetric_p, rho,
                    self.volume, self.h, self.c, self.body_force, self.nf, self._pair_symmetric, self._delta,
                    self._correction, self.rho0, self._gamma, self._held_force, grad_rho, self._alpha,
                    self._wall_alpha, *self._wall_force, self.held, self.plan.pair_weights, self.grad_weight,
                    self.pair_weight, self.grad1[:, 2], self.drho, self.dv)
 
     def _direct_viscous(self, x, v, rho):
-        direct_viscous(rho, v, self.start, self.active_end, self.active, self.laplacian_weight, self.blend * self.mu,
-                       self.nf, self.dv)
+        direct_viscous(rho, v, self.active_start, self.active_end, self.active, self.laplacian_weight,
+                       self.blend * self.mu, self.nf, self.dv)
 
     def _convection(self, x, v, rho):
         convection(v, self.grad1, self.nf, self.drho, self.dv)
 
     def _upwinding(self, x, v, rho):
-        upwind_dissipation(x, self.box.length, v, rho, self.grad1, self.start, self.active_end, self.active,
+        upwind_dissipation(x, self.box.length, v, rho, self.grad1, self.active_start, self.active_end, self.active,
                            self.grad_weight, self.nf, self.upwinding, self.drho, self.dv)
 
     def _transport_velocity(self, x, v, rho):
         """Adami et al. (2013): the background-pressure acceleration and the artificial-stress terms."""
-        transport_velocity(self.start, self.active_end, self.active, self.grad_weight, rho, v, self.transport_shift,
-                           self.background_pressure, self.nf, self._transport_acc, self.drho, self.dv)
+        transport_velocity(self.active_start, self.active_end, self.active, self.grad_weight, rho, v,
+                           self.transport_shift, self.background_pressure, self.nf, self._transport_acc, self.drho,
+                           self.dv)
 
     def shift(self, v_half) -> None:
         """Particle shifting of the interior (spec.stabilisers.particle_shifting), velocity carried by δr·∇v."""
@@ -458,8 +472,8 @@ class FlowSolver:
     def predicted(self) -> tuple[np.ndarray, np.ndarray]:
         """ρ and v at the current time t (Eq. 23); the initial state before the first step.
 
-        Formed once per step into the same two arrays: valid until the next step. Before the
-        first step these are the solver's own ρ and v (not copies).
+        Formed once per step into the same two arrays, the solver's own ρ and v (not copies):
+        valid until the next step.
         """
         if self._half is None:
             return self.rho, self.v

@@ -7,7 +7,7 @@ import pytest
 from fpm_core import naive, physics
 from fpm_core.kernels import SUPPORT, kernel_derivative, kernel_value
 from fpm_core.neighbours import Box, _build
-from fpm_core.operators import DEFAULT_MAX_CONDITION, _gradient_at, _gradient_weights_2d
+from fpm_core.operators import _gradient_at
 from fpm_core.passes import (
     ANTUONO,
     FOURTAKAS,
@@ -20,6 +20,8 @@ from fpm_core.passes import (
     _viscous_pass,
 )
 
+from .pair_weights import solver_weights
+
 
 def unfused_gradients(f, start, end, active, grad_weight, rows):
     out = np.zeros((f.shape[0], f.shape[1], 2))
@@ -28,25 +30,24 @@ def unfused_gradients(f, start, end, active, grad_weight, rows):
     return out
 
 
-@pytest.mark.parametrize("viscous", [False, True])
-def test_first_and_viscous_passes_equal_gradients_strain_rate_then_eq20(viscous):
+@pytest.mark.parametrize("viscous, density", [(False, False), (True, False), (False, True)])
+def test_first_and_viscous_passes_equal_gradients_strain_rate_then_eq20(viscous, density):
     rng = np.random.default_rng(5)
     n, nf = 50, 40
     x = rng.random((n, 2))
     vol, h = np.full(n, 1.0 / n), np.full(n, 1.6 / np.sqrt(n))
-    fields = rng.normal(size=(n, 3))
+    fields = rng.normal(size=(n, 4 if density else 3))  # v^x, v^y, p (, ρ)
     # the solver's weights (tested in test_solver_operators); only the passes are under test here
     start, index = _build(x, (SUPPORT + 0.3) * h, np.zeros(2), np.zeros(2), n)
-    p = index.size
-    weight, active, gw = np.empty(p), np.empty(p, np.int32), np.empty((p, 2))
-    end, cond, status, cov = np.empty(n, np.int64), np.ones(n), np.zeros(n, np.int8), np.ones(n)
-    _gradient_weights_2d(x, vol, h, np.zeros(2), start, index, 0, 2, DEFAULT_MAX_CONDITION, nf, n, weight, active,
-                         gw, np.empty(0), np.empty(0), end, cond, status, cov)
+    pairs = solver_weights(x, vol, h, np.zeros(2), start, index, weight_from=nf)
+    start, end, active, gw = pairs.active_start, pairs.end, pairs.active, pairs.grad_weight
     rho = 1000.0 + rng.normal(size=n)
     body, mu = np.array([0.3, -9.81]), 1e-3 if viscous else 0.0
-    grad, drho, dv = np.empty((n, 3, 2)), np.empty(nf), np.empty((nf, 2))
+    grad, drho, dv = np.empty((n, fields.shape[1], 2)), np.empty(nf), np.empty((nf, 2))
     eps = np.empty((n if viscous else 0, 3))  # the strain rate, with the viscous pass only
-    _first_pass(fields, start, end, active, gw, rho, body, nf, n, not viscous, grad, eps, drho, dv)
+    density_field = fields[:, 3].copy() if density else rho[:0]  # ∇ρ only where asked
+    _first_pass(fields[:, :2].copy(), fields[:, 2].copy(), density_field, start, end, active, gw, rho, body, nf, n,
+                not viscous, grad, eps, drho, dv)
     ref_grad = unfused_gradients(fields, start, end, active, gw, n)
     np.testing.assert_array_equal(grad, ref_grad)
     ref_drho = np.empty(nf)
@@ -57,10 +58,8 @@ def test_first_and_viscous_passes_equal_gradients_strain_rate_then_eq20(viscous)
         ref_eps = np.empty((n, 3))
         physics.strain_rate(ref_grad[:, :2], ref_eps)
         np.testing.assert_array_equal(eps, ref_eps)
-        grad_eps = np.empty((nf, 3, 2))
-        _viscous_pass(eps, start, end, active, gw, rho, grad, mu, body, nf, grad_eps, dv)
+        _viscous_pass(eps, start, end, active, gw, rho, grad, mu, body, nf, dv)  # ∇·ε not stored: dv bit for bit
         ref_grad_eps = unfused_gradients(ref_eps, start, end, active, gw, nf)[:nf]
-        np.testing.assert_array_equal(grad_eps, ref_grad_eps)
         physics.momentum(rho, ref_grad[:, 2], ref_grad_eps, mu, body, nf, ref_dv)
     else:
         physics.momentum(rho, ref_grad[:, 2], np.zeros((0, 3, 2)), 0.0, body, nf, ref_dv)
@@ -73,12 +72,9 @@ def _fluid_and_wall(rng, n=60, nf=45):
                                                                                     np.zeros(n - nf)])])
     vol, h = np.full(n, 1.0 / n), np.full(n, 1.6 / np.sqrt(n))
     start, index = _build(x, (SUPPORT + 0.3) * h, np.zeros(2), np.zeros(2), nf)
-    p = index.size
-    weight, active, gw, dw_r, pair_weight = np.empty(p), np.empty(p, np.int32), np.empty((p, 2)), np.empty(p), np.empty(p)
-    end, cond, status, cov = np.empty(n, np.int64), np.ones(n), np.zeros(n, np.int8), np.ones(n)
-    _gradient_weights_2d(x, vol, h, np.zeros(2), start, index, 0, 2, DEFAULT_MAX_CONDITION, nf, nf, weight, active,
-                         gw, dw_r, pair_weight, end, cond, status, cov)
-    return x, vol, h, start, end, active, dw_r, pair_weight, gw
+    p = solver_weights(x, vol, h, np.zeros(2), start, index, weight_from=nf, operator_rows=nf, dw_r=True,
+                       pair_weight=True)
+    return x, vol, h, p.active_start, p.end, p.active, p.dw_r, p.pair_weight, p.grad_weight
 
 
 def test_weights_keep_the_kernel_derivative_over_r_of_each_active_pair():
