@@ -26,17 +26,20 @@ from .physics import (
 def _first_pass(f, start, end, active, grad_weight, rho, body_force, fluid_count, rows, inviscid, grad, eps, drho,
                 dv):
     """∇ of every column of f (v^x, v^y, p, …) at particles i < rows; the strain rate (Eqs. 19/21) into eps if it
-    has rows; Eq. 20a, and Eq. 20b if inviscid, for the fluid."""
+    has rows; Eq. 20a into drho if it has rows (none: the summation density replaces it), and Eq. 20b if inviscid,
+    for the fluid."""
     dim = grad.shape[2]
     grad_p = grad[:, dim]
     no_eps = np.empty((0, 1, 1))
     strain = eps.shape[0] > 0
+    continuity = drho.shape[0] > 0
     for i in prange(rows):
         _gradient_at(i, f, start, end, active, grad_weight, grad)
         if strain:
             _strain_rate_at(i, grad, dim, eps)
         if i < fluid_count:
-            drho[i] = _continuity_at(i, rho, grad)
+            if continuity:
+                drho[i] = _continuity_at(i, rho, grad)
             if inviscid:
                 _momentum_at(i, rho, grad_p, no_eps, 0.0, body_force, False, dv)
 

@@ -656,8 +656,10 @@ def transport_velocity(start, end, active, grad_weight, rho, v, shift, backgroun
     acc_i: the background-pressure acceleration of Eq. 13, −(p_b/ρ_i) Σ_j g_ij (that step's ṽ − v is
     ½ dt acc, the leapfrog's half kick). Dv_i/Dt += (1/ρ_i) ∇·A_i, A = ρ v ⊗ (ṽ − v) (Eq. 8's artificial
     stress: the momentum a particle carried at ṽ instead of v takes along); Dρ_i/Dt −= ρ_i ∇·(ṽ − v)_i
-    (the mass carried at ṽ, as Adami's summation density does). Divergences by Σ_j g_ij·(f_j − f_i).
+    (the mass carried at ṽ, as Adami's summation density does) if drho has rows (none: the summation density
+    replaces Dρ/Dt). Divergences by Σ_j g_ij·(f_j − f_i).
     """
+    continuity = drho.shape[0] > 0
     for i in prange(fluid_count):
         gx = gy = div_shift = div_ax = div_ay = 0.0
         for k in range(start[i], end[i]):
@@ -678,6 +680,7 @@ def transport_velocity(start, end, active, grad_weight, rho, v, shift, backgroun
                           - _artificial_stress(rho, v, shift, i, 1, 1, fluid_count)) * wy)
         acc[i, 0] = _background_acceleration(rho[i], background_pressure, gx)
         acc[i, 1] = _background_acceleration(rho[i], background_pressure, gy)
-        drho[i] -= rho[i] * div_shift
+        if continuity:
+            drho[i] -= rho[i] * div_shift
         dv[i, 0] += div_ax / rho[i]
         dv[i, 1] += div_ay / rho[i]

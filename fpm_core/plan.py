@@ -37,6 +37,7 @@ class Plan:
     pair_weights: bool  # W_ij ΔV_j of every pair is kept for the fused pair loop (the self-coupling term)
     shepard_weights: bool  # W_ij ΔV_j also in the fluid rows (density re-initialisation)
     symmetric_gauge: bool  # the symmetric ∇p takes p − p(ρ0) (a pressure p(ρ0) ≠ 0)
+    continuity: bool  # Dρ/Dt from Eq. 20a (and the transport velocity's −ρ∇·(ṽ − v)); not with the summed density
 
     @property
     def keys(self) -> tuple[str, ...]:
@@ -75,6 +76,7 @@ def compile_plan(spec: CaseSpec) -> Plan:
     delta = stab.delta_sph
     antuono = delta is not None and delta.correction == "antuono"
     density_gradient = eulerian or antuono
+    continuity = d.density == "continuity"  # the summation density replaces Dρ/Dt: it is not computed
     av = stab.artificial_viscosity
     walls = bool(spec.geometry.walls)
 
@@ -106,7 +108,7 @@ def compile_plan(spec: CaseSpec) -> Plan:
         pair_terms.append("Dρ/Dt = 0 on the free surface below ρ0 (held at ρ0)")
 
     gradient_writes = ("∇v", "∇p") + (("∇ρ",) if density_gradient else ())
-    first_writes = gradient_writes + (("ε",) if nested else ()) + ("Dρ/Dt",) + \
+    first_writes = gradient_writes + (("ε",) if nested else ()) + (("Dρ/Dt",) if continuity else ()) + \
         (("Dv/Dt",) if not (nested or symmetric) else ())
     approximation = {"fpm": "Eq. 10", "cspm": "Eq. 15", "sph": "Eq. 14"}[d.method]
     passes = [Pass("weights", f"{d.method.upper()} gradient weights of each pair", approximation,
@@ -139,10 +141,11 @@ def compile_plan(spec: CaseSpec) -> Plan:
         passes.append(Pass("wall_velocity", "no-slip wall velocity 2 v_wall − the fluid's, extrapolated",
                            "Adami et al. 2012, Eqs. 22-23", ("v at walls",), "pair"))
     walls_rho = ", walls' ρ from their pressure" if d.wall_density == "extrapolated" else ""
-    passes.append(Pass("gradients", "∇ of v and p" + (", strain rate" if nested else "") + ", continuity"
-                       + ("" if nested or symmetric else ", momentum") + walls_rho,
-                       f"{approximation}" + (", Eq. 19" if nested else "") + ", Eq. 20a"
-                       + ("" if nested or symmetric else ", 20b"), first_writes, "pair"))
+    momentum = "" if nested or symmetric else ", 20b" if continuity else ", Eq. 20b"
+    equations = approximation + (", Eq. 19" if nested else "") + (", Eq. 20a" if continuity else "") + momentum
+    passes.append(Pass("gradients", "∇ of v and p" + (", strain rate" if nested else "")
+                       + (", continuity" if continuity else "") + ("" if nested or symmetric else ", momentum")
+                       + walls_rho, equations, first_writes, "pair"))
     if symmetric and nested:
         passes.append(Pass("symmetric_pressure", symmetric_term, "Monaghan 1994", ("∇p",), "pair"))
     if nested:
@@ -158,8 +161,9 @@ def compile_plan(spec: CaseSpec) -> Plan:
                            ("Dv/Dt",), "pair"))
     if d.transport_velocity is not None:
         passes.append(Pass("transport_velocity", "background-pressure push of the transport velocity; artificial "
-                           "stress ∇·(ρv⊗(ṽ − v))/ρ and −ρ∇·(ṽ − v)", "Adami et al. 2013, Eqs. 8, 13",
-                           ("ã", "Dρ/Dt", "Dv/Dt"), "pair"))
+                           "stress ∇·(ρv⊗(ṽ − v))/ρ" + (" and −ρ∇·(ṽ − v)" if continuity else ""),
+                           "Adami et al. 2013, Eqs. 8, 13", ("ã",) + (("Dρ/Dt",) if continuity else ()) + ("Dv/Dt",),
+                           "pair"))
     if eulerian:
         passes.append(Pass("convection", "convective terms of fixed particles", "Section 2.1",
                            ("∂ρ/∂t", "∂v/∂t"), "particle"))
@@ -172,11 +176,12 @@ def compile_plan(spec: CaseSpec) -> Plan:
                                "interior, v carried by δr·∇v", "Lind et al. 2012", ("x", "v"), "pair"))
     if d.density == "summation":
         after_kick.append(Pass("summation_density", "ρ from the particles' positions, m_i Σ_j W_ij (fluid and walls, "
-                               "self included); the continuity equation's Dρ/Dt is not used", "Adami et al. 2013",
+                               "self included), in place of the continuity equation (no Dρ/Dt is computed)",
+                               "Adami et al. 2013",
                                ("ρ",), "pair"))
     if stab.density_reinitialisation is not None:
         after_kick.append(Pass("shepard", "density re-initialisation", "Shepard filter", ("ρ",), "pair",
                                every=stab.density_reinitialisation.every))
     return Plan(tuple(passes), tuple(after_kick), nested=nested, density_gradient=density_gradient, pair_kernel=pair_kernel,
                 pair_weights=stab.stable_self_coupling, shepard_weights=stab.density_reinitialisation is not None,
-                symmetric_gauge=symmetric_gauge)
+                symmetric_gauge=symmetric_gauge, continuity=continuity)

@@ -375,6 +375,11 @@ class FlowSolver:
         wall_velocity(self.start, self.index, self.weight, self.nf, self._wall_prescribed, self.scene.wall_tangent,
                       self.scene.free_slip, self.scene.extrapolated_no_slip, v)
 
+    def _continuity_rate(self):
+        """Where Eq. 20a's Dρ/Dt goes: drho, or nowhere (no rows) where the summation density replaces it (drho
+        then stays zero)."""
+        return self.drho if self.plan.continuity else self.drho[:0]
+
     def _gradients(self, x, v, rho):
         self.fields1[:, :2] = v
         self.fields1[:, 2] = self.p
@@ -384,7 +389,7 @@ class FlowSolver:
                 self.fields1[self.nf:, 3] = self.density(self.p[self.nf:])
         momentum_here = not (self.plan.nested or self.spec.discretisation.sph_pressure == "symmetric")
         _first_pass(self.fields1, self.start, self.active_end, self.active, self.grad_weight, rho, self.body_force,
-                    self.nf, self._gradient_rows, momentum_here, self.grad1, self.eps, self.drho, self.dv)
+                    self.nf, self._gradient_rows, momentum_here, self.grad1, self.eps, self._continuity_rate(), self.dv)
 
     def _symmetric_p(self):
         """p for the symmetric ∇p: p − p(ρ0) where the plan says so (plan.symmetric_gauge), else p itself."""
@@ -428,7 +433,8 @@ class FlowSolver:
     def _transport_velocity(self, x, v, rho):
         """Adami et al. (2013): the background-pressure acceleration and the artificial-stress terms."""
         transport_velocity(self.start, self.active_end, self.active, self.grad_weight, rho, v, self.transport_shift,
-                           self.background_pressure, self.nf, self._transport_acc, self.drho, self.dv)
+                           self.background_pressure, self.nf, self._transport_acc, self._continuity_rate(),
+                           self.dv)
 
     def shift(self, v_half) -> None:
         """Particle shifting of the interior (spec.stabilisers.particle_shifting), velocity carried by δr·∇v."""
@@ -449,11 +455,10 @@ class FlowSolver:
         shepard_density(self.start, self.index, self.weight, rho, self_weight, self.nf, rho_half)
 
     def sum_density(self) -> None:
-        """The half-step ρ from the positions after the drift (discretisation.density = "summation"); with Dρ/Dt
-        zeroed the ρ predicted for the new time is that sum."""
+        """The half-step ρ from the positions after the drift (discretisation.density = "summation"); Dρ/Dt is
+        not computed (it stays zero), so the ρ predicted for the new time is that sum."""
         self._neighbours(self.x)
         summation_density(self._start_density, self._start_support(self.x), out=self._half[0])
-        self.drho[:] = 0.0
 
     # -- leapfrog (Eqs. 22-24) ---------------------------------------------------------------
     def predicted(self) -> tuple[np.ndarray, np.ndarray]:

@@ -65,6 +65,13 @@ def test_first_and_viscous_passes_equal_gradients_strain_rate_then_eq20(viscous)
     else:
         physics.momentum(rho, ref_grad[:, 2], np.zeros((0, 3, 2)), 0.0, body, nf, ref_dv)
     np.testing.assert_array_equal(dv, ref_dv)
+    # without Eq. 20a (a drho of no rows: the summation density replaces it) the rest is the same
+    grad_again, dv_again = np.empty_like(grad), np.empty_like(dv)
+    _first_pass(fields, start, end, active, gw, rho, body, nf, n, not viscous, grad_again, np.empty_like(eps),
+                np.empty(0), dv_again)
+    np.testing.assert_array_equal(grad_again, grad)
+    if not viscous:
+        np.testing.assert_array_equal(dv_again, dv)
 
 
 def _fluid_and_wall(rng, n=60, nf=45):

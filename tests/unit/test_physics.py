@@ -345,6 +345,12 @@ def test_transport_velocity_matches_the_dense_reference():
     np.testing.assert_allclose(acc, ref_acc, rtol=1e-9, atol=1e-9)
     np.testing.assert_allclose(drho, ref_drho, rtol=1e-9, atol=1e-9)
     np.testing.assert_allclose(dv, ref_dv, rtol=1e-9, atol=1e-12)
+    # with the summation density no Dρ/Dt is formed (a drho of no rows); acc and dv are the same
+    acc_summed, dv_summed = np.empty((nf, 2)), np.zeros((nf, 2))
+    physics.transport_velocity(start, end, active, grad_weight, rho, v, shift, 2.0e3, nf, acc_summed, np.empty(0),
+                               dv_summed)
+    np.testing.assert_array_equal(acc_summed, acc)
+    np.testing.assert_array_equal(dv_summed, dv)
 
 
 def test_transport_velocity_background_push_is_zero_on_a_lattice_and_restores_a_displaced_particle():

@@ -34,6 +34,9 @@ def test_the_lagrangian_cavity_above_re_1_is_adami_et_al_s_scheme():
     assert "Adami et al. 2013" in plan.passes[-1].source
     assert plan.after_kick[-1].source == "Adami et al. 2013"  # ρ from the positions after the drift
     assert plan.passes[plan.keys.index("wall_velocity")].source == "Adami et al. 2012, Eqs. 22-23"
+    # the summed density replaces the continuity equation: no pass forms Dρ/Dt
+    assert not plan.continuity and not any("Dρ/Dt" in p.writes for p in plan.passes)
+    assert compile_plan(preset("cavity", re=100.0)).continuity  # the Eulerian frame keeps Eq. 20a
     paper = compile_plan(preset("cavity", frame="lagrangian"))  # Re 1: the paper's frame, no transport velocity
     assert paper.keys == ("weights", "pressure", "wall_pressure", "gradients", "nested_viscous", "pair_terms")
 
