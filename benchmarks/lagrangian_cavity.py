@@ -9,7 +9,9 @@ from the converged FD solution (cavity_fd_reference.csv, % of the lid speed; the
 the reference's points, validation.cavity_profiles) of that frame and of the profiles averaged over the
 frames since the row before (validation.cavity_profiles_averaged), the max change of each since the row
 before (steady when it falls below ~0.5 % per L/U), the max |ρ/ρ0 − 1|, the mean ρ/ρ0 − 1 and the packing
-(mean number density over its start); or where the run stopped. ``--read-back`` prints the table of an
+(mean number density over its start); or where the run stopped. Then the steadiness of the last 2 L/U
+(validation.cavity_steadiness, every variant probed with h = 1.3 dx): the max change of the profiles over
+one L/U, the frame-to-frame swing of the max deviation, and the deviations. ``--read-back`` prints the table of an
 earlier run in ``--out``; ``--resume`` continues it from its last checkpoint (the same frames as one run).
 """
 
@@ -23,9 +25,16 @@ import numpy as np
 from fpm_core import RunError, run
 from fpm_core.output import Result
 from fpm_core.presets import preset
-from fpm_core.spec import DeltaSPH, RepulsiveForce, Stabilisers, TransportVelocity
+from fpm_core.spec import ArtificialViscosity, DeltaSPH, RepulsiveForce, Stabilisers, TransportVelocity
 from fpm_core.timestep import sound_speed
-from fpm_core.validation import cavity_errors, cavity_profiles, cavity_profiles_averaged
+from fpm_core.validation import (
+    PROBE_H_OVER_DX,
+    STEADY_CHANGE,
+    cavity_errors,
+    cavity_profiles,
+    cavity_profiles_averaged,
+    cavity_steadiness,
+)
 
 RE = 100.0
 LID_TIME = 0.01  # s: the 1 mm cavity's side over the lid speed 0.1 m/s at Re 100
@@ -55,9 +64,10 @@ def change(name: str, spec, resolution: int, t_end: float):
                                        "stabilisers": Stabilisers(delta_sph=DeltaSPH(delta=0.1, correction="none"))})
     elif name == "no_transport_velocity":
         spec = _update(spec, "discretisation", transport_velocity=None)
-    elif name == "background_pressure_x2":
+    elif name in ("background_pressure_x2", "background_pressure_half"):
+        factor = 2.0 if name.endswith("x2") else 0.5
         spec = _update(spec, "discretisation", transport_velocity=TransportVelocity(
-            background_pressure=2.0 * spec.fluid.rho0 * sound_speed(spec) ** 2))
+            background_pressure=factor * spec.fluid.rho0 * sound_speed(spec) ** 2))
     elif name == "no_delta_sph":
         spec = _update(spec, "stabilisers", delta_sph=None)
     elif name == "wall_force_half_dx":
@@ -73,13 +83,24 @@ def change(name: str, spec, resolution: int, t_end: float):
         spec = _update(spec, "discretisation", method="sph", sph_pressure="symmetric")
     elif name == "no_wall_force":
         spec = spec.model_copy(update={"wall_force": None})
+    elif name in ("wendland_c2", "wendland_c4"):  # the kernel (h kept)
+        spec = _update(spec, "discretisation", kernel=name)
+    elif name == "artificial_viscosity":  # Monaghan's α = 0.02 between fluid particles (damps the acoustic noise)
+        spec = _update(spec, "stabilisers", artificial_viscosity=ArtificialViscosity(alpha=0.02))
+    elif name in ("bulk_viscosity", "bulk_viscosity_x2"):  # ζ/ρ = 0.5 (or 1) c h: damps the cavity's sound
+        factor = 0.5 if name == "bulk_viscosity" else 1.0
+        h = spec.discretisation.h_over_dx * side / resolution
+        spec = _update(spec, "stabilisers", bulk_viscosity=factor * sound_speed(spec) * h)
+    elif name == "dt_half":
+        spec = _update(spec, "time", dt=spec.time.dt / 2.0)
     elif name == "adami_dt":  # 0.25 h/(c + U) (Adami et al. 2013, c = 10 U) instead of 0.25 h/c
         spec = _update(spec, "time", dt=spec.time.dt / 1.1)
-    elif name == "sound_speed_x2":  # c = 20 U (δ = 1/4 %), dt halved with it
+    elif name in ("sound_speed_x2", "sound_speed_half"):  # c = 20 U (δ = 1/4 %) or 5 U (δ = 4 %), dt with it
+        factor = 2.0 if name.endswith("x2") else 0.5
         estimate = spec.eos.sound_speed
-        sound = estimate.model_copy(update={"density_variation": estimate.density_variation / 4})
-        spec = _update(_update(spec, "eos", sound_speed=sound), "time", dt=spec.time.dt / 2.0)
-    elif name in ("h_1.1", "h_1.3"):  # h = 1.1 or 1.3 dx (the walls' three rows fill the support 2h), dt kept
+        sound = estimate.model_copy(update={"density_variation": estimate.density_variation / factor**2})
+        spec = _update(_update(spec, "eos", sound_speed=sound), "time", dt=spec.time.dt / factor)
+    elif name in ("h_1.1", "h_1.3", "h_1.5"):  # h = 1.1, 1.3 or 1.5 dx (three wall rows fill 2h ≤ 3 dx), dt kept
         spec = _update(spec, "discretisation", h_over_dx=float(name[2:]))
     elif name != "defaults":
         raise ValueError(f"unknown variant {name!r}: one of {', '.join(VARIANTS)}")
@@ -88,7 +109,9 @@ def change(name: str, spec, resolution: int, t_end: float):
 
 VARIANTS = ("defaults", "previous_preset", "paper_frame", "no_transport_velocity", "background_pressure_x2",
             "no_delta_sph", "wall_force_half_dx", "extrapolated_wall_velocity", "resting_lid_corners",
-            "summation_density", "sph", "no_wall_force", "adami_dt", "sound_speed_x2", "h_1.1", "h_1.3")
+            "summation_density", "sph", "no_wall_force", "adami_dt", "sound_speed_x2", "h_1.1", "h_1.3", "h_1.5",
+            "background_pressure_half", "wendland_c2", "wendland_c4", "dt_half", "artificial_viscosity",
+            "sound_speed_half", "bulk_viscosity", "bulk_viscosity_x2")
 
 
 def variant(names, resolution: int, t_end: float):
@@ -125,6 +148,16 @@ def main() -> None:
     result = Result.open(out)
     print(f"{label}, {args.resolution}²: {status}")
     print(table(result, spec, args.rows))
+    if result.times[-1] >= spec.time.t_end - spec.time.dt:  # the run got there (not stopped)
+        print(steadiness_line(cavity_steadiness(result, spec), result.times[-1] / LID_TIME))
+
+
+def steadiness_line(s: dict, lid_times: float) -> str:
+    """validation.cavity_steadiness over the last 2 L/U, in % of U (probe h = PROBE_H_OVER_DX dx for every variant)."""
+    return (f"last 2 L/U to {lid_times:.2f} ({s['frames']} frames, probe h = {PROBE_H_OVER_DX:g} dx): change per L/U "
+            f"{100 * s['change']:.2f} % (steady ≤ {100 * STEADY_CHANGE:g} %), swing of the max deviation "
+            f"{100 * s['swing']:.2f} %, worst frame {100 * s['worst']:.2f} %, last frame u {100 * s['u']:.2f} / "
+            f"v {100 * s['v']:.2f} %, averaged u {100 * s['u_averaged']:.2f} / v {100 * s['v_averaged']:.2f} %")
 
 
 def table(result: Result, spec, rows: float) -> str:

@@ -328,6 +328,99 @@ def examples(python: str, tg_resolution: int = 50, re: float = 100.0, tg_t_end: 
     return rows
 
 
+def pysph_cavity_profiles(npz: Path, resolution: int, reference=None) -> tuple[np.ndarray, list[dict]]:
+    """The centreline profiles of PySPH's cavity frames (pysph_examples_driver.py ``--frames-out``), probed as ours
+    (validation.centreline_profiles: FPM, cubic spline, h = PROBE_H_OVER_DX dx, fluid and solid particles with
+    volume m/ρ and their own velocities; the solid's are the prescribed ones, 0 or the lid's)."""
+    from fpm_core.references import cavity_reference
+    from fpm_core.validation import PROBE_H_OVER_DX, centreline_profiles
+
+    data = np.load(npz)
+    times, profiles = [], []
+    for k in range(int(data["frames"])):
+        def both(prop):
+            return np.concatenate([data[f"fluid_{prop}_{k}"], data[f"solid_{prop}_{k}"]])
+        position = np.column_stack([both("x"), both("y")])
+        volume, velocity = both("m") / both("rho"), np.column_stack([both("u"), both("v")])
+        times.append(float(data[f"t_{k}"]))
+        profiles.append(centreline_profiles(position, volume, velocity, PROBE_H_OVER_DX / resolution, 1.0, 1.0,
+                                            CAVITY_RE, reference or cavity_reference))
+    return np.array(times), profiles
+
+
+CAVITY_RE = 100.0
+
+
+def cavity(python: str, resolution: int = 64, lid_times: float = 10.0, every: float = 0.04,
+           fpm_out: Path | None = None, pysph_json: Path | None = None) -> list[dict]:
+    """Both codes' lid-driven cavity at Re 100 (PySPH's ``cavity`` example, TVF; fpmflow's
+    ``cavity(re=100, frame="lagrangian")``), one thread each, to ``lid_times`` L/U with a frame every ``every``
+    L/U, measured alike (validation.profile_steadiness over the last 2 L/U against the FD reference
+    cavity_fd_reference.csv and Ghia et al. 1982). ``fpm_out``: a finished run of
+    benchmarks/lagrangian_cavity.py (``defaults``) to read instead of running; ``pysph_json``: the driver's
+    output of an earlier PySPH run (its frames file must exist)."""
+    import numba
+
+    from fpm_core import run
+    from fpm_core.output import Result
+    from fpm_core.references import ghia_reference
+    from fpm_core.validation import PROBE_H_OVER_DX, cavity_profiles, profile_steadiness
+
+    sys.path.insert(0, str(HERE))
+    from lagrangian_cavity import LID_TIME, variant
+
+    numba.set_num_threads(1)
+    if pysph_json is None:
+        frames = Path(tempfile.mkdtemp(prefix="pysph_cavity_")) / "frames.npz"
+        ps = pysph_example(python, "cavity", ["--nx", str(resolution), "--re", repr(CAVITY_RE), "--tf", repr(lid_times),
+                                              "--frames-every", repr(every), "--frames-from", repr(lid_times - 2.0),
+                                              "--frames-out", str(frames)])
+    else:
+        ps = json.loads(Path(pysph_json).read_text().strip().splitlines()[-1])
+    spec = variant(["defaults"], resolution, lid_times * LID_TIME)
+    spec = spec.model_copy(update={"output": spec.output.model_copy(update={
+        "vtu": False, "every": max(1, round(every * LID_TIME / spec.time.dt)),
+        "fields": ["density", "pressure", "kind", "volume"]})})
+    if fpm_out is None:
+        fpm_out = Path(tempfile.mkdtemp(prefix="fpm_cavity_"))
+        result = run(spec, fpm_out)
+    else:
+        result = Result.open(fpm_out)
+    first = int(np.searchsorted(result.times, result.times[-1] - 2.0 * LID_TIME * (1.0 + 1e-9)))
+    rows = []
+    for name, reference in (("FD reference", None), ("Ghia et al. 1982", ghia_reference)):
+        ref_kw = {} if reference is None else {"reference": reference}
+        t_ps, prof_ps = pysph_cavity_profiles(Path(ps["frames_out"]), resolution, reference)
+        ours = [cavity_profiles(result, spec, k, h_over_dx=PROBE_H_OVER_DX, **ref_kw)
+                for k in range(first, len(result.times))]
+        m = result.metadata
+        for code, times, profiles, lid_time, cost in (
+                ("PySPH " + ps["version"], t_ps, prof_ps, 1.0,
+                 (ps["solve_s"], ps["fluid_particles"], ps["fluid_particles"] + ps["solid_particles"], ps["steps"],
+                  ps["scheme"] + ", quintic, h = dx, 5 solid rows")),
+                ("fpmflow", result.times[first:], ours, LID_TIME,
+                 (m["wall_s"], m["fluid_particles"], m["particles"], m["n_steps"],
+                  f"{spec.discretisation.method} (preset), {spec.discretisation.kernel}, "
+                  f"h = {spec.discretisation.h_over_dx:g} dx, 3 wall rows"))):
+            steady = profile_steadiness(times, profiles, lid_time, CAVITY_RE, **ref_kw)
+            wall, fluid, total, steps, scheme = cost
+            rows.append({"reference": name, "code": code, "scheme": scheme, "fluid_particles": fluid,
+                         "particles": total, "steps": steps, "t_lid_times": float(times[-1] / lid_time),
+                         "wall_s": wall, "us_per_particle_step": 1e6 * wall / (total * steps), **steady})
+    return rows
+
+
+def print_cavity(rows: list[dict]) -> None:
+    print("| reference | code | scheme | fluid / all particles | steps | to L/U | last frame u / v % | averaged "
+          "(last 2 L/U) u / v % | change per L/U % | swing % | wall s | µs per particle-step (all particles) |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
+    for r in rows:
+        print(f"| {r['reference']} | {r['code']} | {r['scheme']} | {r['fluid_particles']} / {r['particles']} | "
+              f"{r['steps']} | {r['t_lid_times']:.2f} | {100 * r['u']:.2f} / {100 * r['v']:.2f} | "
+              f"{100 * r['u_averaged']:.2f} / {100 * r['v_averaged']:.2f} | {100 * r['change']:.2f} | "
+              f"{100 * r['swing']:.2f} | {r['wall_s']:.0f} | {r['us_per_particle_step']:.2f} |")
+
+
 def print_examples(rows: list[dict]) -> None:
     print("| case | code | scheme | fluid particles | steps | t | error | wall s (1 thread) |")
     print("|---|---|---|---|---|---|---|---|")
@@ -354,7 +447,23 @@ def main(argv=None) -> int:
     p.add_argument("--json", type=Path, default=None, help="also write all raw rows here")
     p.add_argument("--examples", action="store_true",
                    help="only the Taylor–Green vortex and the elliptical drop, error and cost side by side")
+    p.add_argument("--cavity", type=int, default=None, metavar="N",
+                   help="only the lid-driven cavity at Re 100, N² particles, both codes to 10 L/U (minutes)")
+    p.add_argument("--cavity-fpm-out", type=Path, default=None,
+                   help="--cavity: read this finished benchmarks/lagrangian_cavity.py run instead of running ours")
+    p.add_argument("--cavity-pysph-json", type=Path, default=None,
+                   help="--cavity: read this earlier pysph_examples_driver.py output instead of running PySPH")
     args = p.parse_args(argv)
+    if args.cavity is not None:
+        from fpm_core.bench import machine_description
+
+        rows = cavity(args.pysph_python, args.cavity, fpm_out=args.cavity_fpm_out, pysph_json=args.cavity_pysph_json)
+        print_cavity(rows)
+        print()
+        print(f"Machine: {machine_description()}; PySPH {pysph_versions(args.pysph_python)['pysph']}; one thread each.")
+        if args.json:
+            args.json.write_text(json.dumps(rows, indent=1))
+        return 0
     if args.examples:
         from fpm_core.bench import machine_description
 

@@ -252,8 +252,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("validate", help="run the paper's validation cases, write a Markdown report with plots",
                        description="Run the paper's cases (Figs. 3-7 and 9, Table 1: channel flows, the cavity, "
+                                   "the Lagrangian cavity at Re 100 (32²), "
                                    "the dam break) and write summary.md, errors.json and the figures into --out, "
-                                   "each run's files under --out/runs/. Takes about 6 CPU-minutes and writes "
+                                   "each run's files under --out/runs/. Takes about 8 CPU-minutes and writes "
                                    "about 170 MB.")
     p.add_argument("--out", required=True, type=Path, help="output directory")
     p.add_argument("--quiet", action="store_true", help="no progress lines")

@@ -1,6 +1,6 @@
 """Smoothing kernels W(r, h) and dW/dr — the FPM basis functions of Section 5.
 
-Both kernels have compact support r < 2h. FPM uses W and its gradient as basis functions
+Every kernel here has compact support r < 2h (Wendland's in the 2h convention: their radius H = 2h). FPM uses W and its gradient as basis functions
 (the paper's choice); the operators take the kernel by name so the basis stays open.
 """
 
@@ -11,7 +11,7 @@ import math
 import numpy as np
 from numba import njit
 
-KERNELS = {"cubic_spline": 0, "wendland_c2": 1}
+KERNELS = {"cubic_spline": 0, "wendland_c2": 1, "wendland_c4": 2}
 SUPPORT = 2.0
 """Support radius in units of h (κ of Section 2.1) for every kernel here."""
 
@@ -24,6 +24,12 @@ def _normalisation(kernel: int, dim: int, h: float) -> float:
         if dim == 2:
             return 15.0 / (7.0 * math.pi * h * h)
         return 3.0 / (2.0 * math.pi * h * h * h)
+    if kernel == 2:  # Wendland C4 (Wendland 1995; Dehnen & Aly 2012, Table 1, with H = 2h)
+        if dim == 1:
+            return 3.0 / (4.0 * h)
+        if dim == 2:
+            return 9.0 / (4.0 * math.pi * h * h)
+        return 495.0 / (256.0 * math.pi * h * h * h)
     if dim == 1:  # Wendland C2 (Wendland 1995), support 2h
         return 5.0 / (8.0 * h)
     if dim == 2:
@@ -43,6 +49,10 @@ def _w(kernel: int, dim: int, r: float, h: float) -> float:
         t = 2.0 - q
         return a * t * t * t / 6.0
     t = 1.0 - 0.5 * q
+    if kernel == 2:
+        if dim == 1:
+            return a * t**5 * (1.0 + 2.5 * q + 2.0 * q * q)
+        return a * t**6 * (1.0 + 3.0 * q + 35.0 / 12.0 * q * q)
     if dim == 1:
         return a * t * t * t * (1.5 * q + 1.0)
     return a * t * t * t * t * (2.0 * q + 1.0)
@@ -60,6 +70,10 @@ def _dw_dr(kernel: int, dim: int, r: float, h: float) -> float:
         t = 2.0 - q
         return -0.5 * a * t * t
     t = 1.0 - 0.5 * q
+    if kernel == 2:
+        if dim == 1:
+            return -3.5 * a * q * t**4 * (1.0 + 2.0 * q)
+        return -14.0 / 3.0 * a * q * t**5 * (1.0 + 2.5 * q)
     if dim == 1:
         return -3.0 * a * q * t * t
     return -5.0 * a * q * t * t * t
@@ -76,6 +90,11 @@ def _w_and_dw(kernel: int, dim: int, q: float, a: float, inv_h: float):
         t = 2.0 - q
         return a * t * t * t / 6.0, -0.5 * a * inv_h * t * t
     t = 1.0 - 0.5 * q
+    if kernel == 2:
+        if dim == 1:
+            return a * t**5 * (1.0 + 2.5 * q + 2.0 * q * q), -3.5 * a * inv_h * q * t**4 * (1.0 + 2.0 * q)
+        return (a * t**6 * (1.0 + 3.0 * q + 35.0 / 12.0 * q * q),
+                -14.0 / 3.0 * a * inv_h * q * t**5 * (1.0 + 2.5 * q))
     if dim == 1:
         return a * t * t * t * (1.5 * q + 1.0), -3.0 * a * inv_h * q * t * t
     return a * t * t * t * t * (2.0 * q + 1.0), -5.0 * a * inv_h * q * t * t * t

@@ -10,6 +10,24 @@ import numpy as np
 from .kernels import SUPPORT, kernel_derivative, kernel_value
 
 
+def wendland_c4(r, h, dim: int) -> tuple[np.ndarray, np.ndarray]:
+    """(W, dW/dr) of Wendland's C4 kernel as Dehnen & Aly (2012, Table 1) write it: radius H = 2h, x = r/H,
+    (1 − x)⁵(1 + 5x + 8x²)·3/(2H) in 1D, (1 − x)⁶(1 + 6x + 35x²/3)·9/(πH²) in 2D and 495/(32πH³) in 3D."""
+    big_h = 2.0 * np.asarray(h, dtype=np.float64)
+    x = np.asarray(r, dtype=np.float64) / big_h
+    inside = x < 1.0
+    t = np.where(inside, 1.0 - x, 0.0)
+    if dim == 1:
+        norm = 1.5 / big_h
+        w = norm * t**5 * (1.0 + 5.0 * x + 8.0 * x**2)
+        dw_dx = norm * (-5.0 * t**4 * (1.0 + 5.0 * x + 8.0 * x**2) + t**5 * (5.0 + 16.0 * x))
+    else:
+        norm = 9.0 / (np.pi * big_h**2) if dim == 2 else 495.0 / (32.0 * np.pi * big_h**3)
+        w = norm * t**6 * (1.0 + 6.0 * x + 35.0 / 3.0 * x**2)
+        dw_dx = norm * (-6.0 * t**5 * (1.0 + 6.0 * x + 35.0 / 3.0 * x**2) + t**6 * (6.0 + 70.0 / 3.0 * x))
+    return w, dw_dx / big_h
+
+
 def displacements(x: np.ndarray, periodic=None) -> np.ndarray:
     """d[i, j] = x_j − x_i with the minimum image on periodic axes, shape (N, N, d)."""
     d = x[None, :, :] - x[:, None, :]
@@ -233,6 +251,19 @@ def connected_air_surface(x, spacing, h, fluid_count, full, surface):
     out = np.asarray(surface, dtype=bool).copy()
     for i in np.flatnonzero(out[:fluid_count] & full):
         out[i] = np.any(np.sum((air_nodes - x[i]) ** 2, axis=1) <= ((AIR_REACH + AIR_MARGIN) * spacing) ** 2)
+    return out
+
+
+def bulk_viscosity(x, v, volume, h, kinematic_bulk_viscosity, fluid_count, method="fpm", kernel="cubic_spline"):
+    """Dense (ζ/ρ) ∇(∇·v) at the fluid particles: ∇·v by the dense gradients, then its dense gradient at each i
+    with the walls' divergence set to particle i's (no wall term)."""
+    grad_v = approximate(x, volume, v, h, method, kernel)[1]  # [j, component, direction]
+    div = grad_v[:, 0, 0] + grad_v[:, 1, 1]
+    out = np.zeros((fluid_count, 2))
+    for i in range(fluid_count):
+        seen = div.copy()
+        seen[fluid_count:] = div[i]
+        out[i] = kinematic_bulk_viscosity * approximate(x, volume, seen, h, method, kernel)[1][i]
     return out
 
 

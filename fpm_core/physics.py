@@ -639,6 +639,25 @@ def _background_acceleration(rho_i, background_pressure, g_sum):
     return -background_pressure / rho_i * g_sum
 
 
+@njit(cache=True, parallel=True)
+def bulk_viscosity(start, end, active, grad_weight, grad, kinematic_bulk_viscosity, fluid_count, dv):
+    """Dv_i/Dt += (ζ/ρ) ∇(∇·v)_i, the bulk-viscous term of the compressible Navier–Stokes equations (Stokes 1845)
+    with the gradient weights: Σ_j g_ij (D_j − D_i) over fluid neighbours j, D = ∂u/∂x + ∂v/∂y from the gradients
+    pass (``grad`` [particle, v component, direction]); the walls carry D_i (no wall term)."""
+    for i in prange(fluid_count):
+        div_i = grad[i, 0, 0] + grad[i, 1, 1]
+        gx = gy = 0.0
+        for k in range(start[i], end[i]):
+            j = active[k]
+            if j >= fluid_count:
+                continue
+            jump = grad[j, 0, 0] + grad[j, 1, 1] - div_i
+            gx += grad_weight[k, 0] * jump
+            gy += grad_weight[k, 1] * jump
+        dv[i, 0] += kinematic_bulk_viscosity * gx
+        dv[i, 1] += kinematic_bulk_viscosity * gy
+
+
 @njit(cache=True, inline="always")
 def _artificial_stress(rho, v, shift, j, a, b, fluid_count):
     """Adami et al. (2013) Eq. 8's A^ab = ρ v^a (ṽ − v)^b at particle j (0 at the walls: they move with v)."""

@@ -159,6 +159,10 @@ def compile_plan(spec: CaseSpec) -> Plan:
         share = "" if d.viscous_blend == 1.0 else f", share {d.viscous_blend:g}"
         passes.append(Pass("direct_viscous", f"viscous term by the direct Laplacian{share}", "(μ/ρ) ∇²v",
                            ("Dv/Dt",), "pair"))
+    if stab.bulk_viscosity > 0.0:
+        passes.append(Pass("bulk_viscosity", f"bulk viscosity ζ/ρ = {stab.bulk_viscosity:.3g} m²/s: (ζ/ρ) ∇(∇·v), "
+                           "the divergence's gradient by the gradient weights", "Stokes 1845; damps sound",
+                           ("Dv/Dt",), "pair"))
     if d.transport_velocity is not None:
         passes.append(Pass("transport_velocity", "background-pressure push of the transport velocity; artificial "
                            "stress ∇·(ρv⊗(ṽ − v))/ρ" + (" and −ρ∇·(ṽ − v)" if continuity else ""),

@@ -37,6 +37,7 @@ from .passes import (
 )
 from .physics import (
     FULL_SUPPORT,
+    bulk_viscosity,
     connected_air_surface,
     convection,
     direct_viscous,
@@ -430,6 +431,11 @@ class FlowSolver:
         upwind_dissipation(x, self.box.length, v, rho, self.grad1, self.start, self.active_end, self.active,
                            self.grad_weight, self.nf, self.upwinding, self.drho, self.dv)
 
+    def _bulk_viscosity(self, x, v, rho):
+        """(ζ/ρ) ∇(∇·v) (spec.stabilisers.bulk_viscosity) from the gradients pass's ∇v: damps sound."""
+        bulk_viscosity(self.start, self.active_end, self.active, self.grad_weight, self.grad1,
+                       self.spec.stabilisers.bulk_viscosity, self.nf, self.dv)
+
     def _transport_velocity(self, x, v, rho):
         """Adami et al. (2013): the background-pressure acceleration and the artificial-stress terms."""
         transport_velocity(self.start, self.active_end, self.active, self.grad_weight, rho, v, self.transport_shift,
@@ -665,6 +671,7 @@ _PASSES = {
     "nested_viscous": FlowSolver._nested_viscous,
     "pair_terms": FlowSolver._pair_terms,
     "direct_viscous": FlowSolver._direct_viscous,
+    "bulk_viscosity": FlowSolver._bulk_viscosity,
     "transport_velocity": FlowSolver._transport_velocity,
     "convection": FlowSolver._convection,
     "upwinding": FlowSolver._upwinding,

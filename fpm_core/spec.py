@@ -443,6 +443,11 @@ class Stabilisers(_Model):
     rate c|Σ_j g_ij| (a particle next to a void compresses itself in a few dozen steps); the added
     force 2(p_i − p̂_i) Σ_j g_ij/ρ_i, zero for a linear pressure field, turns that into an oscillation.
     Not with the symmetric SPH pressure term (stable by construction)."""
+    bulk_viscosity: NonNegativeFloat = 0.0
+    """Kinematic bulk viscosity ζ/ρ in m²/s (0: none): Dv/Dt += (ζ/ρ) ∇(∇·v) (physics.bulk_viscosity). It acts
+    on the divergence only, so it damps sound and leaves a divergence-free flow as it is (a gradient, taken up
+    by the pressure); for a weakly compressible scene whose standing sound waves the viscosity damps too slowly
+    (the Lagrangian cavity's lowest mode, period 2l/c). Explicit: keep ζ/ρ below about 0.125 h²/dt."""
 
 
 class SurgeFront(_Model):
@@ -488,7 +493,8 @@ class TransportVelocity(_Model):
 
 class Discretisation(_Model):
     method: Literal["fpm", "cspm", "sph"] = "fpm"
-    kernel: Literal["cubic_spline", "wendland_c2"] = "cubic_spline"
+    kernel: Literal["cubic_spline", "wendland_c2", "wendland_c4"] = "cubic_spline"
+    """The basis W (fpm_core/kernels.py), support 2h: the cubic spline of Eq. 29, or Wendland's C2 or C4."""
     h_over_dx: PositiveFloat = Field(1.1, le=3.0)
     sph_pressure: Literal["difference", "symmetric"] = "difference"
     """SPH only: ∇p as Σ_j (p_j − p_i) ∇W ΔV_j (Eq. 14, difference form) or Monaghan's (1994)

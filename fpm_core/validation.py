@@ -90,21 +90,87 @@ def _cavity(spec: CaseSpec) -> tuple[float, float, float]:
     return side, lid, round(lid * side / spec.fluid.nu, 6)
 
 
-def cavity_profiles(result: Result, spec: CaseSpec, i: int = -1,
-                    reference=cavity_reference) -> dict[str, tuple[np.ndarray, np.ndarray]]:
-    """Our centreline profiles at frame i, probed with FPM at the reference's coordinates."""
-    side, lid, re = _cavity(spec)
-    frame = result.frame(i)
-    h = spec.discretisation.h_over_dx * side / spec.geometry.fluid[0].counts[0]
+def centreline_profiles(position, volume, velocity, h: float, side: float, lid: float, re: float,
+                        reference=cavity_reference) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """The centreline profiles of any code's particles (position m, volume m², velocity m/s; fluid and walls),
+    probed with FPM (Eq. 10, cubic spline, smoothing length h in m) at the reference's inner coordinates:
+    u on x = side/2 and v on y = side/2, as fractions of the lid speed, against coordinates in units of side."""
     out = {}
     for component, profile in enumerate(CAVITY_PROFILES):
         coord, _ = reference(re, profile)
         inner = (coord > 0.0) & (coord < 1.0)
         c = coord[inner]
         pts = np.column_stack([np.full_like(c, 0.5), c]) if component == 0 else np.column_stack([c, np.full_like(c, 0.5)])
-        value, _ = probe(frame["position"], frame["volume"], frame["velocity"][:, component], h, pts * side)
+        value, _ = probe(position, volume, velocity[:, component], h, pts * side)
         out[profile] = (c, value / lid)
     return out
+
+
+def cavity_profiles(result: Result, spec: CaseSpec, i: int = -1, reference=cavity_reference,
+                    h_over_dx: float | None = None) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """Our centreline profiles at frame i, probed with FPM at the reference's coordinates (smoothing length
+    h_over_dx spacings; None: the spec's)."""
+    side, lid, re = _cavity(spec)
+    frame = result.frame(i)
+    h = (h_over_dx or spec.discretisation.h_over_dx) * side / spec.geometry.fluid[0].counts[0]
+    return centreline_profiles(frame["position"], frame["volume"], frame["velocity"], h, side, lid, re, reference)
+
+
+STEADY_CHANGE = 0.005
+"""A steady centreline: no point of either profile changes by more than 0.5 % of the lid speed over one lid
+time L/U (issue 12's brief; 1/6 of the 3 % accuracy target, so that the state measured is the converged one to
+well inside it)."""
+PROBE_H_OVER_DX = 1.3
+"""The probe's smoothing length, in spacings, when cavity variants or codes are compared (the Lagrangian
+preset's h): one measuring instrument for every kernel, h and code."""
+
+
+def profile_steadiness(times: np.ndarray, profiles: Sequence[dict], lid_time: float, re: float,
+                       reference=cavity_reference, window: float = 2.0) -> dict[str, float]:
+    """Steadiness and accuracy of a run's centreline profiles (one ``centreline_profiles`` dict per frame, at
+    ``times`` in s) over its last ``window`` lid times.
+
+    ``change``: the largest |profile(t) − profile(t − L/U)| over every point of both profiles and every frame
+    of the last window − 1 lid times (against the frame nearest one lid time before; fraction of U);
+    ``swing``: max − min over the window's frames of the frame's max deviation from the reference (u and v
+    profiles together); ``worst``: that max; ``u``, ``v``: the last frame's max deviation per profile;
+    ``u_averaged``, ``v_averaged``: those of the profiles averaged over the window's frames."""
+    times = np.asarray(times, dtype=float)
+    in_window = np.flatnonzero(times >= times[-1] - window * lid_time - 1e-9 * lid_time)
+    change = 0.0
+    for k in in_window:
+        if times[k] < times[-1] - (window - 1.0) * lid_time - 1e-9 * lid_time:
+            continue
+        before = int(np.argmin(np.abs(times - (times[k] - lid_time))))
+        change = max(change, max(float(np.abs(profiles[k][p][1] - profiles[before][p][1]).max())
+                                 for p in profiles[k]))
+    deviations = [_profile_deviations(profiles[k], re, reference) for k in in_window]
+    worst = [max(d.values()) for d in deviations]
+    mean = {p: (profiles[-1][p][0], np.mean([profiles[k][p][1] for k in in_window], axis=0)) for p in profiles[-1]}
+    averaged = _profile_deviations(mean, re, reference)
+    u, v = CAVITY_PROFILES
+    return {"change": change, "swing": max(worst) - min(worst), "worst": max(worst),
+            "u": deviations[-1][u], "v": deviations[-1][v], "u_averaged": averaged[u], "v_averaged": averaged[v],
+            "frames": len(in_window)}
+
+
+def _profile_deviations(profiles: dict, re: float, reference) -> dict[str, float]:
+    """Max |profile − reference| per profile (fraction of the lid speed)."""
+    out = {}
+    for profile, (coord, ours) in profiles.items():
+        ref_c, ref_v = reference(re, profile)
+        out[profile] = float(np.abs(ours - np.interp(coord, ref_c, ref_v)).max())
+    return out
+
+
+def cavity_steadiness(result: Result, spec: CaseSpec, window: float = 2.0,
+                      h_over_dx: float = PROBE_H_OVER_DX) -> dict[str, float]:
+    """:func:`profile_steadiness` of a cavity run's frames (probed at h_over_dx spacings), per lid time side/U."""
+    side, lid, re = _cavity(spec)
+    first = int(np.searchsorted(result.times, result.times[-1] - window * side / lid * (1.0 + 1e-9)))
+    frames = range(max(first, 0), len(result.times))
+    profiles = [cavity_profiles(result, spec, k, h_over_dx=h_over_dx) for k in frames]
+    return profile_steadiness(result.times[frames.start:], profiles, side / lid, re, window=window)
 
 
 def cavity_profiles_averaged(result: Result, spec: CaseSpec, frames: Sequence[int],
@@ -575,6 +641,44 @@ def _cavity_high_re_section(out_dir: Path, runs: "_Runs") -> list[str]:
     return lines
 
 
+LAGRANGIAN_CAVITY = (32, 8.0, 0.04)
+"""(particles across, lid times L/U, L/U between frames) of the report's Lagrangian cavity at Re 100: the
+screening size of docs/validation.md, about 2 CPU-minutes (64² to 10 L/U takes 10–20)."""
+
+
+def lagrangian_cavity_spec(resolution: int, lid_times: float, every: float, method: str = "fpm") -> CaseSpec:
+    """``cavity(re=100, frame="lagrangian")`` to ``lid_times`` L/U with a frame every ``every`` L/U (no VTU)."""
+    probe = cavity_spec(method, resolution, re=100.0, frame="lagrangian")
+    side, lid, _ = _cavity(probe)
+    spec = cavity_spec(method, resolution, re=100.0, t_end=lid_times * side / lid, frame="lagrangian")
+    return spec.model_copy(update={"output": spec.output.model_copy(
+        update={"every": max(1, round(every * side / lid / spec.time.dt))})})
+
+
+def _lagrangian_cavity_section(out_dir: Path, runs: "_Runs") -> list[str]:
+    """The Lagrangian cavity at Re 100 (LAGRANGIAN_CAVITY) against cavity_fd_reference.csv, with its steadiness."""
+    resolution, lid_times, every = LAGRANGIAN_CAVITY
+    lines = [f"## Lagrangian cavity, Re 100, {resolution}² (`cavity(re=100, frame=\"lagrangian\")`, "
+             "`cavity_fd_reference.csv`)", "",
+             f"Max centreline deviation, % of the lid speed, over the last 2 L/U (frames every {every:g} L/U; "
+             f"probe h = {PROBE_H_OVER_DX:g} dx): the last frame, the profiles averaged over the 2 L/U, the largest "
+             f"change of the profiles over one L/U (steady: ≤ {100 * STEADY_CHANGE:g} %) and the swing of the "
+             "frames' max deviation. docs/validation.md, \"Lagrangian cavity\", has 64² and the variants.", "",
+             "| L/U | last frame u / v | averaged u / v | change per L/U | swing | steady | wall s |",
+             "|---|---|---|---|---|---|---|"]
+    spec = lagrangian_cavity_spec(resolution, lid_times, every)
+    try:
+        result, wall = run_measured(spec, out_dir / "runs" / "cavity_lagrangian_re100",
+                                    runs(f"cavity Re 100 Lagrangian FPM {resolution}"))
+    except RunError as err:
+        return lines + [f"| {lid_times:g} | stopped: {err} | | | | | |"]
+    s = cavity_steadiness(result, spec)
+    lines.append(f"| {lid_times:g} | {100 * s['u']:.2f} / {100 * s['v']:.2f} | {100 * s['u_averaged']:.2f} / "
+                 f"{100 * s['v_averaged']:.2f} | {100 * s['change']:.2f} | {100 * s['swing']:.2f} | "
+                 f"{'yes' if s['change'] <= STEADY_CHANGE else 'no'} | {wall:.0f} |")
+    return lines
+
+
 def write_report(out_dir: Path, resolutions=(10, 20, 40, 80), methods=("fpm", "sph"), progress=None,
                  high_re: bool = False) -> Path:
     """Run the validation cases and write ``summary.md`` with PNG plots in the style of Figs. 3–7 and 9, and Table 1
@@ -592,7 +696,7 @@ def write_report(out_dir: Path, resolutions=(10, 20, 40, 80), methods=("fpm", "s
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     cavity_methods = methods + ("cspm",)
-    runs = _Runs(len(methods) * (len(CHANNEL_FIGURES) + len(resolutions) + 3) + len(cavity_methods)
+    runs = _Runs(len(methods) * (len(CHANNEL_FIGURES) + len(resolutions) + 3) + len(cavity_methods) + 1
                  + (len(CAVITY_HIGH_RE) if high_re else 0), progress)
     rows: list[ProfileError] = []
     lines = ["# fpmflow validation report", "",
@@ -664,6 +768,7 @@ def write_report(out_dir: Path, resolutions=(10, 20, 40, 80), methods=("fpm", "s
     for method, errs in convergence.items():
         order = np.polyfit(np.log(1.0 / np.array(resolutions)), np.log(errs), 1)[0]
         lines.append(f"| {method} | " + " | ".join(f"{100 * e:.3f} %" for e in errs) + f" | {order:.2f} |")
+    lines += ["", *_lagrangian_cavity_section(out_dir, runs)]
     lines += ["", *_benchmark_section(out_dir, methods, runs)]
     lines += ["", *_dam_break_section(out_dir, methods, runs)]
     if high_re:

@@ -128,6 +128,7 @@ def test_the_report_numbers_its_runs_and_measures_the_cavitys_rms(tmp_path, monk
                         real_vortex(out_dir, progress, **{**kw, "resolution": 10, "t_end": 0.05}))
     monkeypatch.setattr(validation, "elliptical_drop_case", lambda out_dir, progress=None, **kw:
                         real_drop(out_dir, progress, **{**kw, "resolution": 10, "t_end": 0.0005}))
+    monkeypatch.setattr(validation, "LAGRANGIAN_CAVITY", (10, 2.1, 0.1))
     started, steps = [], set()
 
     def progress(index, total, label):
@@ -135,7 +136,8 @@ def test_the_report_numbers_its_runs_and_measures_the_cavitys_rms(tmp_path, monk
         return lambda p: steps.add(index) if p.step > 0 else None
 
     summary = validation.write_report(tmp_path, resolutions=(10, 12), methods=("fpm",), progress=progress)
-    total = 4 + 2 + 3 + 2  # Figs. 3-6, two resolutions, Taylor–Green, the drop, the dam break; the cavity FPM, CSPM
+    total = 4 + 2 + 3 + 2 + 1  # Figs. 3-6, two resolutions, Taylor–Green, the drop, the dam break; the cavity FPM,
+    # CSPM; the Lagrangian cavity
     assert [(i, n) for i, n, _ in started] == [(i, total) for i in range(1, total + 1)]
     assert steps == set(range(1, total + 1))
     assert [label for *_, label in started][4:6] == ["cavity Re 1 FPM", "cavity Re 1 CSPM"]
@@ -144,6 +146,9 @@ def test_the_report_numbers_its_runs_and_measures_the_cavitys_rms(tmp_path, monk
     for line in table:  # the RMS over the centreline points cannot exceed their max
         max_pct, rms_pct = (float(v) for v in line.split("|")[5:7])
         assert 0 < rms_pct <= max_pct
+    lagrangian = summary.read_text().split("## Lagrangian cavity")[1].splitlines()
+    row = next(line for line in lagrangian if line.startswith("| 2.1 |"))
+    assert "stopped" not in row and "nan" not in row and row.split("|")[6].strip() in ("yes", "no"), row
 
 
 @pytest.mark.skipif(shutil.which("git") is None or not (REPO / ".git").exists(), reason="not a git checkout")

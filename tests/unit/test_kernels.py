@@ -1,13 +1,15 @@
-"""Kernels of Section 5 (Eq. 29) and Wendland C2: normalisation, gradient, support."""
+"""Kernels of Section 5 (Eq. 29), Wendland C2 and C4: normalisation, gradient, support."""
 
 import math
 
 import numpy as np
 import pytest
 
-from fpm_core.kernels import kernel_derivative, kernel_value
+from fpm_core import naive
+from fpm_core.kernels import KERNELS as KERNEL_IDS
+from fpm_core.kernels import _normalisation, _w_and_dw, kernel_derivative, kernel_value
 
-KERNELS = ["cubic_spline", "wendland_c2"]
+KERNELS = ["cubic_spline", "wendland_c2", "wendland_c4"]
 
 
 def _integral(kernel: str, dim: int, h: float) -> float:
@@ -49,6 +51,29 @@ def test_compact_support_and_continuity(kernel):
     assert abs(near) < 1e-12
     left, right = kernel_value([1.0 - 1e-9, 1.0 + 1e-9], h, 2, kernel)
     assert left == pytest.approx(right, abs=1e-8)
+
+
+@pytest.mark.parametrize("kernel", KERNELS)
+def test_gradient_first_moment_is_minus_one_in_2d(kernel):
+    """∫ x ∂W/∂x d²x = −∫ W d²x = −1 (integration by parts, compact support): π ∫ W'(r) r² dr = −1."""
+    h = 0.37
+    r = np.linspace(0.0, 2.0 * h, 20001)
+    assert math.pi * np.trapezoid(kernel_derivative(r, h, 2, kernel) * r**2, r) == pytest.approx(-1.0, abs=1e-6)
+
+
+@pytest.mark.parametrize("dim", [1, 2, 3])
+def test_wendland_c4_matches_dehnen_and_aly_s_form(dim):
+    """The fast Wendland C4 (kernels.py, in q = r/h) against naive.wendland_c4 (Dehnen & Aly 2012, x = r/2h)."""
+    h = 0.6
+    r = np.linspace(0.0, 2.5 * h, 301)
+    w, dw = naive.wendland_c4(r, h, dim)
+    assert w[0] > 0.0 and w[-1] == 0.0
+    np.testing.assert_allclose(kernel_value(r, h, dim, "wendland_c4"), w, rtol=1e-12, atol=1e-14)
+    np.testing.assert_allclose(kernel_derivative(r, h, dim, "wendland_c4"), dw, rtol=1e-12, atol=1e-13)
+    # the fused evaluation the pair loops use
+    a = _normalisation(KERNEL_IDS["wendland_c4"], dim, h)
+    fused = np.array([_w_and_dw(KERNEL_IDS["wendland_c4"], dim, q, a, 1.0 / h) for q in r / h])
+    np.testing.assert_allclose(fused, np.column_stack([w, dw]), rtol=1e-12, atol=1e-13)
 
 
 def test_bad_input_is_refused():

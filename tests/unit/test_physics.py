@@ -353,6 +353,39 @@ def test_transport_velocity_matches_the_dense_reference():
     np.testing.assert_array_equal(dv_summed, dv)
 
 
+def test_bulk_viscosity_matches_the_dense_reference_and_leaves_a_divergence_free_field_alone():
+    """(ζ/ρ) ∇(∇·v) by the gradient weights (physics.bulk_viscosity) against naive.bulk_viscosity (dense solves), on
+    disordered particles with 9 wall particles; zero for a rigid rotation (∇·v = 0), and for v = (x², 0) near
+    ∇(∇·v) = (2, 0) away from the walls (measured within 0.034 on ±0.2-spacing disorder; bound 0.05)."""
+    from fpm_core.passes import _first_pass
+
+    rng = np.random.default_rng(31)
+    x = _lattice(7, 1.0) + rng.uniform(-0.2, 0.2, (49, 2))
+    n, nf = len(x), 40
+    vol, h = rng.uniform(0.8, 1.2, n), np.full(n, 1.3)
+    start, end, active, _, grad_weight = _fpm_pairs(x, vol, h, n)
+
+    def bulk(v, zeta=3.0):
+        grad = np.empty((n, 3, 2))
+        fields = np.column_stack([v, np.zeros(n)])
+        _first_pass(fields, start, end, active, grad_weight, np.ones(n), np.zeros(2), nf, n, False, grad,
+                    np.empty((0, 3)), np.empty(0), np.empty((nf, 2)))
+        dv = np.zeros((nf, 2))
+        physics.bulk_viscosity(start, end, active, grad_weight, grad, zeta, nf, dv)
+        return dv
+
+    v = rng.normal(size=(n, 2))
+    ref = naive.bulk_viscosity(x, v, vol, h, 3.0, nf)
+    assert np.abs(ref).max() > 0.1
+    np.testing.assert_allclose(bulk(v), ref, rtol=1e-9, atol=1e-10)
+    rotation = np.column_stack([-x[:, 1], x[:, 0]])
+    assert np.abs(bulk(rotation)).max() < 1e-10
+    centre = x[:nf, 0]
+    interior = (centre > 2.5) & (centre < 4.5) & (x[:nf, 1] > 2.5) & (x[:nf, 1] < 4.5)  # no wall neighbour
+    np.testing.assert_allclose(bulk(np.column_stack([x[:, 0] ** 2, np.zeros(n)]), 1.0)[interior],
+                               np.tile([2.0, 0.0], (interior.sum(), 1)), atol=0.05)
+
+
 def test_transport_velocity_background_push_is_zero_on_a_lattice_and_restores_a_displaced_particle():
     # Eq. 13 by the FPM weights' sum: on a uniform lattice Σ_j g_ij = 0; a particle moved towards a
     # neighbour is pushed back, towards where its neighbours are sparse

@@ -78,6 +78,10 @@ def test_declared_terms_appear_with_their_options():
     text = plan.describe()
     assert "Antuono" in text and "α = 0.05 between fluid and wall particles" in text
     assert "∇ρ" in plan.passes[plan.keys.index("gradients")].writes
+    assert "bulk_viscosity" not in plan
+    damped = compile_plan(_dam_break(**{"stabilisers.bulk_viscosity": 2e-5}))
+    assert damped.keys.index("bulk_viscosity") > damped.keys.index("gradients")  # it takes the pass's ∇v
+    assert "ζ/ρ = 2e-05 m²/s" in damped.describe()
 
 
 def test_fpmflow_explain_prints_the_plan_of_a_preset(capsys):
