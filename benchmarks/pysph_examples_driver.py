@@ -108,7 +108,7 @@ def _gather_frames(out_dir: str, fname: str, t_from: float, npz: str | None) -> 
         for array in ("fluid", "solid"):
             pa = data["arrays"][array]
             for prop in ("x", "y", "u", "v", "m", "rho"):
-                gathered[f"{array}_{prop}_{k}"] = pa.get(prop)
+                gathered[f"{array}_{prop}_{k}"] = np.array(pa.get(prop), copy=True)  # a view of PySPH's buffer
         k += 1
     if npz is not None:
         np.savez_compressed(npz, frames=np.array(k), **gathered)
