@@ -87,7 +87,9 @@ def change(name: str, spec, resolution: int, t_end: float):
         spec = _update(spec, "discretisation", kernel=name)
     elif name == "artificial_viscosity":  # Monaghan's α = 0.02 between fluid particles (damps the acoustic noise)
         spec = _update(spec, "stabilisers", artificial_viscosity=ArtificialViscosity(alpha=0.02))
-    elif name in ("bulk_viscosity", "bulk_viscosity_x2", "bulk_viscosity_x4"):  # ζ/ρ = 0.5, 1 or 2 c h
+    elif name == "no_bulk_viscosity":  # the preset before the bulk viscosity (issue 12, fifth pass)
+        spec = _update(spec, "stabilisers", bulk_viscosity=0.0)
+    elif name in ("bulk_viscosity", "bulk_viscosity_x2", "bulk_viscosity_x4"):  # ζ/ρ = 0.5, 1 (the preset's) or 2 c h
         factor = {"bulk_viscosity": 0.5, "bulk_viscosity_x2": 1.0, "bulk_viscosity_x4": 2.0}[name]
         h = spec.discretisation.h_over_dx * side / resolution
         spec = _update(spec, "stabilisers", bulk_viscosity=factor * sound_speed(spec) * h)
@@ -112,7 +114,7 @@ VARIANTS = ("defaults", "previous_preset", "paper_frame", "no_transport_velocity
             "summation_density", "sph", "no_wall_force", "adami_dt", "sound_speed_x2", "h_1.1", "h_1.3", "h_1.5",
             "background_pressure_half", "wendland_c2", "wendland_c4", "dt_half", "artificial_viscosity",
             "sound_speed_half", "bulk_viscosity", "bulk_viscosity_x2",
-            "bulk_viscosity_x4")
+            "bulk_viscosity_x4", "no_bulk_viscosity")
 
 
 def variant(names, resolution: int, t_end: float):

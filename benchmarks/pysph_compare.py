@@ -352,13 +352,14 @@ CAVITY_RE = 100.0
 
 
 def cavity(python: str, resolution: int = 64, lid_times: float = 10.0, every: float = 0.04,
-           fpm_out: Path | None = None, pysph_json: Path | None = None) -> list[dict]:
+           fpm_out: Path | None = None, pysph_json: Path | None = None,
+           fpm_variants: tuple[str, ...] = ("defaults",)) -> list[dict]:
     """Both codes' lid-driven cavity at Re 100 (PySPH's ``cavity`` example, TVF; fpmflow's
     ``cavity(re=100, frame="lagrangian")``), one thread each, to ``lid_times`` L/U with a frame every ``every``
     L/U, measured alike (validation.profile_steadiness over the last 2 L/U against the FD reference
-    cavity_fd_reference.csv and Ghia et al. 1982). ``fpm_out``: a finished run of
-    benchmarks/lagrangian_cavity.py (``defaults``) to read instead of running; ``pysph_json``: the driver's
-    output of an earlier PySPH run (its frames file must exist)."""
+    cavity_fd_reference.csv and Ghia et al. 1982). ``fpm_out``: finished runs of benchmarks/lagrangian_cavity.py
+    (one per ``fpm_variants``, its variants; ``defaults``: the preset) to read instead of running;
+    ``pysph_json``: the driver's output of an earlier PySPH run (its frames file must exist)."""
     import numba
 
     from fpm_core import run
@@ -377,31 +378,36 @@ def cavity(python: str, resolution: int = 64, lid_times: float = 10.0, every: fl
                                               "--frames-out", str(frames)])
     else:
         ps = json.loads(Path(pysph_json).read_text().strip().splitlines()[-1])
-    spec = variant(["defaults"], resolution, lid_times * LID_TIME)
-    spec = spec.model_copy(update={"output": spec.output.model_copy(update={
-        "vtu": False, "every": max(1, round(every * LID_TIME / spec.time.dt)),
-        "fields": ["density", "pressure", "kind", "volume"]})})
-    if fpm_out is None:
-        fpm_out = Path(tempfile.mkdtemp(prefix="fpm_cavity_"))
-        result = run(spec, fpm_out)
-    else:
-        result = Result.open(fpm_out)
-    first = int(np.searchsorted(result.times, result.times[-1] - 2.0 * LID_TIME * (1.0 + 1e-9)))
+    runs = []
+    for k, names in enumerate(fpm_variants):
+        spec = variant(names.split("+"), resolution, lid_times * LID_TIME)
+        spec = spec.model_copy(update={"output": spec.output.model_copy(update={
+            "vtu": False, "every": max(1, round(every * LID_TIME / spec.time.dt)),
+            "fields": ["density", "pressure", "kind", "volume"]})})
+        if fpm_out is None:
+            out = Path(tempfile.mkdtemp(prefix="fpm_cavity_"))
+            result = run(spec, out)
+        else:
+            result = Result.open(fpm_out[k])
+        runs.append((names, spec, result))
     rows = []
     for name, reference in (("FD reference", None), ("Ghia et al. 1982", ghia_reference)):
         ref_kw = {} if reference is None else {"reference": reference}
         t_ps, prof_ps = pysph_cavity_profiles(Path(ps["frames_out"]), resolution, reference)
-        ours = [cavity_profiles(result, spec, k, h_over_dx=PROBE_H_OVER_DX, **ref_kw)
-                for k in range(first, len(result.times))]
-        m = result.metadata
-        for code, times, profiles, lid_time, cost in (
-                ("PySPH " + ps["version"], t_ps, prof_ps, 1.0,
-                 (ps["solve_s"], ps["fluid_particles"], ps["fluid_particles"] + ps["solid_particles"], ps["steps"],
-                  ps["scheme"] + ", quintic, h = dx, 5 solid rows")),
-                ("fpmflow", result.times[first:], ours, LID_TIME,
-                 (m["wall_s"], m["fluid_particles"], m["particles"], m["n_steps"],
-                  f"{spec.discretisation.method} (preset), {spec.discretisation.kernel}, "
-                  f"h = {spec.discretisation.h_over_dx:g} dx, 3 wall rows"))):
+        measured = [("PySPH " + ps["version"], t_ps, prof_ps, 1.0,
+                     (ps["solve_s"], ps["fluid_particles"], ps["fluid_particles"] + ps["solid_particles"],
+                      ps["steps"], ps["scheme"] + ", quintic, h = dx, 5 solid rows"))]
+        for names, spec, result in runs:
+            first = int(np.searchsorted(result.times, result.times[-1] - 2.0 * LID_TIME * (1.0 + 1e-9)))
+            ours = [cavity_profiles(result, spec, k, h_over_dx=PROBE_H_OVER_DX, **ref_kw)
+                    for k in range(first, len(result.times))]
+            m, d = result.metadata, spec.discretisation
+            bulk = spec.stabilisers.bulk_viscosity
+            measured.append(("fpmflow", result.times[first:], ours, LID_TIME,
+                             (m["wall_s"], m["fluid_particles"], m["particles"], m["n_steps"],
+                              f"{d.method} ({names}), {d.kernel}, h = {d.h_over_dx:g} dx, 3 wall rows"
+                              + (f", ζ/ρ = {bulk:.3g} m²/s" if bulk else ""))))
+        for code, times, profiles, lid_time, cost in measured:
             steady = profile_steadiness(times, profiles, lid_time, CAVITY_RE, **ref_kw)
             wall, fluid, total, steps, scheme = cost
             rows.append({"reference": name, "code": code, "scheme": scheme, "fluid_particles": fluid,
@@ -449,15 +455,18 @@ def main(argv=None) -> int:
                    help="only the Taylor–Green vortex and the elliptical drop, error and cost side by side")
     p.add_argument("--cavity", type=int, default=None, metavar="N",
                    help="only the lid-driven cavity at Re 100, N² particles, both codes to 10 L/U (minutes)")
-    p.add_argument("--cavity-fpm-out", type=Path, default=None,
-                   help="--cavity: read this finished benchmarks/lagrangian_cavity.py run instead of running ours")
+    p.add_argument("--cavity-fpm-variants", nargs="+", default=["defaults"],
+                   help="--cavity: fpmflow's runs, as benchmarks/lagrangian_cavity.py names them (changes joined by +)")
+    p.add_argument("--cavity-fpm-out", type=Path, nargs="+", default=None,
+                   help="--cavity: read these finished benchmarks/lagrangian_cavity.py runs (one per variant)")
     p.add_argument("--cavity-pysph-json", type=Path, default=None,
                    help="--cavity: read this earlier pysph_examples_driver.py output instead of running PySPH")
     args = p.parse_args(argv)
     if args.cavity is not None:
         from fpm_core.bench import machine_description
 
-        rows = cavity(args.pysph_python, args.cavity, fpm_out=args.cavity_fpm_out, pysph_json=args.cavity_pysph_json)
+        rows = cavity(args.pysph_python, args.cavity, fpm_out=args.cavity_fpm_out, pysph_json=args.cavity_pysph_json,
+                      fpm_variants=tuple(args.cavity_fpm_variants))
         print_cavity(rows)
         print()
         print(f"Machine: {machine_description()}; PySPH {pysph_versions(args.pysph_python)['pysph']}; one thread each.")

@@ -198,12 +198,18 @@ def cavity(re: Reynolds = 1.0, method: Method = "fpm", resolution: Resolution = 
     scheme: the particles move with the transport velocity (p_b = ρ0 c²), ρ is the summation density
     m_i Σ_j W_ij (no wall force, no δ-SPH), on three rows of lattice walls with the lid over the corners
     and the extrapolated no-slip velocity (``_cavity_lattice_walls``), the direct Laplacian, h = 1.3 dx,
-    and with ``method="sph"`` the symmetric SPH pressure term. Measured at Re 100, 64², 10 L/U
-    (docs/validation.md, "Lagrangian cavity"): the mean density stays at +0.2…+0.3 % (the continuity
-    density of the previous scheme fell 1.4 % per L/U); the centreline profiles are 2.18 / 2.34 % of U off
-    the FD reference at 10 L/U and 1.07 / 0.54 % averaged over the last L/U (issue 12's 3 %), but the
-    instantaneous field still fluctuates by a few % of U from frame to frame (1.4–5.9 % from 7 to 10 L/U:
-    not steady in the issue's sense).
+    and with ``method="sph"`` the symmetric SPH pressure term; with FPM (and CSPM) a bulk viscosity
+    ζ/ρ = c h (``Stabilisers.bulk_viscosity``): the fluctuation of the Lagrangian cavity is mostly its standing
+    sound waves (at 32² the profiles move together at the lowest mode's frequency c/2l, ~4.75 per L/U), which
+    the viscosity damps over ~10 L/U; (ζ/ρ)∇(∇·v) damps them without touching the divergence-free flow. Not
+    with SPH: its ∇(∇·v) is not blind to grid-scale modes and the run stopped at 0.66 L/U (64²). Measured at
+    Re 100, 64², 10 L/U (docs/validation.md, "Lagrangian cavity"): the mean density stays at +0.2…+0.3 %
+    (the continuity density of an earlier scheme fell 1.4 % per L/U); the centreline profiles are 1.34 /
+    1.16 % of U off the FD reference at 10 L/U and 0.67 / 0.46 % averaged over the last 2 L/U (issue 12's
+    3 %; without the bulk viscosity 1.75 / 1.83 and 0.94 / 0.47 %); over the last 2 L/U the profiles change
+    by up to 4.84 % of U within one L/U (6.31 % without; PySPH's TVF example at 64²: 7.34 %) and each
+    frame's max deviation stays within 3.66 %: better, but **not steady** in the issue's sense (≤ 0.5 %
+    per L/U, validation.STEADY_CHANGE).
     """
     if resolution < 4:
         raise ValueError("resolution must be >= 4 (particles across the cavity)")
@@ -239,6 +245,8 @@ def cavity(re: Reynolds = 1.0, method: Method = "fpm", resolution: Resolution = 
         eos=LinearEOS(sound_speed=sound),
         wall_force=RepulsiveForce(strength=(10.0 * lid) ** 2, cutoff=0.5 * dx)
         if frame == "lagrangian" and not transported else None,
+        stabilisers=Stabilisers(bulk_viscosity=c * (h_over_dx * side / resolution))
+        if transported and method != "sph" else Stabilisers(),
         discretisation=Discretisation(method=method, kernel="wendland_c2" if high_re else "cubic_spline",
                                       h_over_dx=h_over_dx, frame=frame,
                                       viscous_blend=viscous_blend, upwinding=upwinding,

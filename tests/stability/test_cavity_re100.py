@@ -48,9 +48,10 @@ L_OVER_U = 0.01  # s: lid 0.1 m/s over the 1 mm cavity at Re 100
 def test_lagrangian_cavity_runs_with_the_transport_velocity_and_stops_without(tmp_path):
     """Issue 12, the Lagrangian cavity at Re 100, 32² (docs/validation.md, "Lagrangian cavity"): with the
     preset's moving-particle defaults above Re 1 (Adami et al. 2013: transport velocity, p_b = ρ0 c², and the
-    summation density, on three rows of lattice walls with the extrapolated no-slip velocity, h = 1.3 dx)
-    measured at 2 L/U: max |ρ/ρ0 − 1| = 0.026, mean ρ/ρ0 − 1 = +0.44 % (the continuity density of the previous
-    preset: −3 %, falling 1.5 % per L/U), packing 1.004. The same scene without the transport velocity stops
+    summation density, on three rows of lattice walls with the extrapolated no-slip velocity, h = 1.3 dx, and
+    the bulk viscosity ζ/ρ = c h) measured at 2 L/U: max |ρ/ρ0 − 1| = 0.020, mean ρ/ρ0 − 1 = +0.29 % (the
+    continuity density of an earlier preset: −3 %, falling 1.5 % per L/U), packing 1.003 (before the bulk
+    viscosity 0.026, +0.44 %, 1.004). The same scene without the transport velocity stops
     at 1.04 L/U (a fluid particle crosses a wall)."""
     from fpm_core import run
 

@@ -30,8 +30,10 @@ def test_each_preset_compiles_to_its_listed_passes(name):
 def test_the_lagrangian_cavity_above_re_1_is_adami_et_al_s_scheme():
     plan = compile_plan(preset("cavity", re=100.0, frame="lagrangian"))
     assert plan.keys == ("weights", "laplacian_weights", "pressure", "wall_pressure", "wall_velocity", "gradients",
-                         "direct_viscous", "transport_velocity", "summation_density")
+                         "direct_viscous", "bulk_viscosity", "transport_velocity", "summation_density")
     assert "Adami et al. 2013" in plan.passes[-1].source
+    sph = compile_plan(preset("cavity", re=100.0, frame="lagrangian", method="sph"))
+    assert "bulk_viscosity" not in sph  # with SPH's ∇(∇·v) the 64² run stopped at 0.66 L/U
     assert plan.after_kick[-1].source == "Adami et al. 2013"  # ρ from the positions after the drift
     assert plan.passes[plan.keys.index("wall_velocity")].source == "Adami et al. 2012, Eqs. 22-23"
     # the summed density replaces the continuity equation: no pass forms Dρ/Dt
