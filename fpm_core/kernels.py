@@ -1,6 +1,7 @@
 """Smoothing kernels W(r, h) and dW/dr — the FPM basis functions of Section 5.
 
-Every kernel here has compact support r < 2h (Wendland's in the 2h convention: their radius H = 2h). FPM uses W and its gradient as basis functions
+Every kernel here has compact support r < 2h (Wendland's in the 2h convention: their
+radius H = 2h). FPM uses W and its gradient as basis functions
 (the paper's choice); the operators take the kernel by name so the basis stays open.
 """
 
