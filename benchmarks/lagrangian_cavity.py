@@ -3,7 +3,8 @@
     NUMBA_NUM_THREADS=1 python benchmarks/lagrangian_cavity.py --resolution 64 --lid-times 10 --every 0.04 \
         [--variant NAME ...] [--rows 1] [--out /tmp/lagrangian_cavity] [--read-back | --resume]
 
-Runs ``cavity(re=100, frame="lagrangian")`` with the changes ``--variant`` names, applied in turn, writing a
+Runs ``cavity(re=100, frame="lagrangian")`` (``defaults``; ``no_bulk_viscosity``: the preset before its bulk
+viscosity) with the changes ``--variant`` names, applied in turn, writing a
 frame every ``--every`` lid times L/U, and prints a row every ``--rows`` L/U: the max centreline deviation
 from the converged FD solution (cavity_fd_reference.csv, % of the lid speed; the velocity probed with FPM at
 the reference's points, validation.cavity_profiles) of that frame and of the profiles averaged over the
