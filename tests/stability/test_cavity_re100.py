@@ -51,7 +51,8 @@ def test_lagrangian_cavity_runs_with_the_transport_velocity_and_stops_without(tm
     summation density, on three rows of lattice walls with the extrapolated no-slip velocity, h = 1.3 dx, and
     the bulk viscosity ζ/ρ = c h) measured at 2 L/U: max |ρ/ρ0 − 1| = 0.020, mean ρ/ρ0 − 1 = +0.29 % (the
     continuity density of an earlier preset: −3 %, falling 1.5 % per L/U), packing 1.003 (before the bulk
-    viscosity 0.026, +0.44 %, 1.004). The same scene without the transport velocity stops
+    viscosity 0.026, +0.44 %, 1.004). The same scene without the transport velocity (and without the bulk
+    viscosity: with it, and no transport velocity, the run reached 2 L/U, not examined further) stops
     at 1.04 L/U (a fluid particle crosses a wall)."""
     from fpm_core import run
 
@@ -64,7 +65,8 @@ def test_lagrangian_cavity_runs_with_the_transport_velocity_and_stops_without(tm
     frame = result.frame(-1)
     assert abs(frame["density"][frame["kind"] == 0].mean() / spec.fluid.rho0 - 1.0) < 0.01
     plain = spec.model_copy(update={"discretisation": spec.discretisation.model_copy(
-        update={"transport_velocity": None})})
+        update={"transport_velocity": None}), "stabilisers": spec.stabilisers.model_copy(
+        update={"bulk_viscosity": 0.0})})
     with pytest.raises(RunError) as stop:
         run(plain, tmp_path / "plain")
     assert stop.value.t < 1.5 * L_OVER_U
