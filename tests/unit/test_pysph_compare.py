@@ -61,3 +61,29 @@ def test_rounds_alternate_direction_and_ratios_are_taken_within_each_round(compa
     assert compare.ratios_per_round(jobs, rows, 0) == []
     table = compare.timing_table(jobs, rows)
     assert "| fpmflow | m | 100 | 120 | 10 | 1 | 0.5 (0.5–1) |" in table
+
+
+def test_pysph_cavity_frames_are_probed_as_ours(compare, tmp_path):
+    """pysph_cavity_profiles reads the driver's npz (fluid and solid arrays per frame, PySPH's unit cavity) and
+    probes it with validation.centreline_profiles: a linear velocity u = 0.2 + 0.5 y, v = −0.3 x on a lattice is
+    reproduced exactly at the reference's points (FPM's first-order consistency), for every frame."""
+    import numpy as np
+
+    n = 16
+    dx = 1.0 / n
+    axis = np.arange(-3 * dx - dx / 2, 1.0 + 3 * dx + dx / 2 + 1e-12, dx)
+    x, y = (a.ravel() for a in np.meshgrid(axis, axis))
+    inside = (x > 0) & (x < 1) & (y > 0) & (y < 1)
+    frames = {"frames": np.array(2)}
+    for k in range(2):
+        frames[f"t_{k}"] = np.array(8.0 + k)
+        for name, part in (("fluid", inside), ("solid", ~inside)):
+            frames.update({f"{name}_x_{k}": x[part], f"{name}_y_{k}": y[part],
+                           f"{name}_u_{k}": 0.2 + 0.5 * y[part], f"{name}_v_{k}": -0.3 * x[part],
+                           f"{name}_m_{k}": np.full(part.sum(), dx * dx), f"{name}_rho_{k}": np.ones(part.sum())})
+    np.savez(tmp_path / "frames.npz", **frames)
+    times, profiles = compare.pysph_cavity_profiles(tmp_path / "frames.npz", n)
+    assert times.tolist() == [8.0, 9.0] and len(profiles) == 2
+    (cu, u), (cv, v) = profiles[1].values()
+    np.testing.assert_allclose(u, 0.2 + 0.5 * cu, atol=1e-10)
+    np.testing.assert_allclose(v, -0.3 * cv, atol=1e-10)
