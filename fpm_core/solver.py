@@ -38,6 +38,7 @@ from .passes import (
 )
 from .physics import (
     FULL_SUPPORT,
+    bulk_viscosity,
     connected_air_surface,
     convection,
     direct_viscous,
@@ -387,6 +388,11 @@ class FlowSolver:
         wall_velocity(self.start, self.index, self.weight, self.nf, self._wall_prescribed, self.scene.wall_tangent,
                       self.scene.free_slip, self.scene.extrapolated_no_slip, v)
 
+    def _continuity_rate(self):
+        """Where Eq. 20a's Dρ/Dt goes: drho, or nowhere (no rows) where the summation density replaces it (drho
+        then stays zero)."""
+        return self.drho if self.plan.continuity else self.drho[:0]
+
     def _gradients(self, x, v, rho):
         density = rho if self.plan.density_gradient else rho[:0]  # ∇ρ only where the plan needs it
         if self._density_field.size:
@@ -395,8 +401,8 @@ class FlowSolver:
             density[self.nf:] = self.density(self.p[self.nf:])
         momentum_here = not (self.plan.nested or self.spec.discretisation.sph_pressure == "symmetric")
         _first_pass(v, self.p, density, self.active_start, self.active_end, self.active, self.grad_weight, rho,
-                    self.body_force, self.nf, self._gradient_rows, momentum_here, self.grad1, self.eps, self.drho,
-                    self.dv)
+                    self.body_force, self.nf, self._gradient_rows, momentum_here, self.grad1, self.eps,
+                    self._continuity_rate(), self.dv)
 
     def _symmetric_p(self):
         """p for the symmetric ∇p: p − p(ρ0) where the plan says so (plan.symmetric_gauge), else p itself."""
@@ -437,10 +443,16 @@ class FlowSolver:
         upwind_dissipation(x, self.box.length, v, rho, self.grad1, self.active_start, self.active_end, self.active,
                            self.grad_weight, self.nf, self.upwinding, self.drho, self.dv)
 
+    def _bulk_viscosity(self, x, v, rho):
+        """(ζ/ρ) ∇(∇·v) (spec.stabilisers.bulk_viscosity) from the gradients pass's ∇v: damps sound."""
+        bulk_viscosity(self.active_start, self.active_end, self.active, self.grad_weight, self.grad1,
+                       self.spec.stabilisers.bulk_viscosity, self.nf, self.dv)
+
     def _transport_velocity(self, x, v, rho):
         """Adami et al. (2013): the background-pressure acceleration and the artificial-stress terms."""
         transport_velocity(self.active_start, self.active_end, self.active, self.grad_weight, rho, v,
-                           self.transport_shift, self.background_pressure, self.nf, self._transport_acc, self.drho,
+                           self.transport_shift, self.background_pressure, self.nf, self._transport_acc,
+                           self._continuity_rate(),
                            self.dv)
 
     def shift(self, v_half) -> None:
@@ -462,11 +474,10 @@ class FlowSolver:
         shepard_density(self.start, self.index, self.weight, rho, self_weight, self.nf, rho_half)
 
     def sum_density(self) -> None:
-        """The half-step ρ from the positions after the drift (discretisation.density = "summation"); with Dρ/Dt
-        zeroed the ρ predicted for the new time is that sum."""
+        """The half-step ρ from the positions after the drift (discretisation.density = "summation"); Dρ/Dt is
+        not computed (it stays zero), so the ρ predicted for the new time is that sum."""
         self._neighbours(self.x)
         summation_density(self._start_density, self._start_support(self.x), out=self._half[0])
-        self.drho[:] = 0.0
 
     # -- leapfrog (Eqs. 22-24) ---------------------------------------------------------------
     def predicted(self) -> tuple[np.ndarray, np.ndarray]:
@@ -673,6 +684,7 @@ _PASSES = {
     "nested_viscous": FlowSolver._nested_viscous,
     "pair_terms": FlowSolver._pair_terms,
     "direct_viscous": FlowSolver._direct_viscous,
+    "bulk_viscosity": FlowSolver._bulk_viscosity,
     "transport_velocity": FlowSolver._transport_velocity,
     "convection": FlowSolver._convection,
     "upwinding": FlowSolver._upwinding,

@@ -30,10 +30,15 @@ def test_each_preset_compiles_to_its_listed_passes(name):
 def test_the_lagrangian_cavity_above_re_1_is_adami_et_al_s_scheme():
     plan = compile_plan(preset("cavity", re=100.0, frame="lagrangian"))
     assert plan.keys == ("weights", "laplacian_weights", "pressure", "wall_pressure", "wall_velocity", "gradients",
-                         "direct_viscous", "transport_velocity", "summation_density")
+                         "direct_viscous", "bulk_viscosity", "transport_velocity", "summation_density")
     assert "Adami et al. 2013" in plan.passes[-1].source
+    sph = compile_plan(preset("cavity", re=100.0, frame="lagrangian", method="sph"))
+    assert "bulk_viscosity" not in sph  # with SPH's ∇(∇·v) the 64² run stopped at 0.66 L/U
     assert plan.after_kick[-1].source == "Adami et al. 2013"  # ρ from the positions after the drift
     assert plan.passes[plan.keys.index("wall_velocity")].source == "Adami et al. 2012, Eqs. 22-23"
+    # the summed density replaces the continuity equation: no pass forms Dρ/Dt
+    assert not plan.continuity and not any("Dρ/Dt" in p.writes for p in plan.passes)
+    assert compile_plan(preset("cavity", re=100.0)).continuity  # the Eulerian frame keeps Eq. 20a
     paper = compile_plan(preset("cavity", frame="lagrangian"))  # Re 1: the paper's frame, no transport velocity
     assert paper.keys == ("weights", "pressure", "wall_pressure", "gradients", "nested_viscous", "pair_terms")
 
@@ -77,6 +82,10 @@ def test_declared_terms_appear_with_their_options():
     assert "∇ρ" in plan.passes[plan.keys.index("gradients")].writes
     # Antuono's correction takes the walls' ρ from their pressure (a row at ρ0 is a jump under a hydrostatic column)
     assert plan.wall_rho_from_p and "walls' ρ from their pressure" in plan.passes[plan.keys.index("gradients")].computes
+    assert "bulk_viscosity" not in plan
+    damped = compile_plan(_dam_break(**{"stabilisers.bulk_viscosity": 2e-5}))
+    assert damped.keys.index("bulk_viscosity") > damped.keys.index("gradients")  # it takes the pass's ∇v
+    assert "ζ/ρ = 2e-05 m²/s" in damped.describe()
 
 
 def test_fpmflow_explain_prints_the_plan_of_a_preset(capsys):
