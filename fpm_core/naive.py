@@ -145,6 +145,15 @@ def repulsive_force(x, fluid_count, strength, cutoff, n1, n2, periodic=None):
     return out
 
 
+def kernel_continuity(x, v, rho, volume, h, fluid_count, periodic=None, kernel="cubic_spline"):
+    """Eq. 20a in the kernel form: Dρ_i/Dt = ρ_i Σ_j (v_i − v_j)·∇_i W_ij ΔV_j over every j ≠ i within 2h_i."""
+    out = np.zeros(fluid_count)
+    for i, xij, r, j in _fluid_pairs(x, h, fluid_count, periodic):
+        grad_w = kernel_derivative(r, h[i], x.shape[1], kernel)[:, None] * xij / r[:, None]
+        out[i] = rho[i] * np.sum(np.einsum("ka,ka->k", v[i] - v[j], grad_w) * volume[j])
+    return out
+
+
 def number_density(x, volume0, h, surface, fluid_count, periodic=None, kernel="cubic_spline"):
     """Σ_j W_ij ΔV_j⁰ over all j (self included) at each fluid particle; NaN on or next to the free surface."""
     r = np.linalg.norm(displacements(x, periodic), axis=2)

@@ -239,6 +239,32 @@ def sph_symmetric_pressure_gradient(x, length, start, end, index, p, rho, volume
 
 
 @njit(cache=True, inline="always")
+def _kernel_continuity_pair(rho_i, vol_j, vx, dw_r):
+    """Eq. 20a in the SPH kernel form, pair share: Dρ_i/Dt += ρ_i ΔV_j (v_i − v_j)·(x_i − x_j) W'/r."""
+    return rho_i * vol_j * vx * dw_r
+
+
+@njit(cache=True, parallel=True)
+def kernel_continuity(x, length, start, end, index, v, rho, volume, h, kernel, fluid_count, out):
+    """Eq. 20a with ∇·v in the kernel form: Dρ_i/Dt = ρ_i Σ_j (v_i − v_j)·∇_i W_ij ΔV_j over every neighbour j
+    (walls with their velocity), written into ``out``: ρ_i times the rate of Σ_j W_ij ΔV_j at fixed volumes, so
+    ρ rises where particles pack (SI; x (N, 2) m, v (N, 2) m/s, volume m², h m; pairs start/end/index)."""
+    dim = x.shape[1]
+    for i in prange(fluid_count):
+        a = _normalisation(kernel, dim, h[i])
+        inv_h = 1.0 / h[i]
+        acc = 0.0
+        for k in range(start[i], end[i]):
+            j = index[k]
+            vx = 0.0
+            for q in range(dim):
+                vx += (v[i, q] - v[j, q]) * _minimum_image(x[i, q] - x[j, q], length[q])
+            dw_r = _dw_over_r(_distance2(x, i, j, length), kernel, dim, a, inv_h)
+            acc += _kernel_continuity_pair(rho[i], volume[j], vx, dw_r)
+        out[i] = acc
+
+
+@njit(cache=True, inline="always")
 def _repulsive_pair(r2, strength, cutoff, n1, n2):
     """Section 5.1 pair factor: f_i += D [(r0/r)^n1 − (r0/r)^n2] / r² (x_i − x_j), for 0 < r < r0 (else 0)."""
     if r2 >= cutoff * cutoff or r2 == 0.0:

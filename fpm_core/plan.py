@@ -143,6 +143,10 @@ def compile_plan(spec: CaseSpec) -> Plan:
                        + ("" if nested or symmetric else ", momentum") + walls_rho,
                        f"{approximation}" + (", Eq. 19" if nested else "") + ", Eq. 20a"
                        + ("" if nested or symmetric else ", 20b"), first_writes, "pair"))
+    if d.continuity == "kernel":
+        passes.append(Pass("kernel_continuity", "continuity with ∇·v in the kernel form, the rate of the number "
+                           "density Σ_j W_ij ΔV_j (replaces the gradients pass's Dρ/Dt)", "Eq. 20a, SPH form",
+                           ("Dρ/Dt",), "pair"))
     if symmetric and nested:
         passes.append(Pass("symmetric_pressure", symmetric_term, "Monaghan 1994", ("∇p",), "pair"))
     if nested:

@@ -42,6 +42,7 @@ from .physics import (
     direct_viscous,
     free_surface_scan,
     hydrostatic_pressure,
+    kernel_continuity,
     number_density,
     particle_shift,
     pressure_linear,
@@ -386,6 +387,11 @@ class FlowSolver:
         _first_pass(self.fields1, self.start, self.active_end, self.active, self.grad_weight, rho, self.body_force,
                     self.nf, self._gradient_rows, momentum_here, self.grad1, self.eps, self.drho, self.dv)
 
+    def _kernel_continuity(self, x, v, rho):
+        """Eq. 20a in the kernel form (discretisation.continuity = "kernel") replaces the gradients pass's Dρ/Dt."""
+        kernel_continuity(x, self.box.length, self.start, self.active_end, self.active, v, rho, self.volume, self.h,
+                          self.kernel, self.nf, self.drho)
+
     def _symmetric_p(self):
         """p for the symmetric ∇p: p − p(ρ0) where the plan says so (plan.symmetric_gauge), else p itself."""
         if self.plan.symmetric_gauge:
@@ -656,6 +662,7 @@ _PASSES = {
     "wall_pressure": FlowSolver._wall_pressure,
     "wall_velocity": FlowSolver._wall_velocity,
     "gradients": FlowSolver._gradients,
+    "kernel_continuity": FlowSolver._kernel_continuity,
     "symmetric_pressure": FlowSolver._symmetric_pressure,
     "nested_viscous": FlowSolver._nested_viscous,
     "pair_terms": FlowSolver._pair_terms,

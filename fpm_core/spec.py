@@ -519,6 +519,12 @@ class Discretisation(_Model):
     where moving particles' continuity equation does not (the Lagrangian cavity, docs/validation.md);
     not with a free surface (a cut support reads as expansion), a stabiliser that changes Dρ/Dt, or a start
     pressure (each particle would keep it as a fixed offset wherever it moves)."""
+    continuity: Literal["method", "kernel"] = "method"
+    """∇·v of the continuity equation (Eq. 20a): the method's own corrected gradient (the paper's) or, FPM and
+    CSPM with moving particles, the kernel form Dρ_i/Dt = ρ_i Σ_j (v_i − v_j)·∇_i W_ij ΔV_j, the rate at which
+    the particles' number density Σ_j W_ij ΔV_j changes (physics.kernel_continuity). A corrected divergence is
+    exact for a linear v but blind to particle-scale motions that pack particles, so in a thin layer (every
+    support cut) they clump with no pressure to stop them (docs/method.md, "Clumping in thin layers")."""
 
 
 class TimeSpec(_Model):
@@ -612,6 +618,16 @@ class CaseSpec(_Model):
                 if value is not None:
                     raise ValueError(f"{name} changes Dρ/Dt or ρ, which discretisation.density 'summation' "
                                      "replaces every step: leave one of them out")
+        if self.discretisation.continuity == "kernel":
+            if self.discretisation.method == "sph":
+                raise ValueError("discretisation.continuity 'kernel' is SPH's own continuity equation already: it "
+                                 "applies to method 'fpm' or 'cspm'")
+            if self.discretisation.frame != "lagrangian":
+                raise ValueError("discretisation.continuity 'kernel' follows how moving particles pack: it needs "
+                                 "frame = lagrangian")
+            if self.discretisation.density == "summation":
+                raise ValueError("discretisation.continuity 'kernel' has no continuity equation to change with "
+                                 "discretisation.density 'summation'")
         if self.discretisation.sph_pressure != "difference" and self.discretisation.method != "sph":
             raise ValueError("discretisation.sph_pressure applies to method 'sph' only")
         if self.free_surface is not None and self.free_surface.condition == "implicit" and \

@@ -219,6 +219,51 @@ def test_number_density_matches_the_dense_reference_and_skips_the_surface():
     np.testing.assert_allclose(out[np.isfinite(out)], ref[np.isfinite(ref)], rtol=1e-12)
 
 
+def test_kernel_continuity_matches_the_dense_reference():
+    rng = np.random.default_rng(5)
+    n, nf = 70, 60
+    x, v = rng.random((n, 2)), rng.normal(size=(n, 2))
+    rho, vol, h = rng.uniform(990.0, 1010.0, n), rng.uniform(0.5, 1.5, n) / n, np.full(n, 1.4 / np.sqrt(n))
+    start, index = _build(x, (SUPPORT + 0.3) * h, np.zeros(2), np.zeros(2), nf)
+    out = np.empty(nf)
+    physics.kernel_continuity(x, np.zeros(2), start, start[1:], index, v, rho, vol, h, 0, nf, out)
+    np.testing.assert_allclose(out, naive.kernel_continuity(x, v, rho, vol, h, nf), rtol=1e-10, atol=1e-12)
+
+
+def test_kernel_continuity_is_the_rate_of_the_number_density():
+    """The kernel form is ρ_i d/dt Σ_j W_ij ΔV_j at fixed volumes (so ρ follows how particles pack): checked
+    against a central difference of naive.number_density under a random displacement field."""
+    rng = np.random.default_rng(6)
+    nx, dx = 9, 0.1
+    g = (np.arange(nx) + 0.5) * dx
+    x = np.column_stack([a.ravel() for a in np.meshgrid(g, g, indexing="ij")]) + rng.uniform(-0.2, 0.2, (nx * nx, 2)) * dx
+    n = len(x)
+    v, rho, vol, h = rng.normal(size=(n, 2)), np.full(n, 1000.0), np.full(n, dx * dx), np.full(n, 1.3 * dx)
+    start, index = _build(x, (SUPPORT + 0.3) * h, np.zeros(2), np.zeros(2), n)
+    out = np.empty(n)
+    physics.kernel_continuity(x, np.zeros(2), start, start[1:], index, v, rho, vol, h, 0, n, out)
+    eps = 1e-6 * dx
+    none = np.zeros(n, dtype=bool)
+    rate = (naive.number_density(x + eps * v, vol, h, none, n) - naive.number_density(x - eps * v, vol, h, none, n)) / (2 * eps)
+    np.testing.assert_allclose(out, rho * rate, rtol=1e-5, atol=1e-6 * np.abs(out).max())
+
+
+def test_kernel_continuity_is_minus_rho_div_v_inside_a_lattice():
+    # a uniform expansion v = s x: inside a full lattice support the kernel form gives −ρ ∇·v = −2ρs to the lattice
+    # sum's accuracy: Σ_j x_ji ⊗ ∇W ΔV_j is 1.054 I for the cubic spline at h = 1.3 dx (the same lattice sum that
+    # makes SPH's bulk imbalance of 1.05 % g in still water, docs/validation.md), hence 1.5 %
+    nx, dx, s = 15, 0.1, 0.3
+    g = (np.arange(nx) + 0.5) * dx
+    x = np.column_stack([a.ravel() for a in np.meshgrid(g, g, indexing="ij")])
+    n = len(x)
+    v, rho, vol, h = s * x, np.full(n, 1000.0), np.full(n, dx * dx), np.full(n, 1.3 * dx)
+    start, index = _build(x, (SUPPORT + 0.3) * h, np.zeros(2), np.zeros(2), n)
+    out = np.empty(n)
+    physics.kernel_continuity(x, np.zeros(2), start, start[1:], index, v, rho, vol, h, 0, n, out)
+    inside = np.all(np.abs(x - g.mean()) < 4 * dx, axis=1)
+    np.testing.assert_allclose(out[inside], -2.0 * 1000.0 * s, rtol=0.015)
+
+
 def test_surface_pressure_is_the_hydrostatic_pressure_of_half_a_spacing():
     # a lattice block: the top row faces up (p = ρ0 g dx/2), the bottom row faces down (p = p_ref)
     dx, nx, ny, g = 0.1, 10, 6, 9.81

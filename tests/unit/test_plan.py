@@ -77,6 +77,14 @@ def test_declared_terms_appear_with_their_options():
     assert "∇ρ" in plan.passes[plan.keys.index("gradients")].writes
 
 
+def test_the_kernel_continuity_replaces_the_gradients_pass_s_density_rate():
+    plan = compile_plan(_dam_break(**{"discretisation.continuity": "kernel"}))
+    keys = plan.keys
+    assert keys.index("gradients") < keys.index("kernel_continuity") < keys.index("pair_terms")  # δ-SPH added after it
+    assert plan.passes[keys.index("kernel_continuity")].writes == ("Dρ/Dt",)
+    assert "kernel_continuity" in _PASSES
+
+
 def test_fpmflow_explain_prints_the_plan_of_a_preset(capsys):
     assert main(["explain", "dam_break", "--set", "resolution=10"]) == 0
     out = capsys.readouterr().out

@@ -69,6 +69,18 @@ def test_bad_values_name_the_field(path, value, message):
         CaseSpec.model_validate(tree)
 
 
+@pytest.mark.parametrize("name,params,message", [
+    ("dam_break", {"method": "sph"}, "SPH's own continuity equation already"),
+    ("cavity", {}, "needs frame = lagrangian"),  # fixed particles do not pack
+    ("cavity", {"re": 100.0, "frame": "lagrangian"}, "no continuity equation to change"),  # the summed density
+])
+def test_kernel_continuity_is_refused_where_it_does_not_apply(name, params, message):
+    tree = preset(name, **params).model_dump(mode="json")
+    tree["discretisation"]["continuity"] = "kernel"
+    with pytest.raises(ValidationError, match=message):
+        CaseSpec.model_validate(tree)
+
+
 @pytest.mark.parametrize("name,message", [
     ("cavity", "needs frame = lagrangian"),  # the Eulerian cavity: fixed particles
     ("dam_break", "no free-surface treatment"),
