@@ -1,9 +1,10 @@
 """Free-surface flags inside the bulk of the dam break (issue 11), per detection option.
 
     NUMBA_NUM_THREADS=1 python benchmarks/free_surface_flags.py [--method fpm] [--scan] [--connected-air]
-        [--threshold 0.65] [--t-end 8] [--times 1.45 6 7 8]
+        [--threshold 0.65] [--continuity kernel] [--shifting 2] [--t-end 8] [--times 1.45 6 7 8]
 
-Runs the ``dam_break`` preset (50×50, its physics) with the free-surface detection changed as asked,
+Runs the ``dam_break`` preset (50×50, its physics) with the free-surface detection changed as asked (and,
+to measure what keeps particles apart, ``discretisation.continuity`` or particle shifting of strength A),
 stepping the solver as ``solver.run`` does (the state checks and the wall-crossing check every step).
 At each t* of ``--times`` prints the flagged particles and those of them whose support is full,
 Σ_j W_ij ΔV_j⁰ > 0.95 (physics.number_density, self and walls included: a flagged particle there is a
@@ -23,6 +24,7 @@ from fpm_core import preset
 from fpm_core.physics import _wet_nodes, number_density
 from fpm_core.scene import build_scene
 from fpm_core.solver import FlowSolver, RunError
+from fpm_core.spec import ParticleShifting
 from fpm_core.timestep import resolve_time_step
 
 FULL = 0.95  # the measure of issue 11 (kept fixed whatever the detection uses)
@@ -57,6 +59,8 @@ def main() -> None:
     ap.add_argument("--scan", action="store_true")
     ap.add_argument("--connected-air", action="store_true")
     ap.add_argument("--threshold", type=float)
+    ap.add_argument("--continuity", choices=("method", "kernel"), default="method")
+    ap.add_argument("--shifting", type=float, help="particle shifting strength A")
     ap.add_argument("--t-end", type=float, default=8.0)
     ap.add_argument("--times", type=float, nargs="*", default=[1.45, 6.0, 7.0, 8.0])
     args = ap.parse_args()
@@ -64,7 +68,11 @@ def main() -> None:
     change = {"scan": args.scan, "connected_air": args.connected_air}
     if args.threshold is not None:
         change["threshold"] = args.threshold
-    spec = base.model_copy(update={"free_surface": base.free_surface.model_copy(update=change)})
+    spec = base.model_copy(update={
+        "free_surface": base.free_surface.model_copy(update=change),
+        "discretisation": base.discretisation.model_copy(update={"continuity": args.continuity}),
+        "stabilisers": base.stabilisers.model_copy(update={
+            "particle_shifting": None if args.shifting is None else ParticleShifting(strength=args.shifting)})})
     scene = build_scene(spec)
     dt = resolve_time_step(spec, float(scene.h.max()))
     scale = math.sqrt(DEPTH / G)
@@ -73,7 +81,7 @@ def main() -> None:
     marks = sorted(args.times)
     late_fastest, outcome = 0.0, "ok"
     print(f"{args.method}, scan {args.scan}, connected_air {args.connected_air}, threshold "
-          f"{spec.free_surface.threshold:g}")
+          f"{spec.free_surface.threshold:g}, continuity {args.continuity}, shifting {args.shifting}")
     print("t*     flagged  with Σ W ΔV⁰ > 0.95  with no gap within 2h")
     try:
         while solver.t < args.t_end * scale - 0.5 * dt:

@@ -18,7 +18,8 @@ import numpy as np
 
 from .operators import probe
 from .output import Result
-from .presets import preset
+from .physics import number_density
+from .presets import COURANT_FREE_SURFACE, H_OVER_DX_FREE_SURFACE, _free_surface_case, preset
 from .references import (
     CAVITY_PROFILES,
     cavity_reference,
@@ -31,7 +32,7 @@ from .references import (
     taylor_green_velocity,
 )
 from .solver import RunError, run
-from .spec import CaseSpec, FreeSurface, Stabilisers
+from .spec import CaseSpec, FluidBlock, FreeSurface, Stabilisers, WallSegment
 
 CHANNEL_TIMES = (0.01, 0.1, 0.5)
 
@@ -408,12 +409,43 @@ COLUMN_REFERENCES = {"MM1952_n2eq2_a2.25in": 9.2, "MM1952_n2eq2_a1.125in": None,
 """2:1 column front references and the T up to which each is compared (None: all of it)."""
 
 
-def column_case(method: str, out_dir: Path, resolution: int = 50, t_mm_end: float = 10.0, **params):
+def sliding_layer(method: str, continuity: str = "method", t_end: float = 2.0) -> CaseSpec:
+    """A thin layer clumping test (issue 11): four rows of 40 particles (dx = 0.5 m) sliding along a periodic bed
+    of three wall rows at 20 m/s with a velocity wave of ±2 m/s over its 20 m, the dam break's physics at its
+    scale (``presets._free_surface_case``, H0 = 25 m, c0 = 10 √(g H0)); ``continuity`` as the discretisation's."""
+    dx, across, rows = 0.5, 40, 4
+    length = across * dx
+    bed = [WallSegment(start=(0.0, -(r + 0.5) * dx), end=(length, -(r + 0.5) * dx), count=across) for r in range(3)]
+    layer = FluidBlock(origin=(0.0, 0.0), size=(length, rows * dx), counts=(across, rows), hydrostatic=True,
+                       velocity=(f"20 + 2*sin(2*pi*x/{length})", "0"))
+    spec = _free_surface_case("sliding_layer", method=method, fluid=[layer], walls=bed, dx=dx, depth=25.0,
+                              h_over_dx=H_OVER_DX_FREE_SURFACE, courant=COURANT_FREE_SURFACE, sound_speed_factor=10.0,
+                              t_end=t_end, measures=[], output_interval=1.0)
+    return spec.model_copy(update={
+        "geometry": spec.geometry.model_copy(update={"periodic": ((0.0, length), None)}),
+        "discretisation": spec.discretisation.model_copy(update={"continuity": continuity})})
+
+
+def largest_number_density(solver) -> float:
+    """The largest Σ_j W_ij ΔV_j⁰ (physics.number_density, self and walls included) over a FlowSolver's fluid
+    particles at their current positions: 1 on a start lattice, above where particles clump."""
+    nf = solver.nf
+    solver._neighbours(solver.x)
+    n = np.empty(nf)
+    number_density(solver.x, solver.box.length, solver.start, solver.index, solver.scene.volume, solver.h,
+                   solver.kernel, np.zeros(nf, dtype=bool), nf, n)
+    return float(n.max())
+
+
+def column_case(method: str, out_dir: Path, resolution: int = 50, t_mm_end: float = 10.0, continuity: str = "method",
+                **params):
     """The dam_break preset as a 2:1 column (width a = 12.5 m, height 2a, tank 16 a, ``resolution``
-    across a) to T = t √(2g/a) = t_mm_end; returns (spec, result, error or None)."""
+    across a) to T = t √(2g/a) = t_mm_end, with ``discretisation.continuity``; returns (spec, result, error or
+    None)."""
     a = 12.5
     spec = preset("dam_break", method=method, resolution=resolution, width=a, height=2.0 * a, tank_length=16.0 * a,
                   t_end=t_mm_end / np.sqrt(2.0 * 9.81 / a), **params)
+    spec = spec.model_copy(update={"discretisation": spec.discretisation.model_copy(update={"continuity": continuity})})
     try:
         result, _ = run_measured(spec, out_dir)
         error = None

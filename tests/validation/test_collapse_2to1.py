@@ -47,6 +47,21 @@ def test_2to1_column_front_against_martin_moyce_and_koshizuka_oka(method, tmp_pa
     assert result.diagnostics["surge_front"].max() < 16.0 + 0.05
 
 
+@pytest.mark.slow
+def test_2to1_column_without_clumping_is_one_front_that_leads_as_sph_s(tmp_path):
+    """FPM with ``discretisation.continuity = "kernel"`` (docs/validation.md, "Why FPM particles clump in thin
+    layers"; not the preset's): the packing stays below 1.15 (measured 1.096; the preset's reaches 1.57) and the
+    spray ahead of the front is gone, so the front leads MM 2.25 in as SPH's does (measured 0.717 a, SPH 0.736,
+    the preset 0.336) and further than the preset's."""
+    spec, result, error = column_case("fpm", tmp_path, continuity="kernel")
+    assert error is None, error
+    rms = column_front_rms(result, spec)
+    print("\nfpm, kernel continuity, front RMS / a:", {k: round(v, 3) for k, v in rms.items()})
+    assert result.diagnostics["packing"].max() < 1.15
+    assert rms["MM1952_n2eq2_a2.25in"] == pytest.approx(0.717, abs=TOLERANCE)
+    assert rms["MM1952_n2eq2_a2.25in"] > MEASURED["fpm"]["MM1952_n2eq2_a2.25in"] + 0.2
+
+
 def test_2to1_column_coarse_early_front(tmp_path):
     # the default-suite check: 25×50 to T = 4, FPM, against KO (pysph digitisation, T ≤ 3.1)
     spec, result, error = column_case("fpm", tmp_path, resolution=25, t_mm_end=4.0)
