@@ -391,13 +391,15 @@ def still_water_measures(result: Result, spec: CaseSpec) -> StillWater:
 
 
 def still_water_case(method: str, out_dir: Path, t_star_end: float, free_surface: FreeSurface | None = None,
-                     **params) -> tuple[CaseSpec, StillWater]:
+                     continuity: str = "method", **params) -> tuple[CaseSpec, StillWater]:
     """Run the still_water preset to t* = t_star_end with the volume field written (for the water's mass);
-    ``free_surface`` in place of the preset's, to measure another surface condition."""
+    ``free_surface`` in place of the preset's, to measure another surface condition, ``continuity`` as the
+    discretisation's."""
     base = preset("still_water", method=method, **params)
     scale = base.output.measures[-1].scale
     spec = base.model_copy(update={
         "free_surface": free_surface or base.free_surface,
+        "discretisation": base.discretisation.model_copy(update={"continuity": continuity}),
         "time": base.time.model_copy(update={"t_end": t_star_end * scale}),
         "output": base.output.model_copy(update={"fields": [*base.output.fields, "volume"]})})
     result, _ = run_measured(spec, out_dir)
