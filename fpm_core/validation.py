@@ -399,9 +399,9 @@ def still_water_case(method: str, out_dir: Path, t_star_end: float, free_surface
     scale = base.output.measures[-1].scale
     spec = base.model_copy(update={
         "free_surface": free_surface or base.free_surface,
-        "discretisation": base.discretisation.model_copy(update={"continuity": continuity}),
         "time": base.time.model_copy(update={"t_end": t_star_end * scale}),
         "output": base.output.model_copy(update={"fields": [*base.output.fields, "volume"]})})
+    spec = with_continuity(spec, continuity)
     result, _ = run_measured(spec, out_dir)
     return spec, still_water_measures(result, spec)
 
@@ -423,9 +423,19 @@ def sliding_layer(method: str, continuity: str = "method", t_end: float = 2.0) -
     spec = _free_surface_case("sliding_layer", method=method, fluid=[layer], walls=bed, dx=dx, depth=25.0,
                               h_over_dx=H_OVER_DX_FREE_SURFACE, courant=COURANT_FREE_SURFACE, sound_speed_factor=10.0,
                               t_end=t_end, measures=[], output_interval=1.0)
-    return spec.model_copy(update={
-        "geometry": spec.geometry.model_copy(update={"periodic": ((0.0, length), None)}),
-        "discretisation": spec.discretisation.model_copy(update={"continuity": continuity})})
+    tree = spec.model_dump(mode="json")
+    tree["geometry"]["periodic"] = [[0.0, length], None]
+    return with_continuity(CaseSpec.model_validate(tree), continuity)
+
+
+def with_continuity(spec: CaseSpec, continuity: str) -> CaseSpec:
+    """``spec`` with ``discretisation.continuity`` set, validated (a form that does not apply is refused); the
+    spec itself for its own form."""
+    if continuity == spec.discretisation.continuity:
+        return spec
+    tree = spec.model_dump(mode="json")
+    tree["discretisation"]["continuity"] = continuity
+    return CaseSpec.model_validate(tree)
 
 
 def largest_number_density(solver) -> float:
@@ -447,7 +457,7 @@ def column_case(method: str, out_dir: Path, resolution: int = 50, t_mm_end: floa
     a = 12.5
     spec = preset("dam_break", method=method, resolution=resolution, width=a, height=2.0 * a, tank_length=16.0 * a,
                   t_end=t_mm_end / np.sqrt(2.0 * 9.81 / a), **params)
-    spec = spec.model_copy(update={"discretisation": spec.discretisation.model_copy(update={"continuity": continuity})})
+    spec = with_continuity(spec, continuity)
     try:
         result, _ = run_measured(spec, out_dir)
         error = None
