@@ -1,10 +1,12 @@
 """Free-surface flags inside the bulk of the dam break (issue 11), per detection option.
 
     NUMBA_NUM_THREADS=1 python benchmarks/free_surface_flags.py [--method fpm] [--scan] [--connected-air]
-        [--threshold 0.65] [--continuity kernel] [--shifting 2] [--t-end 8] [--times 1.45 6 7 8]
+        [--threshold 0.65] [--continuity kernel] [--shifting 2] [--wall-alpha 0.1]
+        [--t-end 8] [--times 1.45 6 7 8]
 
 Runs the ``dam_break`` preset (50×50, its physics) with the free-surface detection changed as asked (and,
-to measure what keeps particles apart, ``discretisation.continuity`` or particle shifting of strength A),
+to measure what keeps particles apart, ``discretisation.continuity``, particle shifting of strength A or the
+artificial viscosity with the walls),
 stepping the solver as ``solver.run`` does (the state checks and the wall-crossing check every step).
 At each t* of ``--times`` prints the flagged particles and those of them whose support is full,
 Σ_j W_ij ΔV_j⁰ > 0.95 (physics.number_density, self and walls included: a flagged particle there is a
@@ -61,6 +63,7 @@ def main() -> None:
     ap.add_argument("--threshold", type=float)
     ap.add_argument("--continuity", choices=("method", "kernel"), default="method")
     ap.add_argument("--shifting", type=float, help="particle shifting strength A")
+    ap.add_argument("--wall-alpha", type=float, default=0.0, help="artificial_viscosity.wall_alpha")
     ap.add_argument("--t-end", type=float, default=8.0)
     ap.add_argument("--times", type=float, nargs="*", default=[1.45, 6.0, 7.0, 8.0])
     args = ap.parse_args()
@@ -72,7 +75,9 @@ def main() -> None:
         "free_surface": base.free_surface.model_copy(update=change),
         "discretisation": base.discretisation.model_copy(update={"continuity": args.continuity}),
         "stabilisers": base.stabilisers.model_copy(update={
-            "particle_shifting": None if args.shifting is None else ParticleShifting(strength=args.shifting)})})
+            "particle_shifting": None if args.shifting is None else ParticleShifting(strength=args.shifting),
+            "artificial_viscosity": base.stabilisers.artificial_viscosity.model_copy(
+                update={"wall_alpha": args.wall_alpha})})})
     scene = build_scene(spec)
     dt = resolve_time_step(spec, float(scene.h.max()))
     scale = math.sqrt(DEPTH / G)
@@ -81,7 +86,8 @@ def main() -> None:
     marks = sorted(args.times)
     late_fastest, outcome = 0.0, "ok"
     print(f"{args.method}, scan {args.scan}, connected_air {args.connected_air}, threshold "
-          f"{spec.free_surface.threshold:g}, continuity {args.continuity}, shifting {args.shifting}")
+          f"{spec.free_surface.threshold:g}, continuity {args.continuity}, shifting {args.shifting}, wall alpha "
+          f"{args.wall_alpha:g}")
     print("t*     flagged  with Σ W ΔV⁰ > 0.95  with no gap within 2h")
     try:
         while solver.t < args.t_end * scale - 0.5 * dt:

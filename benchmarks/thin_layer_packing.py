@@ -7,7 +7,7 @@
 A variant is a method (``fpm``, ``cspm``, ``sph``) and the preset physics with changes joined by "+":
 ``kernel`` (``discretisation.continuity = "kernel"``), ``no-delta``, ``delta=0.02``, ``no-clamp``,
 ``no-self-coupling``, ``no-av``, ``no-surface``, ``no-wall-force``, ``shift=2`` (particle shifting A),
-``difference-p`` (SPH with the difference-form ∇p), e.g.
+``difference-p`` (SPH with the difference-form ∇p), ``wall-alpha=0.1`` (AV with the walls), e.g.
 ``fpm+kernel+shift=2``.
 
 ``layer``: ``validation.sliding_layer`` (four rows sliding along a periodic bed with a velocity wave, the dam
@@ -58,6 +58,9 @@ def changed(spec: CaseSpec, changes: list[str]) -> CaseSpec:
             st = st.model_copy(update={"particle_shifting": ParticleShifting(strength=float(c[6:]))})
         elif c == "no-surface":
             update["free_surface"] = None
+        elif c.startswith("wall-alpha="):
+            st = st.model_copy(update={"artificial_viscosity": st.artificial_viscosity.model_copy(
+                update={"wall_alpha": float(c[11:])})})
         elif c == "difference-p":
             d = d.model_copy(update={"sph_pressure": "difference"})
         elif c == "no-wall-force":
