@@ -1,7 +1,8 @@
 """Free-surface flags inside the bulk of the dam break (issue 11), per detection option.
 
     NUMBA_NUM_THREADS=1 python benchmarks/free_surface_flags.py [--method fpm] [--scan] [--connected-air]
-        [--threshold 0.65] [--continuity kernel] [--shifting 2] [--wall-alpha 0.1]
+        [--threshold 0.65] [--continuity kernel] [--shifting 2] [--shifting-surface tangential]
+        [--wall-alpha 0.1]
         [--t-end 8] [--times 1.45 6 7 8]
 
 Runs the ``dam_break`` preset (50×50, its physics) with the free-surface detection changed as asked (and,
@@ -63,6 +64,7 @@ def main() -> None:
     ap.add_argument("--threshold", type=float)
     ap.add_argument("--continuity", choices=("method", "kernel"), default="method")
     ap.add_argument("--shifting", type=float, help="particle shifting strength A")
+    ap.add_argument("--shifting-surface", choices=("interior", "tangential"), default="interior")
     ap.add_argument("--wall-alpha", type=float, default=0.0, help="artificial_viscosity.wall_alpha")
     ap.add_argument("--t-end", type=float, default=8.0)
     ap.add_argument("--times", type=float, nargs="*", default=[1.45, 6.0, 7.0, 8.0])
@@ -75,7 +77,8 @@ def main() -> None:
         "free_surface": base.free_surface.model_copy(update=change),
         "discretisation": base.discretisation.model_copy(update={"continuity": args.continuity}),
         "stabilisers": base.stabilisers.model_copy(update={
-            "particle_shifting": None if args.shifting is None else ParticleShifting(strength=args.shifting),
+            "particle_shifting": None if args.shifting is None else ParticleShifting(
+                strength=args.shifting, surface=args.shifting_surface),
             "artificial_viscosity": base.stabilisers.artificial_viscosity.model_copy(
                 update={"wall_alpha": args.wall_alpha})})})
     scene = build_scene(spec)

@@ -6,7 +6,7 @@
 
 A variant is a method (``fpm``, ``cspm``, ``sph``) and the preset physics with changes joined by "+":
 ``kernel`` (``discretisation.continuity = "kernel"``), ``no-delta``, ``delta=0.02``, ``no-clamp``,
-``no-self-coupling``, ``no-av``, ``no-surface``, ``no-wall-force``, ``shift=2`` (particle shifting A),
+``no-self-coupling``, ``no-av``, ``no-surface``, ``no-wall-force``, ``shift=2`` (particle shifting A, interior only), ``shift-tangential=2`` (also at the surface, along it),
 ``difference-p`` (SPH with the difference-form ∇p), ``wall-alpha=0.1`` (AV with the walls), e.g.
 ``fpm+kernel+shift=2``.
 
@@ -56,6 +56,9 @@ def changed(spec: CaseSpec, changes: list[str]) -> CaseSpec:
             st = st.model_copy(update={"artificial_viscosity": None})
         elif c.startswith("shift="):
             st = st.model_copy(update={"particle_shifting": ParticleShifting(strength=float(c[6:]))})
+        elif c.startswith("shift-tangential="):
+            st = st.model_copy(update={"particle_shifting": ParticleShifting(strength=float(c[17:]),
+                                                                             surface="tangential")})
         elif c == "no-surface":
             update["free_surface"] = None
         elif c.startswith("wall-alpha="):

@@ -442,11 +442,14 @@ def direct_viscous(rho, v, start, end, index, laplacian_weight, mu, fluid_count,
 
 
 @njit(cache=True, parallel=True)
-def particle_shift(x, v, length, start, index, volume, h, kernel, spacing, strength, dt, movable, fluid_count, out):
+def particle_shift(x, v, length, start, index, volume, h, kernel, spacing, strength, dt, movable, tangential,
+                   fluid_count, out):
     """Lind et al. (2012) shifting, δr_i = −A h |v_i| dt Σ_j (1 + 0.2 (W_ij/W(Δx))⁴) ∇_i W_ij ΔV_j (Skillen 2013).
 
     Only particles flagged ``movable`` are shifted (the others get δr = 0): near a free
     surface the concentration gradient points out of the fluid and would spread the surface.
+    Those flagged ``tangential`` (at the surface) keep only the part of δr normal to
+    n = Σ_j ∇_i W_ij ΔV_j (Lind et al. 2012: along the surface).
     """
     dim = x.shape[1]
     for i in prange(fluid_count):
@@ -461,6 +464,7 @@ def particle_shift(x, v, length, start, index, volume, h, kernel, spacing, stren
         for q in range(dim):
             speed += v[i, q] * v[i, q]
         coeff = strength * h[i] * math.sqrt(speed) * dt
+        nx = ny = 0.0  # Σ_j ∇_i W_ij ΔV_j (2D), the surface normal of a tangential particle
         for k in range(start[i], start[i + 1]):
             j = index[k]
             r2 = _distance2(x, i, j, length)
@@ -471,6 +475,14 @@ def particle_shift(x, v, length, start, index, volume, h, kernel, spacing, stren
             scale = (1.0 + 0.2 * (w / w_ref) ** 4) * dw / r * volume[j]
             for q in range(dim):
                 out[i, q] -= coeff * scale * _minimum_image(x[i, q] - x[j, q], length[q])
+            if tangential[i]:
+                nx += dw / r * volume[j] * _minimum_image(x[i, 0] - x[j, 0], length[0])
+                ny += dw / r * volume[j] * _minimum_image(x[i, 1] - x[j, 1], length[1])
+        n2 = nx * nx + ny * ny
+        if tangential[i] and n2 > 0.0:
+            along = (out[i, 0] * nx + out[i, 1] * ny) / n2
+            out[i, 0] -= along * nx
+            out[i, 1] -= along * ny
 
 
 @njit(cache=True, parallel=True)

@@ -172,8 +172,10 @@ def compile_plan(spec: CaseSpec) -> Plan:
                            "third-order upwind, docs/method.md", ("∂ρ/∂t", "∂v/∂t"), "pair"))
     after_kick = []
     if stab.particle_shifting is not None:
-        after_kick.append(Pass("shifting", f"particle shifting A = {stab.particle_shifting.strength:g} of the "
-                               "interior, v carried by δr·∇v", "Lind et al. 2012", ("x", "v"), "pair"))
+        tangential = stab.particle_shifting.surface == "tangential"
+        whom = "every particle, along the surface at and beside it" if tangential else "the interior"
+        after_kick.append(Pass("shifting", f"particle shifting A = {stab.particle_shifting.strength:g} of {whom}, "
+                               "v carried by δr·∇v", "Lind et al. 2012", ("x", "v"), "pair"))
     if d.density == "summation":
         after_kick.append(Pass("summation_density", "ρ from the particles' positions, m_i Σ_j W_ij (fluid and walls, "
                                "self included); the continuity equation's Dρ/Dt is not used", "Adami et al. 2013",

@@ -439,13 +439,30 @@ class FlowSolver:
     def shift(self, v_half) -> None:
         """Particle shifting of the interior (spec.stabilisers.particle_shifting), velocity carried by δr·∇v."""
         nf = self.nf
-        movable = ~self.surface if self.spec.free_surface is not None else np.ones(nf, dtype=bool)
+        shifting = self.spec.stabilisers.particle_shifting
+        movable, tangential = np.ones(nf, dtype=bool), np.zeros(nf, dtype=bool)
+        if self.spec.free_surface is not None and shifting.surface == "interior":
+            movable = ~self.surface
+        elif self.spec.free_surface is not None:
+            tangential = self.surface | self._beside_surface()
         dr = self._shift
         particle_shift(self.x, v_half, self.box.length, self.start, self.index, self.volume, self.h, self.kernel,
-                       self.scene.spacing, self.spec.stabilisers.particle_shifting.strength, self.dt, movable, nf,
-                       dr)
+                       self.scene.spacing, shifting.strength, self.dt, movable, tangential, nf, dr)
         v_half += np.einsum("iba,ia->ib", self.grad1[:nf, :2], dr)
         self._max_moved2 = _drift(self.x, self._moved, dr, 1.0, self.box.lo, self.box.length)
+
+    def _beside_surface(self) -> np.ndarray:
+        """Fluid particles with a free-surface particle within 2h (from the neighbour list)."""
+        nf = self.nf
+        owner = np.repeat(np.arange(nf), np.diff(self.start[: nf + 1]))
+        j = self.index[: self.start[nf]]
+        fluid = j < nf
+        owner, j = owner[fluid], j[fluid]
+        d = self.x[owner] - self.x[j]
+        length = self.box.length
+        d -= np.where(length > 0.0, length * np.round(d / np.where(length > 0.0, length, 1.0)), 0.0)  # minimum image
+        near = self.surface[j] & (np.einsum("ij,ij->i", d, d) < (SUPPORT * self.h[owner]) ** 2)
+        return np.bincount(owner[near], minlength=nf) > 0
 
     def reinitialise_density(self) -> None:
         """Shepard filter of the half-step density (uses the weights of the last derivatives call)."""

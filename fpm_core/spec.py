@@ -420,12 +420,16 @@ class DensityReinitialisation(_Model):
 
 
 class ParticleShifting(_Model):
-    """Lind et al. (2012) shifting, δr = −A h |v| dt ∇C (Skillen et al. 2013), interior particles only.
+    """Lind et al. (2012) shifting, δr = −A h |v| dt ∇C (Skillen et al. 2013); with a free surface as ``surface`` says.
 
     The velocity is carried to the new position with the first-order Taylor term δr·∇v.
     """
 
     strength: PositiveFloat = Field(2.0, le=10.0, description="A (Skillen et al. use 2)")
+    surface: Literal["interior", "tangential"] = "interior"
+    """With a free surface: shift only the particles off it ("interior"), or every particle, those on the surface
+    and with a surface neighbour within 2h along the surface only (the component along the kernel-gradient
+    normal removed; Lind et al. 2012, "tangential")."""
 
 
 class Stabilisers(_Model):
@@ -628,6 +632,10 @@ class CaseSpec(_Model):
             if self.discretisation.density == "summation":
                 raise ValueError("discretisation.continuity 'kernel' has no continuity equation to change with "
                                  "discretisation.density 'summation'")
+        shifting = self.stabilisers.particle_shifting
+        if shifting is not None and shifting.surface != "interior" and self.free_surface is None:
+            raise ValueError("stabilisers.particle_shifting.surface 'tangential' treats the free surface: it needs "
+                             "free_surface")
         if self.discretisation.sph_pressure != "difference" and self.discretisation.method != "sph":
             raise ValueError("discretisation.sph_pressure applies to method 'sph' only")
         if self.free_surface is not None and self.free_surface.condition == "implicit" and \

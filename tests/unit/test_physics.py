@@ -142,7 +142,7 @@ def test_particle_shift_is_zero_on_a_lattice_and_restores_a_displaced_particle()
         y[centre, 0] += offset
         nb = find_neighbours(y, 2.0 * h)
         physics.particle_shift(y, v, np.zeros(2), nb.start, nb.index, np.full(len(x), dx * dx), h, 0, dx, 2.0,
-                               0.01, movable, len(x), out)
+                               0.01, movable, np.zeros(len(x), dtype=bool), len(x), out)
         assert np.all(out[~movable] == 0.0)
         if sign == 0.0:
             assert np.abs(out[centre]).max() < 1e-15  # symmetric support: no shift
@@ -217,6 +217,32 @@ def test_number_density_matches_the_dense_reference_and_skips_the_surface():
     np.testing.assert_array_equal(np.isnan(out), np.isnan(ref))
     assert np.isfinite(out).sum() > 5
     np.testing.assert_allclose(out[np.isfinite(out)], ref[np.isfinite(ref)], rtol=1e-12)
+
+
+def test_tangential_particle_shift_moves_a_surface_particle_along_the_surface_only():
+    """Lind et al. (2012): at the free surface δr keeps only its part normal to n = Σ_j ∇W ΔV_j. The top-row
+    particle of a lattice block, displaced along the row and up: its shift is along the row, none out of it."""
+    from fpm_core.neighbours import find_neighbours
+
+    dx, n = 1.0, 9
+    x = _lattice(n, dx)
+    top = int(np.flatnonzero((x[:, 1] == x[:, 1].max()) & (x[:, 0] == x[n // 2 * n, 0]))[0])
+    x[top] += (0.2, 0.2)
+    h, v = np.full(len(x), 1.1 * dx), np.ones_like(x)
+    movable = np.zeros(len(x), dtype=bool)
+    movable[top] = True
+    nb = find_neighbours(x, 2.0 * h)
+    free, along = np.empty_like(x), np.empty_like(x)
+    for tangential, out in ((np.zeros(len(x), dtype=bool), free), (movable, along)):
+        physics.particle_shift(x, v, np.zeros(2), nb.start, nb.index, np.full(len(x), dx * dx), h, 0, dx, 2.0,
+                               0.01, movable, tangential, len(x), out)
+    normal = np.zeros(2)
+    for j in nb.index[nb.start[top]:nb.start[top + 1]]:
+        r = np.hypot(*(x[top] - x[j]))
+        normal += naive.kernel_derivative(np.array([r]), 1.1 * dx, 2)[0] / r * (x[top] - x[j])
+    assert abs(free[top] @ normal) > 0.1 * np.hypot(*free[top]) * np.hypot(*normal)  # the plain shift leaves the row
+    assert abs(along[top] @ normal) < 1e-12 * np.hypot(*free[top]) * np.hypot(*normal)
+    assert along[top, 0] < 0.0  # still pushed back along the row
 
 
 def test_kernel_continuity_matches_the_dense_reference():

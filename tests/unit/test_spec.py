@@ -69,6 +69,13 @@ def test_bad_values_name_the_field(path, value, message):
         CaseSpec.model_validate(tree)
 
 
+def test_tangential_shifting_needs_a_free_surface():
+    tree = preset("taylor_green").model_dump(mode="json")
+    tree["stabilisers"]["particle_shifting"]["surface"] = "tangential"
+    with pytest.raises(ValidationError, match="needs free_surface"):
+        CaseSpec.model_validate(tree)
+
+
 @pytest.mark.parametrize("name,params,message", [
     ("dam_break", {"method": "sph"}, "SPH's own continuity equation already"),
     ("cavity", {}, "needs frame = lagrangian"),  # fixed particles do not pack
