@@ -259,6 +259,32 @@ def sph_symmetric_pressure_gradient(x, length, start, end, index, p, rho, volume
 
 
 @njit(cache=True, inline="always")
+def _kernel_continuity_pair(rho_i, vol_j, vx, dw_r):
+    """Eq. 20a in the SPH kernel form, pair share: Dρ_i/Dt += ρ_i ΔV_j (v_i − v_j)·(x_i − x_j) W'/r."""
+    return rho_i * vol_j * vx * dw_r
+
+
+@njit(cache=True, parallel=True)
+def kernel_continuity(x, length, start, end, index, v, rho, volume, h, kernel, fluid_count, out):
+    """Eq. 20a with ∇·v in the kernel form: Dρ_i/Dt = ρ_i Σ_j (v_i − v_j)·∇_i W_ij ΔV_j over every neighbour j
+    (walls with their velocity), written into ``out``: ρ_i times the rate of Σ_j W_ij ΔV_j at fixed volumes, so
+    ρ rises where particles pack (SI; x (N, 2) m, v (N, 2) m/s, volume m², h m; pairs start/end/index)."""
+    dim = x.shape[1]
+    for i in prange(fluid_count):
+        a = _normalisation(kernel, dim, h[i])
+        inv_h = 1.0 / h[i]
+        acc = 0.0
+        for k in range(start[i], end[i]):
+            j = index[k]
+            vx = 0.0
+            for q in range(dim):
+                vx += (v[i, q] - v[j, q]) * _minimum_image(x[i, q] - x[j, q], length[q])
+            dw_r = _dw_over_r(_distance2(x, i, j, length), kernel, dim, a, inv_h)
+            acc += _kernel_continuity_pair(rho[i], volume[j], vx, dw_r)
+        out[i] = acc
+
+
+@njit(cache=True, inline="always")
 def _repulsive_pair(r2, strength, cutoff, n1, n2):
     """Section 5.1 pair factor: f_i += D [(r0/r)^n1 − (r0/r)^n2] / r² (x_i − x_j), for 0 < r < r0 (else 0)."""
     if r2 >= cutoff * cutoff or r2 == 0.0:
@@ -436,11 +462,14 @@ def direct_viscous(rho, v, start, end, index, laplacian_weight, mu, fluid_count,
 
 
 @njit(cache=True, parallel=True)
-def particle_shift(x, v, length, start, index, volume, h, kernel, spacing, strength, dt, movable, fluid_count, out):
+def particle_shift(x, v, length, start, index, volume, h, kernel, spacing, strength, dt, movable, tangential,
+                   fluid_count, out):
     """Lind et al. (2012) shifting, δr_i = −A h |v_i| dt Σ_j (1 + 0.2 (W_ij/W(Δx))⁴) ∇_i W_ij ΔV_j (Skillen 2013).
 
     Only particles flagged ``movable`` are shifted (the others get δr = 0): near a free
     surface the concentration gradient points out of the fluid and would spread the surface.
+    Those flagged ``tangential`` (at the surface) keep only the part of δr normal to
+    n = Σ_j ∇_i W_ij ΔV_j (Lind et al. 2012: along the surface).
     """
     dim = x.shape[1]
     for i in prange(fluid_count):
@@ -455,6 +484,7 @@ def particle_shift(x, v, length, start, index, volume, h, kernel, spacing, stren
         for q in range(dim):
             speed += v[i, q] * v[i, q]
         coeff = strength * h[i] * math.sqrt(speed) * dt
+        nx = ny = 0.0  # Σ_j ∇_i W_ij ΔV_j (2D), the surface normal of a tangential particle
         for k in range(start[i], start[i + 1]):
             j = index[k]
             r2 = _distance2(x, i, j, length)
@@ -465,6 +495,14 @@ def particle_shift(x, v, length, start, index, volume, h, kernel, spacing, stren
             scale = (1.0 + 0.2 * (w / w_ref) ** 4) * dw / r * volume[j]
             for q in range(dim):
                 out[i, q] -= coeff * scale * _minimum_image(x[i, q] - x[j, q], length[q])
+            if tangential[i]:
+                nx += dw / r * volume[j] * _minimum_image(x[i, 0] - x[j, 0], length[0])
+                ny += dw / r * volume[j] * _minimum_image(x[i, 1] - x[j, 1], length[1])
+        n2 = nx * nx + ny * ny
+        if tangential[i] and n2 > 0.0:
+            along = (out[i, 0] * nx + out[i, 1] * ny) / n2
+            out[i, 0] -= along * nx
+            out[i, 1] -= along * ny
 
 
 @njit(cache=True, parallel=True)

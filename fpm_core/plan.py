@@ -144,11 +144,16 @@ def compile_plan(spec: CaseSpec) -> Plan:
     # Antuono's correction removes the linear part of ρ: a wall row at ρ0 under a hydrostatic column is a jump
     wall_rho_from_p = walls and density_gradient and (d.wall_density == "extrapolated" or antuono)
     walls_rho = ", walls' ρ from their pressure" if wall_rho_from_p else ""
+    in_gradients = continuity and d.continuity == "method"  # else the kernel form's own pass, or none
     momentum = "" if nested or symmetric else ", 20b" if continuity else ", Eq. 20b"
-    equations = approximation + (", Eq. 19" if nested else "") + (", Eq. 20a" if continuity else "") + momentum
+    equations = approximation + (", Eq. 19" if nested else "") + (", Eq. 20a" if in_gradients else "") + momentum
     passes.append(Pass("gradients", "∇ of v and p" + (", strain rate" if nested else "")
-                       + (", continuity" if continuity else "") + ("" if nested or symmetric else ", momentum")
+                       + (", continuity" if in_gradients else "") + ("" if nested or symmetric else ", momentum")
                        + walls_rho, equations, first_writes, "pair"))
+    if d.continuity == "kernel":
+        passes.append(Pass("kernel_continuity", "continuity with ∇·v in the kernel form, the rate of the number "
+                           "density Σ_j W_ij ΔV_j (replaces the gradients pass's Dρ/Dt)", "Eq. 20a, SPH form",
+                           ("Dρ/Dt",), "pair"))
     if symmetric and nested:
         passes.append(Pass("symmetric_pressure", symmetric_term, "Monaghan 1994", ("∇p",), "pair"))
     if nested:
@@ -179,8 +184,10 @@ def compile_plan(spec: CaseSpec) -> Plan:
                            "third-order upwind, docs/method.md", ("∂ρ/∂t", "∂v/∂t"), "pair"))
     after_kick = []
     if stab.particle_shifting is not None:
-        after_kick.append(Pass("shifting", f"particle shifting A = {stab.particle_shifting.strength:g} of the "
-                               "interior, v carried by δr·∇v", "Lind et al. 2012", ("x", "v"), "pair"))
+        tangential = stab.particle_shifting.surface == "tangential"
+        whom = "every particle, along the surface at and beside it" if tangential else "the interior"
+        after_kick.append(Pass("shifting", f"particle shifting A = {stab.particle_shifting.strength:g} of {whom}, "
+                               "v carried by δr·∇v", "Lind et al. 2012", ("x", "v"), "pair"))
     if d.density == "summation":
         after_kick.append(Pass("summation_density", "ρ from the particles' positions, m_i Σ_j W_ij (fluid and walls, "
                                "self included), in place of the continuity equation (no Dρ/Dt is computed)",

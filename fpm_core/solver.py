@@ -44,6 +44,7 @@ from .physics import (
     direct_viscous,
     free_surface_scan,
     hydrostatic_pressure,
+    kernel_continuity,
     number_density,
     particle_shift,
     pressure_linear,
@@ -388,10 +389,11 @@ class FlowSolver:
         wall_velocity(self.start, self.index, self.weight, self.nf, self._wall_prescribed, self.scene.wall_tangent,
                       self.scene.free_slip, self.scene.extrapolated_no_slip, v)
 
-    def _continuity_rate(self):
+    def _continuity_rate(self, gradients_pass: bool = False):
         """Where Eq. 20a's Dρ/Dt goes: drho, or nowhere (no rows) where the summation density replaces it (drho
-        then stays zero)."""
-        return self.drho if self.plan.continuity else self.drho[:0]
+        then stays zero) and, for the gradients pass, where the kernel form's own pass writes it."""
+        elsewhere = gradients_pass and "kernel_continuity" in self.plan
+        return self.drho if self.plan.continuity and not elsewhere else self.drho[:0]
 
     def _gradients(self, x, v, rho):
         density = rho if self.plan.density_gradient else rho[:0]  # ∇ρ only where the plan needs it
@@ -402,7 +404,12 @@ class FlowSolver:
         momentum_here = not (self.plan.nested or self.spec.discretisation.sph_pressure == "symmetric")
         _first_pass(v, self.p, density, self.active_start, self.active_end, self.active, self.grad_weight, rho,
                     self.body_force, self.nf, self._gradient_rows, momentum_here, self.grad1, self.eps,
-                    self._continuity_rate(), self.dv)
+                    self._continuity_rate(gradients_pass=True), self.dv)
+
+    def _kernel_continuity(self, x, v, rho):
+        """Eq. 20a in the kernel form (discretisation.continuity = "kernel") replaces the gradients pass's Dρ/Dt."""
+        kernel_continuity(x, self.box.length, self.active_start, self.active_end, self.active, v, rho, self.volume, self.h,
+                          self.kernel, self.nf, self.drho)
 
     def _symmetric_p(self):
         """p for the symmetric ∇p: p − p(ρ0) where the plan says so (plan.symmetric_gauge), else p itself."""
@@ -458,13 +465,30 @@ class FlowSolver:
     def shift(self, v_half) -> None:
         """Particle shifting of the interior (spec.stabilisers.particle_shifting), velocity carried by δr·∇v."""
         nf = self.nf
-        movable = ~self.surface if self.spec.free_surface is not None else np.ones(nf, dtype=bool)
+        shifting = self.spec.stabilisers.particle_shifting
+        movable, tangential = np.ones(nf, dtype=bool), np.zeros(nf, dtype=bool)
+        if self.spec.free_surface is not None and shifting.surface == "interior":
+            movable = ~self.surface
+        elif self.spec.free_surface is not None:
+            tangential = self.surface | self._beside_surface()
         dr = self._shift
         particle_shift(self.x, v_half, self.box.length, self.start, self.index, self.volume, self.h, self.kernel,
-                       self.scene.spacing, self.spec.stabilisers.particle_shifting.strength, self.dt, movable, nf,
-                       dr)
+                       self.scene.spacing, shifting.strength, self.dt, movable, tangential, nf, dr)
         v_half += np.einsum("iba,ia->ib", self.grad1[:nf, :2], dr)
         self._max_moved2 = _drift(self.x, self._moved, dr, 1.0, self.box.lo, self.box.length)
+
+    def _beside_surface(self) -> np.ndarray:
+        """Fluid particles with a free-surface particle within 2h (from the neighbour list)."""
+        nf = self.nf
+        owner = np.repeat(np.arange(nf), np.diff(self.start[: nf + 1]))
+        j = self.index[: self.start[nf]]
+        fluid = j < nf
+        owner, j = owner[fluid], j[fluid]
+        d = self.x[owner] - self.x[j]
+        length = self.box.length
+        d -= np.where(length > 0.0, length * np.round(d / np.where(length > 0.0, length, 1.0)), 0.0)  # minimum image
+        near = self.surface[j] & (np.einsum("ij,ij->i", d, d) < (SUPPORT * self.h[owner]) ** 2)
+        return np.bincount(owner[near], minlength=nf) > 0
 
     def reinitialise_density(self) -> None:
         """Shepard filter of the half-step density (uses the weights of the last derivatives call)."""
@@ -680,6 +704,7 @@ _PASSES = {
     "wall_pressure": FlowSolver._wall_pressure,
     "wall_velocity": FlowSolver._wall_velocity,
     "gradients": FlowSolver._gradients,
+    "kernel_continuity": FlowSolver._kernel_continuity,
     "symmetric_pressure": FlowSolver._symmetric_pressure,
     "nested_viscous": FlowSolver._nested_viscous,
     "pair_terms": FlowSolver._pair_terms,

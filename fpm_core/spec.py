@@ -422,12 +422,16 @@ class DensityReinitialisation(_Model):
 
 
 class ParticleShifting(_Model):
-    """Lind et al. (2012) shifting, δr = −A h |v| dt ∇C (Skillen et al. 2013), interior particles only.
+    """Lind et al. (2012) shifting, δr = −A h |v| dt ∇C (Skillen et al. 2013); with a free surface as ``surface`` says.
 
     The velocity is carried to the new position with the first-order Taylor term δr·∇v.
     """
 
     strength: PositiveFloat = Field(2.0, le=10.0, description="A (Skillen et al. use 2)")
+    surface: Literal["interior", "tangential"] = "interior"
+    """With a free surface: shift only the particles off it ("interior"), or every particle, those on the surface
+    and with a surface neighbour within 2h along the surface only (the component along the kernel-gradient
+    normal removed; Lind et al. 2012, "tangential")."""
 
 
 class Stabilisers(_Model):
@@ -535,6 +539,12 @@ class Discretisation(_Model):
     they take ~100 B/particle less. Measured against float64 (docs/performance.md, compact pair storage): channel and
     cavity errors within 1e-9 of the peak velocity, the dam break's front at t* = 1.39 within 0.0013 H0; the
     step costs the same."""
+    continuity: Literal["method", "kernel"] = "method"
+    """∇·v of the continuity equation (Eq. 20a): the method's own corrected gradient (the paper's) or, FPM and
+    CSPM with moving particles, the kernel form Dρ_i/Dt = ρ_i Σ_j (v_i − v_j)·∇_i W_ij ΔV_j, the rate at which
+    the particles' number density Σ_j W_ij ΔV_j changes (physics.kernel_continuity). A corrected divergence is
+    exact for a linear v but blind to particle-scale motions that pack particles, so in a thin layer (every
+    support cut) they clump with no pressure to stop them (docs/method.md, "Clumping in thin layers")."""
 
 
 class TimeSpec(_Model):
@@ -628,6 +638,20 @@ class CaseSpec(_Model):
                 if value is not None:
                     raise ValueError(f"{name} changes Dρ/Dt or ρ, which discretisation.density 'summation' "
                                      "replaces every step: leave one of them out")
+        if self.discretisation.continuity == "kernel":
+            if self.discretisation.method == "sph":
+                raise ValueError("discretisation.continuity 'kernel' is SPH's own continuity equation already: it "
+                                 "applies to method 'fpm' or 'cspm'")
+            if self.discretisation.frame != "lagrangian":
+                raise ValueError("discretisation.continuity 'kernel' follows how moving particles pack: it needs "
+                                 "frame = lagrangian")
+            if self.discretisation.density == "summation":
+                raise ValueError("discretisation.continuity 'kernel' has no continuity equation to change with "
+                                 "discretisation.density 'summation'")
+        shifting = self.stabilisers.particle_shifting
+        if shifting is not None and shifting.surface != "interior" and self.free_surface is None:
+            raise ValueError("stabilisers.particle_shifting.surface 'tangential' treats the free surface: it needs "
+                             "free_surface")
         if self.discretisation.sph_pressure != "difference" and self.discretisation.method != "sph":
             raise ValueError("discretisation.sph_pressure applies to method 'sph' only")
         if self.free_surface is not None and self.free_surface.condition == "implicit" and \
