@@ -408,8 +408,8 @@ class FlowSolver:
 
     def _kernel_continuity(self, x, v, rho):
         """Eq. 20a in the kernel form (discretisation.continuity = "kernel") replaces the gradients pass's Dρ/Dt."""
-        kernel_continuity(x, self.box.length, self.active_start, self.active_end, self.active, v, rho, self.volume, self.h,
-                          self.kernel, self.nf, self.drho)
+        kernel_continuity(x, self.box.length, self.active_start, self.active_end, self.active, v, rho, self.volume,
+                          self.h, self.kernel, self.nf, self.drho)
 
     def _symmetric_p(self):
         """p for the symmetric ∇p: p − p(ρ0) where the plan says so (plan.symmetric_gauge), else p itself."""
