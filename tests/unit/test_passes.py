@@ -66,8 +66,8 @@ def test_first_and_viscous_passes_equal_gradients_strain_rate_then_eq20(viscous,
     np.testing.assert_array_equal(dv, ref_dv)
     # without Eq. 20a (a drho of no rows: the summation density replaces it) the rest is the same
     grad_again, dv_again = np.empty_like(grad), np.empty_like(dv)
-    _first_pass(fields, start, end, active, gw, rho, body, nf, n, not viscous, grad_again, np.empty_like(eps),
-                np.empty(0), dv_again)
+    _first_pass(fields[:, :2].copy(), fields[:, 2].copy(), density_field, start, end, active, gw, rho, body, nf, n,
+                not viscous, grad_again, np.empty_like(eps), np.empty(0), dv_again)
     np.testing.assert_array_equal(grad_again, grad)
     if not viscous:
         np.testing.assert_array_equal(dv_again, dv)
