@@ -428,9 +428,8 @@ def test_bulk_viscosity_matches_the_dense_reference_and_leaves_a_divergence_free
 
     def bulk(v, zeta=3.0):
         grad = np.empty((n, 3, 2))
-        fields = np.column_stack([v, np.zeros(n)])
-        _first_pass(fields, start, end, active, grad_weight, np.ones(n), np.zeros(2), nf, n, False, grad,
-                    np.empty((0, 3)), np.empty(0), np.empty((nf, 2)))
+        _first_pass(np.ascontiguousarray(v), np.zeros(n), np.empty(0), start, end, active, grad_weight, np.ones(n),
+                    np.zeros(2), nf, n, False, grad, np.empty((0, 3)), np.empty(0), np.empty((nf, 2)))
         dv = np.zeros((nf, 2))
         physics.bulk_viscosity(start, end, active, grad_weight, grad, zeta, nf, dv)
         return dv
