@@ -27,7 +27,7 @@ from fpm_core import preset
 from fpm_core.physics import _wet_nodes, number_density
 from fpm_core.scene import build_scene
 from fpm_core.solver import FlowSolver, RunError
-from fpm_core.spec import ParticleShifting
+from fpm_core.spec import CaseSpec, ParticleShifting
 from fpm_core.timestep import resolve_time_step
 
 FULL = 0.95  # the measure of issue 11 (kept fixed whatever the detection uses)
@@ -81,6 +81,7 @@ def main() -> None:
                 strength=args.shifting, surface=args.shifting_surface),
             "artificial_viscosity": base.stabilisers.artificial_viscosity.model_copy(
                 update={"wall_alpha": args.wall_alpha})})})
+    spec = CaseSpec.model_validate(spec.model_dump())  # a change that does not apply is refused
     scene = build_scene(spec)
     dt = resolve_time_step(spec, float(scene.h.max()))
     scale = math.sqrt(DEPTH / G)

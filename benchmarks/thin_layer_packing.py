@@ -70,7 +70,8 @@ def changed(spec: CaseSpec, changes: list[str]) -> CaseSpec:
             update["wall_force"] = None
         else:
             raise SystemExit(f"unknown change {c!r}")
-    return spec.model_copy(update={"stabilisers": st, "discretisation": d, **update})
+    changed_spec = spec.model_copy(update={"stabilisers": st, "discretisation": d, **update})
+    return CaseSpec.model_validate(changed_spec.model_dump())  # a change that does not apply is refused
 
 
 def run_layer(variant: str, t_end: float) -> str:
