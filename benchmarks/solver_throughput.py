@@ -129,6 +129,7 @@ def dam_break(steps: int = 1000) -> dict:
     numba.set_num_threads(1)
     s = solver_for("dam_break", "fpm", 50)
     s.step()
+    s.check()  # compiled (or loaded from the cache) before the clock starts, as the step is
     t0 = time.perf_counter()
     for _ in range(steps):
         s.step()
