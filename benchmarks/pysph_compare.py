@@ -462,24 +462,21 @@ def main(argv=None) -> int:
     p.add_argument("--cavity-pysph-json", type=Path, default=None,
                    help="--cavity: read this earlier pysph_examples_driver.py output instead of running PySPH")
     args = p.parse_args(argv)
-    if args.cavity is not None:
+    if args.cavity is not None or args.examples:
         from fpm_core.bench import machine_description
 
-        rows = cavity(args.pysph_python, args.cavity, fpm_out=args.cavity_fpm_out, pysph_json=args.cavity_pysph_json,
-                      fpm_variants=tuple(args.cavity_fpm_variants))
-        print_cavity(rows)
+        pysph = pysph_versions(args.pysph_python)["pysph"]
+        if args.cavity is not None:
+            rows = cavity(args.pysph_python, args.cavity, fpm_out=args.cavity_fpm_out,
+                          pysph_json=args.cavity_pysph_json, fpm_variants=tuple(args.cavity_fpm_variants))
+            print_cavity(rows)
+            footnote = f"Machine: {machine_description()}; PySPH {pysph}; one thread each."
+        else:
+            rows = examples(args.pysph_python)
+            print_examples(rows)
+            footnote = f"Machine: {machine_description()}; PySPH {pysph}."
         print()
-        print(f"Machine: {machine_description()}; PySPH {pysph_versions(args.pysph_python)['pysph']}; one thread each.")
-        if args.json:
-            args.json.write_text(json.dumps(rows, indent=1))
-        return 0
-    if args.examples:
-        from fpm_core.bench import machine_description
-
-        rows = examples(args.pysph_python)
-        print_examples(rows)
-        print()
-        print(f"Machine: {machine_description()}; PySPH {pysph_versions(args.pysph_python)['pysph']}.")
+        print(footnote)
         if args.json:
             args.json.write_text(json.dumps(rows, indent=1))
         return 0
