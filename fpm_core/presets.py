@@ -280,8 +280,8 @@ def _tank_walls(length: float, height: float, dx: float, h_over_dx: float) -> li
     return walls
 
 
-def _free_surface_case(name, *, method, fluid, walls, dx, depth, h_over_dx, courant, sound_speed_factor, t_end,
-                       measures, output_interval):
+def free_surface_case(name, *, method, fluid, walls, dx, depth, h_over_dx, courant, sound_speed_factor, t_end,
+                      measures, output_interval):
     """The physics every free-surface preset shares (water under gravity in a tank of wall particles).
 
     Tait EOS (γ = 7, c0 = sound_speed_factor·√(g depth)), the free-surface condition p = 0 at the
@@ -319,7 +319,7 @@ def still_water(method: Method = "fpm", width: Length = 1.0, depth: Length = 0.5
     """Water at rest in a tank (default 1 m × 0.5 m, 40×20 particles): it must stay at rest.
 
     ``resolution`` counts particles across the depth; the physics is the dam break's
-    (``_free_surface_case``), with the water in hydrostatic balance from the start and the tank
+    (``free_surface_case``), with the water in hydrostatic balance from the start and the tank
     walls 1.5 depth high. Measures: t* = t √(g/depth); a frame every 0.5 in t*. The checks (level,
     floor pressure ρ0 g H, speed, packing) are in tests/validation/test_still_water.py.
     """
@@ -329,7 +329,7 @@ def still_water(method: Method = "fpm", width: Length = 1.0, depth: Length = 0.5
     across = round(width / dx)
     if not math.isclose(across * dx, width, rel_tol=1e-9):
         raise ValueError(f"width {width:g} m must be a whole number of spacings depth/resolution = {dx:g} m")
-    return _free_surface_case(
+    return free_surface_case(
         "still_water", method=method,
         fluid=[FluidBlock(origin=(0.0, 0.0), size=(width, depth), counts=(across, resolution), hydrostatic=True)],
         walls=_tank_walls(width, 1.5 * depth, dx, H_OVER_DX_FREE_SURFACE), dx=dx, depth=depth,
@@ -373,7 +373,7 @@ def dam_break(method: Method = "fpm", resolution: Resolution = 50, t_end: EndTim
         raise ValueError(f"height {height:g} m must be a whole number of spacings width/resolution = {dx:g} m")
     if tank_length < width + 2.0 * dx:
         raise ValueError("tank_length must exceed the column width by two spacings at least")
-    return _free_surface_case(
+    return free_surface_case(
         "dam_break", method=method,
         fluid=[FluidBlock(origin=(0.0, 0.0), size=(width, height), counts=(resolution, up), hydrostatic=True)],
         walls=_tank_walls(tank_length, 3.0 * height, dx, h_over_dx), dx=dx, depth=height, h_over_dx=h_over_dx,

@@ -19,7 +19,7 @@ import numpy as np
 from .operators import probe
 from .output import Result
 from .physics import number_density
-from .presets import COURANT_FREE_SURFACE, H_OVER_DX_FREE_SURFACE, _free_surface_case, preset
+from .presets import COURANT_FREE_SURFACE, H_OVER_DX_FREE_SURFACE, free_surface_case, preset
 from .references import (
     CAVITY_PROFILES,
     cavity_reference,
@@ -482,13 +482,13 @@ COLUMN_REFERENCES = {"MM1952_n2eq2_a2.25in": 9.2, "MM1952_n2eq2_a1.125in": None,
 def sliding_layer(method: str, continuity: str = "method", t_end: float = 2.0) -> CaseSpec:
     """A thin layer clumping test (issue 11): four rows of 40 particles (dx = 0.5 m) sliding along a periodic bed
     of three wall rows at 20 m/s with a velocity wave of ±2 m/s over its 20 m, the dam break's physics at its
-    scale (``presets._free_surface_case``, H0 = 25 m, c0 = 10 √(g H0)); ``continuity`` as the discretisation's."""
+    scale (``presets.free_surface_case``, H0 = 25 m, c0 = 10 √(g H0)); ``continuity`` as the discretisation's."""
     dx, across, rows = 0.5, 40, 4
     length = across * dx
     bed = [WallSegment(start=(0.0, -(r + 0.5) * dx), end=(length, -(r + 0.5) * dx), count=across) for r in range(3)]
     layer = FluidBlock(origin=(0.0, 0.0), size=(length, rows * dx), counts=(across, rows), hydrostatic=True,
                        velocity=(f"20 + 2*sin(2*pi*x/{length})", "0"))
-    spec = _free_surface_case("sliding_layer", method=method, fluid=[layer], walls=bed, dx=dx, depth=25.0,
+    spec = free_surface_case("sliding_layer", method=method, fluid=[layer], walls=bed, dx=dx, depth=25.0,
                               h_over_dx=H_OVER_DX_FREE_SURFACE, courant=COURANT_FREE_SURFACE, sound_speed_factor=10.0,
                               t_end=t_end, measures=[], output_interval=1.0)
     tree = spec.model_dump(mode="json")

@@ -4,7 +4,7 @@ known: a calm layer on a wall floor, a disc, a lattice with a void, a perturbed 
 lidded tank and a drop. A particle has a full kernel support when every point within 2h of it is
 inside the fluid (or the wall); such a particle must not be flagged (it would get p = 0: a hole in
 the bulk), and the outermost particles must be. h = 1.3 dx and the threshold 0.65 are the
-free-surface presets' (presets._free_surface_case).
+free-surface presets' (presets.free_surface_case).
 """
 
 import numpy as np
@@ -18,7 +18,7 @@ from fpm_core.presets import H_OVER_DX_FREE_SURFACE
 
 from .pair_weights import solver_weights
 
-THRESHOLD = 0.65  # presets._free_surface_case
+THRESHOLD = 0.65  # presets.free_surface_case
 H = H_OVER_DX_FREE_SURFACE  # dx = 1
 
 
