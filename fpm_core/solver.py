@@ -459,8 +459,7 @@ class FlowSolver:
         """Adami et al. (2013): the background-pressure acceleration and the artificial-stress terms."""
         transport_velocity(self.active_start, self.active_end, self.active, self.grad_weight, rho, v,
                            self.transport_shift, self.background_pressure, self.nf, self._transport_acc,
-                           self._continuity_rate(),
-                           self.dv)
+                           self._continuity_rate(), self.dv)
 
     def shift(self, v_half) -> None:
         """Particle shifting of the interior (spec.stabilisers.particle_shifting), velocity carried by δr·∇v."""
