@@ -78,6 +78,7 @@ def compile_plan(spec: CaseSpec) -> Plan:
     antuono = delta is not None and delta.correction == "antuono"
     density_gradient = eulerian or antuono
     continuity = d.density == "continuity"  # the summation density replaces Dρ/Dt: it is not computed
+    in_gradients = continuity and d.continuity == "method"  # Eq. 20a in the gradients pass (else the kernel form's)
     av = stab.artificial_viscosity
     walls = bool(spec.geometry.walls)
 
@@ -109,7 +110,7 @@ def compile_plan(spec: CaseSpec) -> Plan:
         pair_terms.append("Dρ/Dt = 0 on the free surface below ρ0 (held at ρ0)")
 
     gradient_writes = ("∇v", "∇p") + (("∇ρ",) if density_gradient else ())
-    first_writes = gradient_writes + (("ε",) if nested else ()) + (("Dρ/Dt",) if continuity else ()) + \
+    first_writes = gradient_writes + (("ε",) if nested else ()) + (("Dρ/Dt",) if in_gradients else ()) + \
         (("Dv/Dt",) if not (nested or symmetric) else ())
     approximation = {"fpm": "Eq. 10", "cspm": "Eq. 15", "sph": "Eq. 14"}[d.method]
     passes = [Pass("weights", f"{d.method.upper()} gradient weights of each pair", approximation,
@@ -144,8 +145,7 @@ def compile_plan(spec: CaseSpec) -> Plan:
     # Antuono's correction removes the linear part of ρ: a wall row at ρ0 under a hydrostatic column is a jump
     wall_rho_from_p = walls and density_gradient and (d.wall_density == "extrapolated" or antuono)
     walls_rho = ", walls' ρ from their pressure" if wall_rho_from_p else ""
-    in_gradients = continuity and d.continuity == "method"  # else the kernel form's own pass, or none
-    momentum = "" if nested or symmetric else ", 20b" if continuity else ", Eq. 20b"
+    momentum = "" if nested or symmetric else ", 20b" if in_gradients else ", Eq. 20b"
     equations = approximation + (", Eq. 19" if nested else "") + (", Eq. 20a" if in_gradients else "") + momentum
     passes.append(Pass("gradients", "∇ of v and p" + (", strain rate" if nested else "")
                        + (", continuity" if in_gradients else "") + ("" if nested or symmetric else ", momentum")

@@ -93,6 +93,8 @@ def test_the_kernel_continuity_replaces_the_gradients_pass_s_density_rate():
     keys = plan.keys
     assert keys.index("gradients") < keys.index("kernel_continuity") < keys.index("pair_terms")  # δ-SPH added after it
     assert plan.passes[keys.index("kernel_continuity")].writes == ("Dρ/Dt",)
+    gradients = plan.passes[keys.index("gradients")]  # which no longer forms Eq. 20a
+    assert "Dρ/Dt" not in gradients.writes and "continuity" not in gradients.computes and "20a" not in gradients.source
     assert "kernel_continuity" in _PASSES
 
 
